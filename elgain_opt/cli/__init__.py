@@ -1,0 +1,94 @@
+"""The ``elgain`` command line.
+
+Each command lives in its own module of this package and exposes ``register(subparsers)``,
+which adds an ``argparse`` sub-parser whose ``run`` default returns a :class:`Output`. Modules
+are discovered, so adding a command never edits this file. Ordering in ``--help`` follows each
+module's ``ORDER``.
+
+Exit codes (design.md): 0 success; 2 bad input (one line on stderr, no traceback);
+3 a specification that cannot be met or a certificate that does not hold; 1 anything else.
+"""
+
+from __future__ import annotations
+
+import argparse
+import importlib
+import pkgutil
+import sys
+from collections.abc import Sequence
+
+from .._version import __version__
+from ..errors import CertificateFailed, SpecificationInfeasible, ValidationError
+from ._common import Output, UsageError, emit
+
+__all__ = ["Output", "build_parser", "main"]
+
+
+class _Parser(argparse.ArgumentParser):
+    """argparse whose usage errors become :class:`UsageError` (exit 2, one line)."""
+
+    def error(self, message: str) -> None:  # type: ignore[override]
+        raise UsageError(f"{self.prog}: {message}")
+
+
+def build_parser() -> argparse.ArgumentParser:
+    parser = _Parser(
+        prog="elgain",
+        description=(
+            "Certified model-free PID gain design for robot manipulators (Euler-Lagrange "
+            "systems): check a model, certify gains, simulate, reproduce the paper, design "
+            "gains from a specification, and generate C code."
+        ),
+        epilog="Run 'elgain COMMAND --help' for a command's options. Exit codes: 0 success, "
+               "2 bad input, 3 specification infeasible or certificate fails, 1 other errors.",
+    )
+    parser.add_argument("--version", action="version", version=f"elgain {__version__}")
+    parser.add_argument("--debug", action="store_true",
+                        help="show a traceback on unexpected errors")
+    sub = parser.add_subparsers(dest="command", metavar="COMMAND", parser_class=_Parser)
+    modules = []
+    for info in pkgutil.iter_modules(__path__):
+        if info.name.startswith("_"):
+            continue
+        mod = importlib.import_module(f"{__name__}.{info.name}")
+        if hasattr(mod, "register"):
+            modules.append(mod)
+    for mod in sorted(modules, key=lambda m: (getattr(m, "ORDER", 100), m.__name__)):
+        mod.register(sub)
+    return parser
+
+
+def main(argv: Sequence[str] | None = None) -> int:
+    """Entry point of the ``elgain`` console script; returns the exit code."""
+    argv = list(sys.argv[1:] if argv is None else argv)
+    debug = "--debug" in argv
+    try:
+        parser = build_parser()
+        args = parser.parse_args(argv)
+        if not getattr(args, "run", None):
+            parser.print_help()
+            return 2
+        out = args.run(args)
+        return emit(out, as_json=getattr(args, "json", False))
+    except UsageError as exc:
+        print(str(exc), file=sys.stderr)
+        return 2
+    except ValidationError as exc:
+        print(f"elgain: error: {exc}", file=sys.stderr)
+        return 2
+    except (SpecificationInfeasible, CertificateFailed) as exc:
+        print(f"elgain: {exc}", file=sys.stderr)
+        return 3
+    except KeyboardInterrupt:
+        print("elgain: interrupted", file=sys.stderr)
+        return 1
+    except Exception as exc:  # the CLI's last line of defence: one line, exit 1
+        if debug:
+            raise
+        print(f"elgain: internal error: {type(exc).__name__}: {exc} "
+              "(rerun with --debug for a traceback)", file=sys.stderr)
+        return 1
+
+
+if __name__ == "__main__":  # pragma: no cover
+    sys.exit(main())

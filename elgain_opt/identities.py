@@ -1,0 +1,125 @@
+"""Exact zero tests for the symbolic identities the method relies on.
+
+Most expressions in robot models are polynomials in sines and cosines of joint angles (and in
+prismatic coordinates). For those, ``expr == 0`` is decided exactly: expand the trigonometric
+functions of sums, replace each ``sin(q_i)``, ``cos(q_i)`` by fresh symbols ``s_i``, ``c_i`` and
+reduce the polynomial modulo ``s_i**2 + c_i**2 - 1``. These generators form a Groebner basis
+(their leading monomials are pairwise coprime), so the remainder is zero exactly when the
+identity holds. Anything else falls back to :func:`sympy.simplify`, and a verdict that could not
+be proved says so.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+from fractions import Fraction
+
+import sympy as sp
+
+__all__ = ["ZeroVerdict", "exact_number", "prove_zero"]
+
+
+def exact_number(value: object) -> sp.Expr:
+    """Return ``value`` as an exact SymPy number.
+
+    Floats are read through their shortest round-trip decimal (``repr``), so ``0.1`` becomes
+    ``1/10`` and ``9.81`` becomes ``981/100``: printed model data stay exact and symbolic
+    identities such as ``Mdot = C + C^T`` cancel exactly instead of to 1e-16.
+    """
+    if isinstance(value, sp.Basic):
+        return value
+    if isinstance(value, bool):
+        raise TypeError("booleans are not numbers")
+    if isinstance(value, int):
+        return sp.Integer(value)
+    if isinstance(value, Fraction):
+        return sp.Rational(value.numerator, value.denominator)
+    return sp.Rational(repr(float(value)))
+
+
+@dataclass(frozen=True)
+class ZeroVerdict:
+    """Outcome of :func:`prove_zero`.
+
+    Attributes
+    ----------
+    proved : bool
+        True when the expression was shown to be identically zero.
+    method : str
+        ``"trig-polynomial reduction"``, ``"simplify"`` or ``"not proved"``.
+    residual : sympy.Expr
+        What was left (zero when proved).
+    """
+
+    proved: bool
+    method: str
+    residual: sp.Expr
+
+    def __bool__(self) -> bool:
+        return self.proved
+
+
+def _trig_polynomial(expr: sp.Expr) -> tuple[sp.Expr, list[sp.Symbol], list[sp.Expr], dict] | None:
+    """Rewrite ``expr`` as a polynomial in s_i, c_i and the remaining symbols, or None."""
+    expr = sp.expand_trig(sp.expand(expr))
+    trig_args = set()
+    for f in expr.atoms(sp.sin, sp.cos):
+        arg = f.args[0]
+        if not arg.is_Symbol:
+            return None
+        trig_args.add(arg)
+    replacements = {}
+    ideal = []
+    gens: list[sp.Symbol] = []
+    for a in sorted(trig_args, key=sp.default_sort_key):
+        s, c = sp.Dummy(f"s_{a}"), sp.Dummy(f"c_{a}")
+        replacements[sp.sin(a)] = s
+        replacements[sp.cos(a)] = c
+        ideal.append(s**2 + c**2 - 1)
+        gens.extend([s, c])
+    poly_expr = sp.expand(expr.xreplace(replacements))
+    others = sorted(poly_expr.free_symbols - set(gens), key=sp.default_sort_key)
+    back = {v: k for k, v in replacements.items()}
+    if not gens and not others:
+        return poly_expr, [], [], back
+    try:
+        sp.Poly(poly_expr, *(gens + others))
+    except sp.PolynomialError:
+        return None
+    return poly_expr, gens + others, ideal, back
+
+
+def prove_zero(expr: sp.Expr) -> ZeroVerdict:
+    """Decide whether ``expr`` is identically zero.
+
+    Parameters
+    ----------
+    expr : sympy.Expr
+        Expression in joint coordinates, velocities, gains and other symbols.
+
+    Returns
+    -------
+    ZeroVerdict
+        ``proved`` is exact for trigonometric polynomials; for other expressions it relies on
+        :func:`sympy.simplify` and reports ``"not proved"`` when that leaves a remainder.
+    """
+    expr = sp.sympify(expr)
+    if expr == 0:
+        return ZeroVerdict(True, "trig-polynomial reduction", sp.Integer(0))
+    rewritten = _trig_polynomial(expr)
+    if rewritten is not None:
+        poly_expr, gens, ideal, back = rewritten
+        if poly_expr == 0:
+            return ZeroVerdict(True, "trig-polynomial reduction", sp.Integer(0))
+        if not gens:
+            return ZeroVerdict(False, "trig-polynomial reduction", poly_expr.xreplace(back))
+        if ideal:
+            _, remainder = sp.reduced(poly_expr, ideal, *gens, order="lex")
+        else:
+            remainder = poly_expr
+        remainder = sp.expand(remainder).xreplace(back)
+        return ZeroVerdict(remainder == 0, "trig-polynomial reduction", remainder)
+    residual = sp.simplify(expr)
+    if residual == 0:
+        return ZeroVerdict(True, "simplify", sp.Integer(0))
+    return ZeroVerdict(False, "not proved", residual)
