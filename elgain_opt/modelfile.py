@@ -64,6 +64,7 @@ def parse_expression(text: Any, field: str, extra: dict[str, Any] | None = None)
         return sp.Rational(repr(float(text))) if isinstance(text, float) else sp.Integer(text)
     if not isinstance(text, str):
         raise ValidationError(field, "an expression as a string", text)
+    text = " ".join(text.split())  # multi-line TOML strings: newlines are spaces here
     local: dict[str, Any] = dict(FUNCTIONS)
     try:
         for tok in tokenize.generate_tokens(io.StringIO(text).readline):
@@ -73,8 +74,12 @@ def parse_expression(text: Any, field: str, extra: dict[str, Any] | None = None)
         raise ValidationError(field, "a valid expression", text, hint=str(exc)) from None
     if extra:
         local.update(extra)
+    # auto_number turns literals into Integer('2') / Float('0.5'): read decimals exactly.
+    numbers = {"Integer": sp.Integer, "Float": lambda s, *_: sp.Rational(s),
+               "Rational": sp.Rational}
     try:
-        expr = parse_expr(text, local_dict=local, global_dict={"__builtins__": {}, **local},
+        expr = parse_expr(text, local_dict=local,
+                          global_dict={"__builtins__": {}, **numbers, **local},
                           transformations=(auto_number, factorial_notation), evaluate=True)
     except Exception as exc:  # SymPy raises many types for malformed text
         raise ValidationError(field, "a valid expression", text,

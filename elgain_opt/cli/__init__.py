@@ -13,6 +13,7 @@ from __future__ import annotations
 
 import argparse
 import importlib
+import os
 import pkgutil
 import sys
 from collections.abc import Sequence
@@ -79,6 +80,12 @@ def main(argv: Sequence[str] | None = None) -> int:
     except (SpecificationInfeasible, CertificateFailed) as exc:
         print(f"elgain: {exc}", file=sys.stderr)
         return 3
+    except BrokenPipeError:  # e.g. piped into `head`: not an error of ours
+        try:
+            sys.stdout = open(os.devnull, "w")
+        except OSError:
+            pass
+        return 0
     except KeyboardInterrupt:
         print("elgain: interrupted", file=sys.stderr)
         return 1
