@@ -89,7 +89,8 @@ def christoffel_matrix(M: sp.Matrix, q: Sequence[sp.Symbol],
     Mdot - 2C skew-symmetric, i.e. Mdot = C + C^T (property (iv)).
     """
     n = len(q)
-    dM = [M.diff(qi) for qi in q]
+    # entrywise diff: Matrix.diff goes through SymPy's slower array-derivative machinery
+    dM = [M.applyfunc(lambda e, qi=qi: sp.diff(e, qi)) for qi in q]
     C = sp.zeros(n, n)
     for k in range(n):
         for j in range(n):
@@ -102,8 +103,8 @@ def christoffel_matrix(M: sp.Matrix, q: Sequence[sp.Symbol],
 
 def mdot(M: sp.Matrix, q: Sequence[sp.Symbol], qd: Sequence[sp.Symbol]) -> sp.ImmutableMatrix:
     """Mdot = sum_k dM/dq_k qd_k along a trajectory."""
-    return sp.ImmutableMatrix(sum((M.diff(qk) * vk for qk, vk in zip(q, qd, strict=True)),
-                                  sp.zeros(*M.shape)))
+    return sp.ImmutableMatrix(M.applyfunc(
+        lambda e: sp.expand(sum(sp.diff(e, qk) * vk for qk, vk in zip(q, qd, strict=True)))))
 
 
 # --------------------------------------------------------------------------------------------
@@ -387,7 +388,7 @@ class EulerLagrangeModel:
                 if M_[i, j] != M_[j, i] and not prove_zero(M_[i, j] - M_[j, i]):
                     problems.add(f"M[{i},{j}]", f"equal to M[{j},{i}] (M is symmetric)",
                                  f"{M_[i, j]} vs {M_[j, i]}")
-        for i in range(n):
+        for i in range(n if C is not None else 0):  # a derived C is linear by construction
             for j in range(n):
                 e = sp.expand(C_[i, j])
                 try:
@@ -443,7 +444,8 @@ class EulerLagrangeModel:
                 M=sp.ImmutableMatrix(M), C=sp.ImmutableMatrix(C), g=sp.ImmutableMatrix(g),
                 potential=potential,
             )
-        sub = (lambda e: sp.expand(e.xreplace(subs))) if subs else (lambda e: e)
+        # No expand after substituting: numeric coefficients of like terms combine on their own.
+        sub = (lambda e: e.xreplace(subs)) if subs else (lambda e: e)
         model = cls(
             q=q, qd=qd,
             M=sp.ImmutableMatrix(M).applyfunc(sub), C=sp.ImmutableMatrix(C).applyfunc(sub),
