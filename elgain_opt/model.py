@@ -12,7 +12,7 @@ C is always the Christoffel form (first kind) when derived here, so that Mdot = 
 from __future__ import annotations
 
 import hashlib
-from collections.abc import Iterable, Mapping, Sequence
+from collections.abc import Callable, Iterable, Mapping, Sequence
 from dataclasses import dataclass, field, replace
 from functools import cached_property
 from types import MappingProxyType
@@ -268,13 +268,26 @@ class EulerLagrangeModel:
         Potential energy V(q) with g = dV/dq, when known.
     torque_limits : tuple of float or None
         Actuator limits carried by the model's source (URDF effort limits), if any.
+    sx_terms : callable or None
+        A CasADi builder of the same M, C, g, ``sx_terms(q, qd) -> (M, C, g)`` on SX
+        symbols, which the numeric layer uses instead of translating the SymPy terms. Models
+        with many joints (URDF chains) provide it so that nothing waits on large SymPy
+        expressions; their SymPy terms are then built only on first access of ``M``, ``C`` or
+        ``g`` (see :meth:`from_lazy_terms`).
+    content_key : str or None
+        What :attr:`fingerprint` hashes instead of the SymPy terms for such models (for
+        example the chain's parameters).
+
+    Notes
+    -----
+    Build with the ``from_*`` constructors; the generated ``__init__`` takes the terms as
+    ``terms=(M, C, g)``.
     """
 
     q: tuple[sp.Symbol, ...]
     qd: tuple[sp.Symbol, ...]
-    M: sp.ImmutableMatrix
-    C: sp.ImmutableMatrix
-    g: sp.ImmutableMatrix
+    terms: tuple[sp.ImmutableMatrix, sp.ImmutableMatrix, sp.ImmutableMatrix] | None = field(
+        repr=False)
     ranges: tuple[tuple[sp.Expr, sp.Expr], ...]
     name: str = "model"
     parametric: ParametricForm | None = None
@@ -282,6 +295,9 @@ class EulerLagrangeModel:
     torque_limits: tuple[float, ...] | None = None
     source: str = ""
     description: str = field(default="", repr=False)
+    sx_terms: Callable[..., tuple[Any, Any, Any]] | None = field(default=None, repr=False)
+    lazy_terms: Callable[[], tuple[Any, Any, Any]] | None = field(default=None, repr=False)
+    content_key: str | None = field(default=None, repr=False)
 
     # ---- constructors ---------------------------------------------------------------------
     @classmethod
@@ -448,8 +464,9 @@ class EulerLagrangeModel:
         sub = (lambda e: e.xreplace(subs)) if subs else (lambda e: e)
         model = cls(
             q=q, qd=qd,
-            M=sp.ImmutableMatrix(M).applyfunc(sub), C=sp.ImmutableMatrix(C).applyfunc(sub),
-            g=sp.ImmutableMatrix(g).applyfunc(sub), ranges=_ranges(ranges, q), name=name,
+            terms=(sp.ImmutableMatrix(M).applyfunc(sub), sp.ImmutableMatrix(C).applyfunc(sub),
+                   sp.ImmutableMatrix(g).applyfunc(sub)),
+            ranges=_ranges(ranges, q), name=name,
             parametric=parametric, potential=None if potential is None else sub(potential),
             **kwargs,
         )
@@ -470,6 +487,62 @@ class EulerLagrangeModel:
                 f"lambda_min(M) = {eig[bad]:.4g} at {where}",
                 hint="check the masses, inertias and signs, or narrow the ranges",
             )
+
+    @classmethod
+    def from_lazy_terms(cls, q: Sequence[Any], qd: Sequence[Any], *,
+                        sympy_terms: Callable[[], tuple[Any, Any, Any]],
+                        sx_terms: Callable[..., tuple[Any, Any, Any]], content_key: str,
+                        ranges: Ranges = None, name: str = "model",
+                        **kwargs: Any) -> EulerLagrangeModel:
+        """A model whose numeric terms come from CasADi and whose SymPy terms are lazy.
+
+        For many-joint chains (URDF) the kinematic recursion builds M, C, g directly in CasADi
+        SX (``sx_terms(q, qd) -> (M, C, g)``); ``sympy_terms()`` builds the same terms in SymPy
+        and runs only when ``model.M``, ``model.C`` or ``model.g`` is first read. The builder of
+        the model vouches for symmetry and positive definiteness (e.g. from positive definite
+        link inertias); ``content_key`` identifies its content for caching.
+        """
+        q_ = _symbols(q, "coordinates")
+        qd_ = _symbols(qd, "velocities")
+        if len(qd_) != len(q_):
+            raise ValidationError("velocities", f"one velocity per coordinate ({len(q_)})",
+                                  f"{len(qd_)} velocities")
+        return cls(q=q_, qd=qd_, terms=None, ranges=_ranges(ranges, q_), name=name,
+                   sx_terms=sx_terms, lazy_terms=sympy_terms, content_key=content_key,
+                   **kwargs)
+
+    # ---- terms ----------------------------------------------------------------------------
+    def _terms(self) -> tuple[sp.ImmutableMatrix, sp.ImmutableMatrix, sp.ImmutableMatrix]:
+        if self.terms is not None:
+            return self.terms
+        cached = self.__dict__.get("_lazy_cache")
+        if cached is None:
+            if self.lazy_terms is None:
+                raise ValidationError("model", "symbolic terms or a builder of them", "neither")
+            M, C, g = self.lazy_terms()
+            cached = (sp.ImmutableMatrix(M), sp.ImmutableMatrix(C), sp.ImmutableMatrix(g))
+            self.__dict__["_lazy_cache"] = cached
+        return cached
+
+    @property
+    def M(self) -> sp.ImmutableMatrix:
+        """Inertia matrix M(q), n x n (SymPy)."""
+        return self._terms()[0]
+
+    @property
+    def C(self) -> sp.ImmutableMatrix:
+        """Coriolis/centrifugal matrix C(q, qd), n x n, linear in qd (SymPy)."""
+        return self._terms()[1]
+
+    @property
+    def g(self) -> sp.ImmutableMatrix:
+        """Gravity vector g(q) = dV/dq, n x 1 (SymPy)."""
+        return self._terms()[2]
+
+    @property
+    def has_symbolic_terms(self) -> bool:
+        """True when M, C, g are already built in SymPy (reading them is cheap)."""
+        return self.terms is not None or "_lazy_cache" in self.__dict__
 
     # ---- basic views ------------------------------------------------------------------------
     @property
@@ -503,9 +576,10 @@ class EulerLagrangeModel:
 
     @cached_property
     def fingerprint(self) -> str:
-        """SHA-256 of the model's content (q, qd, M, C, g, ranges); a cache key."""
+        """SHA-256 of the model's content (q, qd, M, C, g or content_key, ranges)."""
         h = hashlib.sha256()
-        for part in (self.q, self.qd, self.M, self.C, self.g, self.ranges):
+        body = (self.M, self.C, self.g) if self.content_key is None else (self.content_key,)
+        for part in (self.q, self.qd, *body, self.ranges):
             h.update(sp.srepr(part).encode())
         return h.hexdigest()
 
