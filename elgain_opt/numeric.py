@@ -262,9 +262,14 @@ class NumericModel:
         else:
             self.parameter_names = ()
             self.p0 = np.zeros(0)
-            exprs = (model.M, model.C, model.g)
+            exprs = None if getattr(model, "sx_terms", None) else (model.M, model.C, model.g)
             extra, extra_names = [], []
-        M, C, g = to_sx(exprs, table, expand_trig=expand_trig)
+        builder = getattr(model, "sx_terms", None)
+        if builder is not None and not self.parametric:
+            # many-joint chains build their terms in CasADi directly (model.sx_terms)
+            M, C, g = (ca.SX(t) for t in builder(q, qd))
+        else:
+            M, C, g = to_sx(exprs, table, expand_trig=expand_trig)
         self._extra, self._extra_names = extra, extra_names
         opts = {"cse": True}
 

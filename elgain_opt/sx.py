@@ -152,9 +152,11 @@ class SXTranslator:
         if func in _UNARY and len(e.args) == 1:
             return _UNARY[func](self._tr(e.args[0]))
         name = getattr(func, "__name__", type(e).__name__)
+        hint = (f"rewrite {name}(...) in terms of supported functions"
+                if isinstance(e, sp.Function) else "only real-valued expressions are supported")
         raise UnsupportedExpression(
-            "expression", f"nodes among {', '.join(SUPPORTED_NODES)}",
-            f"{name} in {e}", hint=f"rewrite {name}(...) in terms of supported functions",
+            "expression", f"nodes among {', '.join(SUPPORTED_NODES)}", f"{name} in {e}",
+            hint=hint,
         )
 
     def _mul(self, e: sp.Mul) -> Any:
@@ -166,7 +168,7 @@ class SXTranslator:
         if coeff == -1:
             return -acc
         if coeff != 1:
-            return float(coeff) * acc
+            return self._tr(coeff) * acc  # via _tr: rejects zoo, nan
         return acc
 
     def _pow(self, e: sp.Pow) -> Any:

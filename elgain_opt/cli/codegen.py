@@ -1,4 +1,4 @@
-"""``elgain codegen``: C99 sources of a model's dynamics and the sampled PID, compiled and checked."""
+"""``elgain codegen``: C99 sources of the dynamics and the sampled PID, compiled and checked."""
 
 from __future__ import annotations
 
