@@ -565,12 +565,16 @@ def _random_inputs(f: GeneratedFunction, nm: NumericModel, rng: np.random.Genera
 
 
 def verify_c(result: CodegenResult, model: EulerLagrangeModel | NumericModel, *,
-             states: int = 8, seed: int = 0, run_example: bool = True) -> CodegenResult:
+             states: int = 8, seed: int = 0, run_example: bool = True,
+             flags: Sequence[str] = CFLAGS) -> CodegenResult:
     """Compile, run the example, load the library and compare with SymPy at random states.
 
     Fills ``compiled``, ``example_ran``, ``example_output``, ``errors``, ``max_error``,
     ``verified_against`` and ``states_checked`` of ``result`` (and returns it). Without a C
     compiler the CasADi SX functions are compared instead, and ``compiled`` stays False.
+    ``flags`` are those of the library that is loaded back and compared (the example is always
+    built with :data:`CFLAGS`); pass e.g. ``-O3 -ffast-math`` to check that such a build still
+    meets the tolerance.
     """
     nm = model if isinstance(model, NumericModel) else numeric_model(model, result.parametric)
     out = result.out_dir
@@ -596,7 +600,7 @@ def verify_c(result: CodegenResult, model: EulerLagrangeModel | NumericModel, *,
                        if fn.endswith((".c", ".h")) and fn != "example_main.c"}
             try:
                 lib = ctypes.CDLL(str(compiled_library(sources, name=result.prefix,
-                                                       flags=CFLAGS, compiler=cc)))
+                                                       flags=tuple(flags), compiler=cc)))
             except CompilerError as exc:
                 result.compiled = False
                 result.notes.append(str(exc)[:2000])

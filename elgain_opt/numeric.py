@@ -31,6 +31,10 @@ methods (``M(q)``, ``forward_dynamics(q, qd, tau, d=None)``, ...) that take nump
 validate them, evaluate one state or many states per call (arrays of shape (N, n); one CasADi
 call through ``Function.map`` so Python's per-call overhead is paid once), and return numpy arrays.
 
+Models that bring their own CasADi builder (``model.sx_terms``, many-joint chains) are
+used as built, without reading their SymPy terms. :meth:`NumericModel.compiled` returns a twin
+whose Functions are compiled C (cached on disk) and whose numpy methods loop over a batch in C.
+
 ``parametric=True`` keeps the physical parameters (``model.parametric.symbols``, in that
 order) as an extra input ``p`` instead of baking their values in, so Monte Carlo studies vary
 masses and lengths without re-deriving anything.
@@ -89,6 +93,14 @@ def ldl_solve(M: ca.SX, b: ca.SX) -> ca.SX:
     also less accurate (it forms cofactors).
     """
     n = M.shape[0]
+    if n == 2:
+        # LDL^T with D_1 = det(M) / M_00 substituted: x_1 = (M_00 b_1 - M_10 b_0) / det and
+        # x_0 = (M_11 b_0 - M_10 b_1) / det -- the same factorisation, but the two divisions
+        # are independent instead of chained, which shortens the critical path of the 2-DOF
+        # forward dynamics by one division latency (~5 ns).
+        det = M[0, 0] * M[1, 1] - M[1, 0] * M[1, 0]
+        return ca.vertcat((M[1, 1] * b[0] - M[1, 0] * b[1]) / det,
+                          (M[0, 0] * b[1] - M[1, 0] * b[0]) / det)
     L: list[list[Any]] = [[None] * n for _ in range(n)]
     D: list[Any] = [None] * n
     Dinv: list[Any] = [None] * n
