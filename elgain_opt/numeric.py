@@ -277,9 +277,13 @@ class NumericModel:
             exprs = None if getattr(model, "sx_terms", None) else (model.M, model.C, model.g)
             extra, extra_names = [], []
         builder = getattr(model, "sx_terms", None)
+        bias = None
         if builder is not None and not self.parametric:
-            # many-joint chains build their terms in CasADi directly (model.sx_terms)
+            # many-joint chains build their terms in CasADi directly (model.sx_terms); an
+            # optional builder.bias(q, qd) = C qd + g (Newton-Euler) is cheaper than C @ qd + g
             M, C, g = (ca.SX(t) for t in builder(q, qd))
+            if callable(getattr(builder, "bias", None)):
+                bias = ca.SX(builder.bias(q, qd))
         else:
             M, C, g = to_sx(exprs, table, expand_trig=expand_trig)
         self._extra, self._extra_names = extra, extra_names
@@ -292,7 +296,7 @@ class NumericModel:
                                [*in_names, *extra_names], out_names, opts)
 
         tau, d, qdd = ca.SX.sym("tau", n), ca.SX.sym("d", n), ca.SX.sym("qdd", n)
-        bias = C @ qd + g
+        bias = C @ qd + g if bias is None else bias
         qdd_expr = ldl_solve(M, tau + d - bias)
         x = ca.SX.sym("x", 3 * n)
         q_d, qd_d = ca.SX.sym("q_d", n), ca.SX.sym("qd_d", n)
