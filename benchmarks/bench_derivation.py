@@ -70,6 +70,7 @@ def _check_equal(model, q, qd, mm, forcing, rng) -> float:
 
 def run(ns=(2, 3, 4, 5, 6)) -> dict:
     rng = np.random.default_rng(0)
+    ours(1)  # warm SymPy's caches and lambdify once, so n = 2 is not charged for them
     rows = []
     for n in ns:
         t0 = time.perf_counter()
@@ -87,7 +88,7 @@ def run(ns=(2, 3, 4, 5, 6)) -> dict:
     return {
         "title": "Model derivation of n-link planar arms (M, C, g), elgain_opt vs LagrangesMethod",
         "columns": ["n", "elgain_opt [s]", "LagrangesMethod [s]", "speed-up",
-                    "ops (M, C qd, g)", "ops LagrangesMethod (M, forcing)", "max |difference|"],
+                    "ops (M, C qd, g)", "ops LagrangesMethod (M, forcing)", "max abs difference"],
         "rows": rows,
         "notes": "Uniform rods, unit masses and lengths; elgain_opt's time includes the "
                  "positive-definiteness check of M at construction. Target: >= 3x at n = 6.",
