@@ -8,6 +8,12 @@ Every bound says whether it is certified (vertices or interval arithmetic,
 :mod:`elgain_opt.bounds`) or only estimated by sampling. A C that breaks (iv) is reported with
 the Christoffel C offered instead. The Lyapunov identity of Section 4 is checked too
 (:mod:`elgain_opt.lyapunov`).
+
+Models whose SymPy terms are not built (many-joint URDF chains, whose terms come from CasADi;
+see :func:`numeric_only`) are checked numerically instead: M's symmetry and Mdot = C + C^T at
+random states (Mdot by automatic differentiation of M), and m_*, m^*, c^*, g^* sampled in
+batches through CasADi. Those results are estimates (``certified=False``) and "numerically
+verified", never "proved"; the symbolic Lyapunov proof is skipped with a statement saying so.
 """
 
 from __future__ import annotations
@@ -74,6 +80,12 @@ class PropertyReport:
     coriolis: Bound
     gravity: Bound
     lyapunov: LyapunovCheck | None
+    #: True when the checks were numerical (sampled), not symbolic (see :func:`numeric_only`).
+    numeric: bool = False
+    #: Why the Lyapunov identity was not checked, when it was requested but skipped.
+    lyapunov_skipped: str = ""
+    #: How symmetry was decided.
+    symmetric_method: str = "proved (exact zero test)"
 
     @property
     def positive_definite(self) -> bool | None:
@@ -106,6 +118,9 @@ class PropertyReport:
             "coriolis_bound": self.coriolis.value,
             "gravity_bound": self.gravity.value,
             "lyapunov_identity": None if self.lyapunov is None else self.lyapunov.holds,
+            "verification": "numeric (sampled states; estimates, not proofs)" if self.numeric
+                            else "symbolic",
+            "symmetric_method": self.symmetric_method,
             "bounds": {
                 "inertia_lower": self.inertia_lower.to_dict(),
                 "inertia_upper": self.inertia_upper.to_dict(),
@@ -117,6 +132,8 @@ class PropertyReport:
             d["christoffel_C"] = [[str(e) for e in row] for row in self.christoffel_C.tolist()]
         if self.lyapunov is not None:
             d["lyapunov"] = self.lyapunov.to_dict()
+        if self.lyapunov_skipped:
+            d["lyapunov_skipped"] = self.lyapunov_skipped
         return d
 
     def summary(self) -> str:
@@ -130,8 +147,11 @@ class PropertyReport:
                     f"sampled extreme {b.estimate:.6g})")
 
         lines = [
-            f"Model {self.name}: n = {self.n}",
-            f"  M symmetric               {tick(self.symmetric)}",
+            f"Model {self.name}: n = {self.n}"
+            + ("  (numeric checks at sampled states: estimates, not proofs)"
+               if self.numeric else ""),
+            f"  M symmetric               {tick(self.symmetric)}"
+            + (f"  ({self.symmetric_method})" if self.numeric else ""),
             f"  Mdot = C + C^T  (iv)      {tick(self.skew_symmetric)}  ({self.skew_method})",
             f"  M positive definite       {tick(self.positive_definite)}",
             bound("m_*  (3.3)", self.inertia_lower, ">="),
@@ -145,6 +165,8 @@ class PropertyReport:
                 lines.append("    [" + ", ".join(str(e) for e in row) + "]")
         if self.lyapunov is not None:
             lines.append(self.lyapunov.summary(indent="  "))
+        if self.lyapunov_skipped:
+            lines.append(f"  Lyapunov identity (4.17)  skipped: {self.lyapunov_skipped}")
         return "\n".join(lines)
 
 
@@ -154,7 +176,10 @@ def inertia_vertices(model: EulerLagrangeModel, *, exact: bool = False):
     For the paper's model M is affine in cos q2, so the two matrices M(cos q2 = -1) and
     M(cos q2 = 1) suffice. With ``exact=True`` the matrices are SymPy Rationals (for exact
     re-checks of LMIs that are affine in M).
+    None too for :func:`numeric_only` models (their SymPy M is not built).
     """
+    if numeric_only(model):
+        return None
     if model.M.free_symbols - set(model.q):
         return None
     res = vertex_matrices(model.M, model.q, model.ranges_float, exact=exact)
@@ -262,7 +287,7 @@ def skew_property(model: EulerLagrangeModel) -> tuple[bool, str]:
 
 
 def check(model: EulerLagrangeModel, *, lyapunov: bool = True, samples: int = 2000,
-          seed: int = 0) -> PropertyReport:
+          seed: int = 0, symbolic: bool | None = None) -> PropertyReport:
     """Check properties (ii)-(iv) of Section 3 and, optionally, the Lyapunov identity.
 
     Parameters
@@ -274,7 +299,101 @@ def check(model: EulerLagrangeModel, *, lyapunov: bool = True, samples: int = 20
         Sample count for the estimates shown beside certified bounds.
     seed : int
         Seed of the sampling.
+    symbolic : bool, optional
+        Force the symbolic (True) or the numeric (False) checks; default: numeric exactly for
+        :func:`numeric_only` models (see :func:`check_numeric`).
     """
+    if not (numeric_only(model) if symbolic is None else not symbolic):
+        return _check_symbolic(model, lyapunov=lyapunov, samples=samples, seed=seed)
+    report = check_numeric(model, samples=samples, seed=seed)
+    if lyapunov:
+        from dataclasses import replace
+
+        report = replace(report, lyapunov_skipped=(
+            f"the symbolic proof needs this {model.n}-joint model's SymPy terms, which are not "
+            "built (model.M would build them, slowly); (4.17) follows from Mdot = C + C^T, "
+            "which was checked numerically above"))
+    return report
+
+
+def numeric_only(model: EulerLagrangeModel) -> bool:
+    """True for models with CasADi terms whose SymPy terms are not built (lazy chains).
+
+    Reading ``model.M`` of such a model builds large SymPy expressions (about a minute for a
+    7-joint arm), so the property checks use the CasADi terms instead.
+    """
+    return getattr(model, "sx_terms", None) is not None and not model.has_symbolic_terms
+
+
+def check_numeric(model: EulerLagrangeModel, *, samples: int = 2000, seed: int = 0,
+                  skew_states: int = 200, directions: int = 64) -> PropertyReport:
+    """Properties (ii)-(iv) checked numerically, through CasADi, at sampled states.
+
+    * symmetry of M and m_*, m^* (3.3): M at ``samples`` random joint positions in the ranges
+      plus the range corners (n <= 10), one batched call;
+    * Mdot = C + C^T (iv): at ``skew_states`` random (q, qd), with Mdot = sum_k dM/dq_k qd_k by
+      automatic differentiation of M (independent of how the model computes C); it holds when
+      the residual is below 1e-10 relative to |Mdot| + |C|;
+    * c^* (3.4): ||C(q, x)||_2 for unit x, using C(q, x) = sum_k x_k C(q, e_k), over a fifth
+      of the positions and ``directions`` random directions plus the unit vectors;
+    * g^* (3.5): |g(q)| at the same positions as M.
+
+    Every bound is an estimate (``certified=False``): sampling gives no guarantee between the
+    samples. Requires ``model.sx_terms``, or cheap SymPy terms translated by the numeric layer.
+    """
+    import casadi as ca
+
+    n = model.n
+    nm = model.numeric()
+    pts = model.sample_states(samples, seed=seed, include_corners=True)
+    Ms = nm.M(pts)
+    scale = float(np.abs(Ms).max())
+    asym = float(np.abs(Ms - Ms.transpose(0, 2, 1)).max())
+    symmetric = asym <= 1e-12 * scale
+    eig = np.linalg.eigvalsh((Ms + Ms.transpose(0, 2, 1)) / 2)
+    est_lo, est_hi = float(eig[:, 0].min()), float(eig[:, -1].max())
+    where = f"sampling {len(pts)} states incl. the range corners (estimate, not a proof)"
+    lo = Bound(est_lo, False, where, est_lo)
+    hi = Bound(est_hi, False, where, est_hi)
+
+    rng = np.random.default_rng(seed)
+    q, qd = ca.SX.sym("q", n), ca.SX.sym("qd", n)
+    if getattr(model, "sx_terms", None) is not None:
+        M, C, _ = (ca.SX(t) for t in model.sx_terms(q, qd))
+    else:
+        M, C = nm.fn.M(q), nm.fn.C(q, qd)
+    Mdot = ca.reshape(ca.jtimes(ca.vec(M), q, qd), n, n)
+    resid = ca.Function("skew", [q, qd], [ca.mmax(ca.fabs(Mdot - C - C.T)),
+                                          ca.mmax(ca.fabs(Mdot)) + ca.mmax(ca.fabs(C))])
+    qs = model.sample_states(skew_states, seed=seed + 1)
+    vs = rng.standard_normal((skew_states, n))
+    r, s = (np.asarray(v).ravel() for v in resid.map(skew_states)(qs.T, vs.T))
+    worst = int(np.argmax(r / np.maximum(s, 1e-300)))
+    rel = float(r[worst] / max(s[worst], 1e-300))
+    skew = rel <= 1e-10
+    method = (f"numerically verified at {skew_states} random states (Mdot by automatic "
+              f"differentiation of M), largest relative residual {rel:.2g}; not proved")
+
+    qc = pts[:: max(1, len(pts) // max(1, samples // 5))]
+    Ck = np.stack([nm.C(qc, np.broadcast_to(e, (len(qc), n))) for e in np.eye(n)], axis=1)
+    xs = rng.standard_normal((directions, n))
+    xs = np.vstack([np.eye(n), xs / np.linalg.norm(xs, axis=1, keepdims=True)])
+    mats = np.einsum("dk,qkij->qdij", xs, Ck)
+    c_est = float(np.linalg.norm(mats, 2, axis=(2, 3)).max())
+    coriolis = Bound(c_est, False, f"sampling {len(qc)} states x {len(xs)} directions "
+                     "(estimate, not a proof)", c_est)
+    g_est = float(np.linalg.norm(nm.g(pts), axis=1).max())
+    gravity = Bound(g_est, False, f"sampling {len(pts)} states (estimate, not a proof)", g_est)
+    return PropertyReport(
+        name=model.name, n=n, symmetric=symmetric, skew_symmetric=skew, skew_method=method,
+        christoffel_C=None, inertia_lower=lo, inertia_upper=hi, coriolis=coriolis,
+        gravity=gravity, lyapunov=None, numeric=True,
+        symmetric_method=(f"numerically, at {len(pts)} states: max |M - M^T| = {asym:.2g}"),
+    )
+
+
+def _check_symbolic(model: EulerLagrangeModel, *, lyapunov: bool, samples: int,
+                    seed: int) -> PropertyReport:
     symmetric = all(prove_zero(model.M[i, j] - model.M[j, i])
                     for i in range(model.n) for j in range(i + 1, model.n))
     skew, method = skew_property(model)
