@@ -465,6 +465,14 @@ class _Reference:
     def __init__(self, nm: NumericModel):
         model = nm.model
         self.n = model.n
+        self.label = "SymPy (mpmath, 40 digits)"
+        # chains too large for SymPy (URDF, elgain_opt.chain) bring their own independent
+        # high-precision evaluation of M, C, g
+        self._terms = getattr(model.sx_terms, "reference_terms", None)
+        if callable(self._terms) and not nm.parametric:
+            self.label = "the chain's Jacobian formula (mpmath, 40 digits)"
+            return
+        self._terms = None
         if nm.parametric:
             pf = model.parametric
             exprs, extra = (pf.M, pf.C, pf.g), list(pf.symbols)
@@ -474,6 +482,8 @@ class _Reference:
         self._f = [sp.lambdify(args, sp.Matrix(e), modules="mpmath") for e in exprs]
 
     def mats(self, q, qd, p):
+        if self._terms is not None:
+            return list(self._terms(q, qd, dps=self.DPS))
         with mpmath.workdps(self.DPS):
             vals = [mpmath.mpf(float(v)) for v in (*q, *qd, *p)]
             return [mpmath.matrix(f(*vals)) for f in self._f]
@@ -629,8 +639,8 @@ def verify_c(result: CodegenResult, model: EulerLagrangeModel | NumericModel, *,
     result.errors = errors
     result.max_error = max(errors.values())
     result.states_checked = states
-    result.verified_against = ("compiled C vs SymPy (mpmath, 40 digits)" if lib is not None
-                               else "CasADi SX functions vs SymPy (mpmath, 40 digits)")
+    result.verified_against = ("compiled C vs " if lib is not None
+                               else "CasADi SX functions vs ") + ref.label
     return result
 
 
