@@ -200,6 +200,8 @@ def inertia_bounds(model: EulerLagrangeModel, *, samples: int = 2000, seed: int 
     box (exact at once for the paper's arm, whose M is affine in cos q2 alone); otherwise by a
     centred interval form. Boxes are split until the bounds meet the sampled extremes.
     """
+    if numeric_only(model):
+        return _numeric_inertia_bounds(model, samples, seed)[:2]
     est_lo, est_hi = _sampled_eigs(model, samples, seed)
     vertex = _vertex_box_bound(model.M, model.q)
     if vertex is not None:
@@ -234,6 +236,8 @@ def coriolis_bound(model: EulerLagrangeModel, *, samples: int = 400, seed: int =
     root by interval arithmetic. The estimate samples q and directions x (each giving
     ||C(q, x)||_2 for the best y).
     """
+    if numeric_only(model):
+        return _numeric_coriolis_bound(model, samples, seed, directions)
     slices = _coriolis_slices(model)
     entries = [e for Ck in slices for e in Ck]
     rng = np.random.default_rng(seed)
@@ -260,6 +264,10 @@ def coriolis_bound(model: EulerLagrangeModel, *, samples: int = 400, seed: int =
 
 def gravity_bound(model: EulerLagrangeModel, *, samples: int = 2000, seed: int = 0) -> Bound:
     """g^* of (3.5): sup over the ranges of |g(q)|_2."""
+    if numeric_only(model):
+        pts = model.sample_states(samples, seed=seed, include_corners=True)
+        est = float(np.linalg.norm(model.numeric().g(pts), axis=1).max())
+        return Bound(est, False, f"sampling {len(pts)} states (estimate, not a proof)", est)
     pts = model.sample_states(samples, seed=seed, include_corners=True)
     vals = model._lambdified("g")(pts).reshape(len(pts), -1)
     est = float(np.linalg.norm(vals, axis=1).max())
@@ -345,16 +353,10 @@ def check_numeric(model: EulerLagrangeModel, *, samples: int = 2000, seed: int =
 
     n = model.n
     nm = model.numeric()
-    pts = model.sample_states(samples, seed=seed, include_corners=True)
-    Ms = nm.M(pts)
+    lo, hi, Ms = _numeric_inertia_bounds(model, samples, seed)
     scale = float(np.abs(Ms).max())
     asym = float(np.abs(Ms - Ms.transpose(0, 2, 1)).max())
     symmetric = asym <= 1e-12 * scale
-    eig = np.linalg.eigvalsh((Ms + Ms.transpose(0, 2, 1)) / 2)
-    est_lo, est_hi = float(eig[:, 0].min()), float(eig[:, -1].max())
-    where = f"sampling {len(pts)} states incl. the range corners (estimate, not a proof)"
-    lo = Bound(est_lo, False, where, est_lo)
-    hi = Bound(est_hi, False, where, est_hi)
 
     rng = np.random.default_rng(seed)
     q, qd = ca.SX.sym("q", n), ca.SX.sym("qd", n)
@@ -374,22 +376,42 @@ def check_numeric(model: EulerLagrangeModel, *, samples: int = 2000, seed: int =
     method = (f"numerically verified at {skew_states} random states (Mdot by automatic "
               f"differentiation of M), largest relative residual {rel:.2g}; not proved")
 
-    qc = pts[:: max(1, len(pts) // max(1, samples // 5))]
-    Ck = np.stack([nm.C(qc, np.broadcast_to(e, (len(qc), n))) for e in np.eye(n)], axis=1)
-    xs = rng.standard_normal((directions, n))
-    xs = np.vstack([np.eye(n), xs / np.linalg.norm(xs, axis=1, keepdims=True)])
-    mats = np.einsum("dk,qkij->qdij", xs, Ck)
-    c_est = float(np.linalg.norm(mats, 2, axis=(2, 3)).max())
-    coriolis = Bound(c_est, False, f"sampling {len(qc)} states x {len(xs)} directions "
-                     "(estimate, not a proof)", c_est)
-    g_est = float(np.linalg.norm(nm.g(pts), axis=1).max())
-    gravity = Bound(g_est, False, f"sampling {len(pts)} states (estimate, not a proof)", g_est)
+    coriolis = _numeric_coriolis_bound(model, max(1, samples // 5), seed, directions)
+    gravity = gravity_bound(model, samples=samples, seed=seed)
+    npts = len(Ms)
     return PropertyReport(
         name=model.name, n=n, symmetric=symmetric, skew_symmetric=skew, skew_method=method,
         christoffel_C=None, inertia_lower=lo, inertia_upper=hi, coriolis=coriolis,
         gravity=gravity, lyapunov=None, numeric=True,
-        symmetric_method=(f"numerically, at {len(pts)} states: max |M - M^T| = {asym:.2g}"),
+        symmetric_method=f"numerically, at {npts} states: max |M - M^T| = {asym:.2g}",
     )
+
+
+def _numeric_inertia_bounds(model: EulerLagrangeModel, samples: int, seed: int
+                            ) -> tuple[Bound, Bound, np.ndarray]:
+    """Sampled m_*, m^* through CasADi (one batched call), and the sampled matrices."""
+    pts = model.sample_states(samples, seed=seed, include_corners=True)
+    Ms = model.numeric().M(pts)
+    eig = np.linalg.eigvalsh((Ms + Ms.transpose(0, 2, 1)) / 2)
+    est_lo, est_hi = float(eig[:, 0].min()), float(eig[:, -1].max())
+    where = f"sampling {len(pts)} states incl. the range corners (estimate, not a proof)"
+    return Bound(est_lo, False, where, est_lo), Bound(est_hi, False, where, est_hi), Ms
+
+
+def _numeric_coriolis_bound(model: EulerLagrangeModel, samples: int, seed: int,
+                            directions: int) -> Bound:
+    """Sampled c^*: ||C(q, x)||_2 over unit x, with C(q, x) = sum_k x_k C(q, e_k)."""
+    n = model.n
+    nm = model.numeric()
+    rng = np.random.default_rng(seed)
+    qc = model.sample_states(samples, seed=seed, include_corners=True)
+    Ck = np.stack([nm.C(qc, np.broadcast_to(e, (len(qc), n))) for e in np.eye(n)], axis=1)
+    xs = rng.standard_normal((directions, n))
+    xs = np.vstack([np.eye(n), xs / np.linalg.norm(xs, axis=1, keepdims=True)])
+    mats = np.einsum("dk,qkij->qdij", xs, Ck)
+    est = float(np.linalg.norm(mats, 2, axis=(2, 3)).max())
+    return Bound(est, False, f"sampling {len(qc)} states x {len(xs)} directions "
+                 "(estimate, not a proof)", est)
 
 
 def _check_symbolic(model: EulerLagrangeModel, *, lyapunov: bool, samples: int,

@@ -12,7 +12,8 @@ import numpy as np
 
 from ..errors import ValidationError
 
-__all__ = ["Output", "UsageError", "add_json_flag", "emit", "float_list", "jsonable"]
+__all__ = ["Output", "UsageError", "add_json_flag", "add_locked_joints_flag", "emit", "float_list",
+           "jsonable", "locked_joints"]
 
 
 class UsageError(Exception):
@@ -89,3 +90,16 @@ def float_list(text: str, field: str, n: int | None = None) -> list[float]:
     if n is not None and len(out) != n:
         raise ValidationError(field, f"{n} comma-separated numbers", f"{len(out)} ({text})")
     return out
+
+
+def add_locked_joints_flag(parser) -> None:
+    """``--locked-joints a,b``: URDF joints held at zero (issue 8)."""
+    parser.add_argument("--locked-joints", metavar="NAMES", default="",
+                        help="URDF only: joints held fixed at 0 and folded in, comma-separated "
+                             "(e.g. a gripper's finger joints, to make a tree a serial chain)")
+
+
+def locked_joints(args) -> list[str] | None:
+    """The names given to ``--locked-joints`` (None when none)."""
+    names = [s.strip() for s in str(getattr(args, "locked_joints", "") or "").split(",")]
+    return [s for s in names if s] or None

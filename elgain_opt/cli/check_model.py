@@ -6,7 +6,7 @@ import argparse
 
 from ..load import load_model
 from ..properties import check
-from ._common import Output, add_json_flag
+from ._common import Output, add_json_flag, add_locked_joints_flag, locked_joints
 
 ORDER = 10
 
@@ -32,6 +32,7 @@ def register(sub: argparse._SubParsersAction) -> None:
     p.add_argument("--samples", type=int, default=2000,
                    help="sample count for the estimates printed beside bounds (default 2000)")
     p.add_argument("--seed", type=int, default=0, help="sampling seed (default 0)")
+    add_locked_joints_flag(p)
     add_json_flag(p)
     p.set_defaults(run=run)
 
@@ -41,7 +42,7 @@ def run(args: argparse.Namespace) -> Output:
 
     if args.samples < 1:
         raise ValidationError("--samples", "a positive integer", args.samples)
-    model = load_model(args.model)
+    model = load_model(args.model, locked_joints=locked_joints(args))
     report = check(model, lyapunov=not args.no_lyapunov, samples=args.samples, seed=args.seed)
     failed = [name for name, ok in (
         ("M symmetric", report.symmetric),

@@ -8,7 +8,7 @@ from pathlib import Path
 from typing import Any
 
 from ..errors import ValidationError
-from ._common import Output, add_json_flag, float_list
+from ._common import Output, add_json_flag, add_locked_joints_flag, float_list, locked_joints
 
 ORDER = 60
 
@@ -52,6 +52,7 @@ def register(sub: argparse._SubParsersAction) -> None:
     p.add_argument("--states", type=int, default=8,
                    help="random states per function in the check (default 8)")
     p.add_argument("--seed", type=int, default=0, help="seed of the check's states (default 0)")
+    add_locked_joints_flag(p)
     add_json_flag(p)
     p.set_defaults(run=run)
 
@@ -94,7 +95,7 @@ def run(args: argparse.Namespace) -> Output:
     if args.states < 1:
         raise ValidationError("--states", "a positive integer", args.states)
     gains = parse_gains(args.gains)
-    model = load_model(args.model)
+    model = load_model(args.model, locked_joints=locked_joints(args))
     result = codegen(model, args.out, gains=gains, dt=args.dt, parametric=args.parametric,
                      verify=not args.no_verify, states=args.states, seed=args.seed)
     data = result.to_dict()
