@@ -21,7 +21,7 @@ from matplotlib.figure import Figure
 
 from .errors import ValidationError
 
-__all__ = ["paper_figures", "run_figure", "save"]
+__all__ = ["paper_figure_objects", "paper_figures", "run_figure", "run_figure_object", "save"]
 
 _LETTERS = "abcdefghijklmnopqrstuvwxyz"
 _JOINT_COLORS = ("tab:blue", "tab:orange", "tab:green", "tab:red", "tab:purple", "tab:brown",
@@ -83,29 +83,37 @@ def paper_figures(runs: Mapping[float, Any], conventional: Any | None, out_dir: 
                   omega_c: float | None = None) -> list[Path]:
     """The paper's Figures 3-7 (one panel per alpha1) and Figure 8 (PID-CTC), as PNG files.
 
+    See :func:`paper_figure_objects` for the figures; returns the files written.
+    """
+    out = Path(out_dir)
+    return [save(fig, out / name) for name, fig in
+            paper_figure_objects(runs, conventional, omega_c).items()]
+
+
+def paper_figure_objects(runs: Mapping[float, Any], conventional: Any | None,
+                         omega_c: float | None = None) -> dict[str, Figure]:
+    """The paper's Figures 3-7 (one panel per alpha1) and Figure 8 (PID-CTC).
+
     Parameters
     ----------
     runs : mapping alpha1 -> SimulationResult
         The proposed law's runs (the paper's four alpha1 values).
     conventional : SimulationResult or None
         The PID-CTC run of Table 2 (Figure 8).
-    out_dir : path
-        Directory for ``fig3_positions.png`` ... ``fig8_pid_ctc.png``.
     omega_c : float, optional
         w_c of the PID-CTC, for Figure 8's title.
 
     Returns
     -------
-    list of pathlib.Path
-        The files written.
+    dict
+        File name (``fig3_positions.png`` ... ``fig8_pid_ctc.png``) -> Figure.
     """
-    out = Path(out_dir)
     items = sorted(runs.items())
     if not items:
         raise ValidationError("runs", "at least one simulation run", "none")
     cols = 2 if len(items) > 1 else 1
     rows = int(np.ceil(len(items) / cols))
-    files = []
+    figs: dict[str, Figure] = {}
     specs = [("fig3_positions.png", None, "Figure 3: real position q(t) and reference q_d(t)"),
              ("fig4_eps.png", "eps", r"Figure 4: accumulated position error $\epsilon(t)$"),
              ("fig5_e.png", "e", "Figure 5: position error e(t)"),
@@ -123,7 +131,7 @@ def paper_figures(runs: Mapping[float, Any], conventional: Any | None, out_dir: 
         for ax in axes[len(items):]:
             ax.set_visible(False)
         fig.suptitle(suptitle + " (computed)", fontsize=10)
-        files.append(save(fig, out / name))
+        figs[name] = fig
     if conventional is not None:
         fig = _figure(1, 2)
         ax1, ax2 = fig.subplots(1, 2)
@@ -132,11 +140,16 @@ def paper_figures(runs: Mapping[float, Any], conventional: Any | None, out_dir: 
         _quantity(ax2, conventional, "tau", f"(b) PID-CTC{wc}: torque")
         fig.suptitle("Figure 8: conventional law (PID + computed torque) (computed)",
                      fontsize=10)
-        files.append(save(fig, out / "fig8_pid_ctc.png"))
-    return files
+        figs["fig8_pid_ctc.png"] = fig
+    return figs
 
 
 def run_figure(res: Any, path: str | Path, title: str | None = None) -> Path:
+    """Write :func:`run_figure_object` of ``res`` to ``path`` (PNG)."""
+    return save(run_figure_object(res, title), path)
+
+
+def run_figure_object(res: Any, title: str | None = None) -> Figure:
     """One run: q and q_d, eps, e, edot, tau, and (model-free PID) |w|_2, |w_eff|_2."""
     has_w = res.w is not None
     panels = 6 if has_w else 5
@@ -164,4 +177,4 @@ def run_figure(res: Any, path: str | Path, title: str | None = None) -> Path:
         ax.set_visible(False)
     s = res.settings
     fig.suptitle(title or f"{s['model']}: {s['controller']}", fontsize=9)
-    return save(fig, path)
+    return fig

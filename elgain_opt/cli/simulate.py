@@ -1,0 +1,213 @@
+"""``elgain simulate``: one closed-loop run of the nonlinear model, its peaks and bound checks."""
+
+from __future__ import annotations
+
+import argparse
+import csv
+import json
+import math
+from pathlib import Path
+from typing import Any
+
+from ..errors import ValidationError
+from ._common import Output, add_json_flag, float_list, jsonable
+
+ORDER = 30
+
+
+def register(sub: argparse._SubParsersAction) -> None:
+    p = sub.add_parser(
+        "simulate",
+        help="simulate the closed loop (model-free PID or PID + computed torque) on a model",
+        description=(
+            "Simulate the real nonlinear model M(q) qdd + C(q, qd) qd + g(q) = tau + d under "
+            "the model-free PID (4.1)-(4.2), tau = alpha (K_I eps + K_P e + edot) with "
+            "alpha = alpha0 + alpha1, or under PID + computed torque (5.2)-(5.3) with a "
+            "nominal model (--controller pid-ctc, gains from --omega-c by the paper's rule "
+            "K_D = 2 w_c, K_P = w_c^2, K_I = 2 w_c^3 -- marginally stable without model error -- "
+            "or given as --kd/--kp/--ki). The controller runs at period --dt with zero-order "
+            "hold (or continuously, --sampling continuous) and sees the velocity with Gaussian "
+            "noise of standard deviation --noise-std (the paper's N(0, 5e-3) is a variance: "
+            "--noise-std 0.0707); the plant is integrated by CasADi's RK4 integrator, the whole "
+            "horizon being one compiled CasADi function. Reports ||x||_inf of the true state "
+            "x = (eps, e, edot) and its parts, ||tau||_inf, ||Delta tau||_inf (change per "
+            "period), ||w||_inf of (4.3) and ||w_eff||_inf, and for the model-free PID the "
+            "certificate's sound ||x||_inf bounds at W = sup|w_eff|_2 with whether each held "
+            "(exit code 3 if one did not). --out DIR writes a figure, the time series (CSV) and "
+            "the result (JSON)."
+        ),
+    )
+    p.add_argument("--model", default="paper_2dof", metavar="NAME_OR_FILE",
+                   help="the plant: built-in name, .toml model file or .urdf (default paper_2dof)")
+    p.add_argument("--controller", default="pid", choices=("pid", "pid-ctc"),
+                   help="model-free PID (default) or PID + computed torque")
+    p.add_argument("--kp", metavar="K[,K...]",
+                   help="diagonal of K_P (one number or one per joint)")
+    p.add_argument("--ki", metavar="K[,K...]", help="diagonal of K_I")
+    p.add_argument("--kd", metavar="K[,K...]", help="diagonal of K_D (pid-ctc with own gains)")
+    p.add_argument("--alpha0", metavar="A", help="alpha0 of Theorem 2 (pid)")
+    p.add_argument("--alpha1", metavar="A", help="alpha1 (pid); alpha = alpha0 + alpha1")
+    p.add_argument("--omega-c", metavar="W",
+                   help="pid-ctc: cut-off frequency w_c [rad/s] for the paper's gain rule")
+    p.add_argument("--nominal", metavar="NAME_OR_FILE",
+                   help="pid-ctc: the nominal model M^, C^, g^ (default paper_2dof_nominal "
+                        "for paper_2dof)")
+    p.add_argument("--reference", nargs="+", default=["paper"], metavar="EXPR",
+                   help="'paper' (default) or one expression in t per joint")
+    p.add_argument("--disturbance", nargs="+", metavar="EXPR",
+                   help="d(t): one expression in t per joint [N m] (default none)")
+    p.add_argument("--duration", default="8", metavar="SECONDS",
+                   help="horizon, a whole multiple of --dt (default 8)")
+    p.add_argument("--dt", default="0.001", metavar="SECONDS",
+                   help="controller period (default 0.001)")
+    p.add_argument("--noise-std", default="0", metavar="S",
+                   help="velocity-noise standard deviation [rad/s], a number or an expression "
+                        "such as sqrt(5e-3) (default 0)")
+    p.add_argument("--position-noise-std", default="0", metavar="S",
+                   help="position-noise standard deviation [rad] (default 0)")
+    p.add_argument("--seed", default="0", metavar="K", help="noise seed (default 0)")
+    p.add_argument("--sampling", default="zoh", choices=("zoh", "continuous"),
+                   help="zero-order hold at --dt (default) or the continuous law")
+    p.add_argument("--substeps", default="1", metavar="K",
+                   help="RK4 steps per period (default 1)")
+    p.add_argument("--out", metavar="DIR",
+                   help="write simulation.png, series.csv and simulation.json here")
+    add_json_flag(p)
+    p.set_defaults(run=run)
+
+
+def number(text: Any, field: str, *, positive: bool = False, nonnegative: bool = False) -> float:
+    """A number or an expression of numbers (``sqrt(5e-3)``), with a field-naming error."""
+    from ..modelfile import parse_expression
+
+    expr = parse_expression(str(text), field)
+    what = "a positive number" if positive else ("a number >= 0" if nonnegative else "a number")
+    if expr.free_symbols:
+        raise ValidationError(field, what, text)
+    try:
+        v = float(expr)
+    except (TypeError, ValueError):
+        raise ValidationError(field, what, text) from None
+    if not math.isfinite(v) or (positive and v <= 0) or (nonnegative and v < 0):
+        raise ValidationError(field, what, text)
+    return v
+
+
+def whole(text: Any, field: str, minimum: int) -> int:
+    try:
+        v = int(str(text))
+    except ValueError:
+        raise ValidationError(field, f"a whole number >= {minimum}", text) from None
+    if v < minimum:
+        raise ValidationError(field, f"a whole number >= {minimum}", text)
+    return v
+
+
+def vector(text: str | None, field: str, n: int) -> list[float]:
+    if text is None:
+        raise ValidationError(field, f"{n} comma-separated numbers (or one for every joint)",
+                              "nothing", hint=f"give {field}")
+    vals = float_list(text, field)
+    if len(vals) == 1:
+        vals = vals * n
+    if len(vals) != n:
+        raise ValidationError(field, f"1 or {n} comma-separated numbers (one per joint)",
+                              f"{len(vals)} ({text})")
+    return vals
+
+
+def controller_from_args(args: argparse.Namespace, model: Any) -> Any:
+    """The controller the options describe (validated, naming the option at fault)."""
+    from ..controllers import ComputedTorquePID, ModelFreePID
+    from ..load import load_model
+
+    n = model.n
+    if args.controller == "pid":
+        for flag, val in (("--omega-c", args.omega_c), ("--kd", args.kd),
+                          ("--nominal", args.nominal)):
+            if val is not None:
+                raise ValidationError(flag, "no value with --controller pid (it is model-free)",
+                                      val)
+        kp, ki = vector(args.kp, "--kp", n), vector(args.ki, "--ki", n)
+        if args.alpha0 is None or args.alpha1 is None:
+            raise ValidationError("--alpha0" if args.alpha0 is None else "--alpha1",
+                                  "a positive number (alpha = alpha0 + alpha1)", "nothing")
+        return ModelFreePID.from_values(kp, ki, number(args.alpha0, "--alpha0"),
+                                        number(args.alpha1, "--alpha1"))
+    for flag, val in (("--alpha0", args.alpha0), ("--alpha1", args.alpha1)):
+        if val is not None:
+            raise ValidationError(flag, "no value with --controller pid-ctc (use --omega-c or "
+                                  "--kd/--kp/--ki)", val)
+    if args.nominal is None:
+        if model.name != "paper_2dof":
+            raise ValidationError("--nominal", "the nominal model of the computed torque",
+                                  "nothing", hint="only paper_2dof has a default")
+        nominal = load_model("paper_2dof_nominal")
+    else:
+        nominal = load_model(args.nominal)
+    if args.omega_c is not None:
+        if any(v is not None for v in (args.kd, args.kp, args.ki)):
+            raise ValidationError("--omega-c", "either --omega-c or --kd/--kp/--ki, not both",
+                                  args.omega_c)
+        return ComputedTorquePID.paper_rule(number(args.omega_c, "--omega-c", positive=True),
+                                            nominal)
+    if args.kd is None and args.kp is None and args.ki is None:
+        raise ValidationError("--omega-c", "a cut-off frequency [rad/s] or --kd/--kp/--ki",
+                              "nothing")
+    return ComputedTorquePID(nominal, vector(args.kd, "--kd", n), vector(args.kp, "--kp", n),
+                             vector(args.ki, "--ki", n))
+
+
+def write_outputs(result: Any, out: str) -> list[str]:
+    """simulation.png, series.csv, simulation.json in ``out``."""
+    from ..plots import run_figure
+
+    d = Path(out)
+    try:
+        d.mkdir(parents=True, exist_ok=True)
+        files = [run_figure(result, d / "simulation.png")]
+        with open(d / "series.csv", "w", newline="") as fh:
+            w = csv.writer(fh)
+            n = result.q.shape[1]
+            names = ["q", "q_d", "qd", "qd_d", "eps", "e", "edot", "tau"]
+            if result.w is not None:
+                names += ["w", "w_eff"]
+            w.writerow(["t"] + [f"{k}{i + 1}" for k in names for i in range(n)])
+            cols = [getattr(result, k) for k in names]
+            for k in range(result.t.size):
+                w.writerow([f"{result.t[k]:.9g}"] + [f"{c[k, i]:.9g}" for c in cols
+                                                     for i in range(n)])
+        files.append(d / "series.csv")
+        with open(d / "simulation.json", "w") as fh:
+            json.dump(jsonable(result.to_dict()), fh, indent=2)
+        files.append(d / "simulation.json")
+    except OSError as exc:
+        raise ValidationError("--out", "a writable directory", out, hint=str(exc)) from exc
+    return [str(f) for f in files]
+
+
+def run(args: argparse.Namespace) -> Output:
+    from ..load import load_model
+    from ..simulate import simulate
+
+    model = load_model(args.model)
+    controller = controller_from_args(args, model)
+    reference = "paper" if args.reference == ["paper"] else list(args.reference)
+    result = simulate(
+        model, controller, reference, number(args.duration, "--duration", positive=True),
+        number(args.dt, "--dt", positive=True), disturbance=args.disturbance,
+        noise_std=number(args.noise_std, "--noise-std", nonnegative=True),
+        position_noise_std=number(args.position_noise_std, "--position-noise-std",
+                                  nonnegative=True),
+        seed=whole(args.seed, "--seed", 0), sampling=args.sampling,
+        substeps=whole(args.substeps, "--substeps", 1))
+    data = result.to_dict()
+    text = result.summary()
+    if args.out:
+        files = write_outputs(result, args.out)
+        data["files"] = files
+        text += "\n  wrote: " + ", ".join(files)
+    violated = [b["method"] for b in result.x_bound if not b["held"]]
+    return Output(data=data, text=text, exit_code=3 if violated else 0,
+                  message=(f"sound bound(s) violated in simulation: {', '.join(violated)} "
+                           "(a bug in a bound or in the simulation)") if violated else "")
