@@ -1,0 +1,154 @@
+"""certify() for n = 2 and n = 7: numpy path, SDP path, exact re-check, peak bounds.
+
+Cases: the paper's gains (K_P = K_I = 15 I_2, alpha0 = 2, alpha1 = 32) with the paper's
+inertia bounds; seven joints with equal gains (15, 15); seven joints with distinct gains
+(seeded). Inertia bounds are given explicitly (m_lo, m_hi), so the model's property check
+(the lead's code) is not part of the figures.
+
+Each stage is compared with the same computation done without the per-joint structure, in
+the same run:
+
+* numpy path: lambda_min(T) from the n 3x3 blocks vs ``eigvalsh`` of the dense 3n x 3n T;
+* SDP path: the SDPs (a)-(c) of :func:`elgain_opt.certify.certify` (per-block, cvxpy +
+  Clarabel) vs one cvxpy problem max t s.t. T - t I >= 0 on the dense T (compiled once, then
+  re-solved: only its solve is timed);
+* exact re-check: rational LDL^T of the n blocks of T - t I vs of the dense 3n x 3n matrix;
+* peak bounds: level set (a) and invariant ellipsoids by SDP (b) (no baseline: the dense SDP
+  over all joints would be the same certificate, with 3n x 3n LMIs).
+
+"full certify" is one call of ``certify(gains, inertia_bounds=...)`` with everything on,
+after a first call that compiles the cvxpy problems (its time is "first call"). Times are
+medians of repeated calls.
+"""
+
+from __future__ import annotations
+
+import statistics
+import sys
+import time
+from fractions import Fraction
+from pathlib import Path
+
+import numpy as np
+
+sys.path.insert(0, str(Path(__file__).resolve().parent))
+
+from _table import markdown
+
+from elgain_opt.certify import certify, lambda_min_T
+from elgain_opt.exact import ldl_psd
+from elgain_opt.gains import PIDGains
+from elgain_opt.joint_blocks import dense_T, t_block
+
+PAPER_M = (5.076884692381854, 11.243115307618146)
+
+
+def _median_time(fn, repeat: int) -> float:
+    times = []
+    for _ in range(repeat):
+        t0 = time.perf_counter()
+        fn()
+        times.append(time.perf_counter() - t0)
+    return statistics.median(times)
+
+
+def _cases() -> list[tuple[str, PIDGains, tuple[float, float]]]:
+    rng = np.random.default_rng(1)
+    kp = rng.uniform(5, 30, 7)
+    ki = rng.uniform(0.1, 0.9, 7) * kp ** 2 / 2
+    return [
+        ("n = 2, paper gains", PIDGains([15, 15], [15, 15], 2, 32), PAPER_M),
+        ("n = 7, equal gains", PIDGains([15] * 7, [15] * 7, 2, 32), (0.5, 3.0)),
+        ("n = 7, distinct gains", PIDGains(kp, ki, 2, 20), (0.5, 3.0)),
+    ]
+
+
+def _dense_sdp(n: int):
+    import cvxpy as cp
+
+    T = cp.Parameter((3 * n, 3 * n), symmetric=True)
+    t = cp.Variable()
+    prob = cp.Problem(cp.Maximize(t), [T - t * np.eye(3 * n) >> 0])
+    return prob, T
+
+
+def _ms(x: float) -> str:
+    return f"{1e3 * x:.2f}"
+
+
+def run() -> dict:
+    import cvxpy as cp
+
+    rows = []
+    full_times = {}
+    for label, g, inertia in _cases():
+        n = g.n
+        first = time.perf_counter()
+        cert = certify(g, inertia_bounds=inertia)
+        first = time.perf_counter() - first
+        if not cert.holds:
+            raise RuntimeError(f"{label}: certificate does not hold: {cert.failures()}")
+
+        t_np = _median_time(lambda g=g: lambda_min_T(g.kp, g.ki), 200)
+        T = dense_T(g.kp, g.ki)
+        t_dense = _median_time(lambda T=T: np.linalg.eigvalsh(T)[0], 200)
+
+        runs = [certify(g, inertia_bounds=inertia) for _ in range(5)]
+        t_sdp = statistics.median(r.timings["sdp"] for r in runs)
+        t_exact = statistics.median(r.timings["exact"] for r in runs)
+        t_peak = statistics.median(r.timings["peak"] for r in runs)
+        t_full = _median_time(lambda g=g, inertia=inertia: certify(g, inertia_bounds=inertia), 5)
+        full_times[label] = t_full
+
+        prob, Tp = _dense_sdp(n)
+        Tp.value = T
+        prob.solve(solver=cp.CLARABEL, warm_start=False)  # compile once
+        t_dense_sdp = _median_time(
+            lambda prob=prob: prob.solve(solver=cp.CLARABEL, warm_start=False), 5)
+
+        lam = Fraction(cert.lambda_min_T_interval[0])
+        blocks = [t_block(Fraction(p), Fraction(i)) for p, i in zip(g.kp, g.ki, strict=True)]
+        shifted = [[[b[r][c] - (lam if r == c else 0) for c in range(3)] for r in range(3)]
+                   for b in blocks]
+        dense_fr = [[Fraction(v) for v in row] for row in T]
+        dense_shift = [[dense_fr[r][c] - (lam if r == c else 0) for c in range(3 * n)]
+                       for r in range(3 * n)]
+        t_ldl_blocks = _median_time(lambda s=shifted: [ldl_psd(b) for b in s], 20)
+        t_ldl_dense = _median_time(lambda d=dense_shift: ldl_psd(d), 5)
+        if not ldl_psd(dense_shift).psd:
+            raise RuntimeError("dense exact check disagrees with the block one")
+
+        rows.append([
+            label,
+            f"{1e6 * t_np:.0f} us / {1e6 * t_dense:.0f} us ({t_dense / t_np:.1f}x)",
+            f"{_ms(t_sdp)} / {_ms(t_dense_sdp)} ({t_dense_sdp / max(t_sdp, 1e-12):.2f}x)",
+            f"{_ms(t_exact)} (T blocks alone {_ms(t_ldl_blocks)} / dense {_ms(t_ldl_dense)}, "
+            f"{t_ldl_dense / t_ldl_blocks:.1f}x)",
+            _ms(t_peak),
+            _ms(t_full),
+            _ms(first),
+            f"{t_full / 1.0:.2f}",
+        ])
+    notes = (
+        "Columns: numpy path = lambda_min(T) from per-joint 3x3 blocks / dense 3n x 3n "
+        "eigvalsh (ratio dense/blocks); SDP path = the per-block SDPs (a) lambda_min(T), (b) "
+        "dissipation rate of (4.24), (c) P(M) > 0, all three / the single dense SDP (a) alone "
+        "(ratio); exact = all rational re-checks of certify() (in parentheses the LDL^T of "
+        "T - tI on the blocks / on the dense matrix); peak = sound ||x||_inf bounds (level set "
+        "and SDP line search, 18 conic solves of 3 blocks per distinct joint). All times in ms "
+        "unless marked. Target (issue 3): full certificate for n = 7 under 1 s; the last "
+        "column is full-certify time / 1 s. 'first call' includes building the cvxpy problems "
+        "(cvxpy import excluded)."
+    )
+    return {
+        "title": "certify(): per-joint structure vs dense matrices",
+        "columns": ["case", "numpy path: blocks / dense", "SDP path (ms): ours / dense (a)",
+                    "exact re-check (ms)", "peak bounds (ms)", "full certify (ms)",
+                    "first call (ms)", "fraction of 1 s target"],
+        "rows": rows,
+        "notes": notes,
+    }
+
+
+if __name__ == "__main__":
+    print(markdown(run()))

@@ -1,0 +1,119 @@
+"""PIDGains: validation at construction, the parallel form, round trips."""
+
+from __future__ import annotations
+
+import math
+from fractions import Fraction
+
+import numpy as np
+import pytest
+from hypothesis import given, settings
+from hypothesis import strategies as st
+
+from elgain_opt import PIDGains, ValidationError
+
+
+def test_vectors_and_derived_quantities():
+    g = PIDGains([15, 20], [15, 30], alpha0=2, alpha1=32)
+    assert g.n == 2
+    assert g.alpha == 34.0
+    assert g.kp.tolist() == [15.0, 20.0]
+    assert g.ki.tolist() == [15.0, 30.0]
+    pid = g.standard_pid()
+    assert pid.p.tolist() == [34 * 15, 34 * 20]
+    assert pid.i.tolist() == [34 * 15, 34 * 30]
+    assert pid.d.tolist() == [34.0, 34.0]
+
+
+def test_diagonal_matrices_and_scalars_are_accepted():
+    g = PIDGains(np.diag([15.0, 20.0]), np.diag([15.0, 30.0]), 2, 32)
+    assert g == PIDGains([15, 20], [15, 30], 2, 32)
+    # a scalar is broadcast to the other gain's length
+    assert PIDGains(15, [15, 30], 2, 32).kp.tolist() == [15.0, 15.0]
+    assert PIDGains(15, 15, 2, 32).n == 1
+
+
+def test_arrays_are_read_only_and_copied():
+    kp = np.array([15.0, 15.0])
+    g = PIDGains(kp, [15, 15], 2, 32)
+    kp[0] = -1.0  # the caller's array is not shared
+    assert g.kp[0] == 15.0
+    with pytest.raises(ValueError):
+        g.kp[0] = 3.0
+    with pytest.raises(AttributeError):
+        g.alpha0 = 3.0  # frozen
+
+
+def test_round_trip_and_hash():
+    g = PIDGains([15, 20], [15, 30], 2, 32)
+    d = g.to_dict()
+    assert d == {"kp": [15.0, 20.0], "ki": [15.0, 30.0], "alpha0": 2.0, "alpha1": 32.0,
+                 "alpha": 34.0}
+    g2 = PIDGains.from_dict(d)
+    assert g2 == g and hash(g2) == hash(g)
+    assert PIDGains.from_dict({k: d[k] for k in ("kp", "ki", "alpha0", "alpha1")}) == g
+    assert g != PIDGains([15, 20], [15, 30], 2, 33)
+
+
+BAD = [
+    (dict(kp=[15, -1], ki=[15, 15]), r"kp\[1\]: expected a positive number"),
+    (dict(kp=[15, 0], ki=[15, 15]), r"kp\[1\]: expected a positive number"),
+    (dict(kp=[15, 15], ki=[float("nan"), 15]), r"ki\[0\]: expected a finite positive number"),
+    (dict(kp=[math.inf, 15], ki=[15, 15]), r"kp\[0\]: expected a finite positive number"),
+    (dict(kp=[[15, 1], [0, 15]], ki=[15, 15]),
+     r"kp: expected a diagonal matrix .*off-diagonal entry 1\.0 at \[0, 1\]"),
+    (dict(kp=[[15, 0, 0], [0, 15, 0]], ki=[15, 15]),
+     r"kp: expected a vector or a square diagonal matrix, received a 2x3 matrix"),
+    (dict(kp=[15, 15, 15], ki=[15, 15]), r"ki: expected 3 entries, one per joint like kp, "
+                                        r"received 2 entries"),
+    (dict(kp=[15, 2], ki=[15, 2]),
+     r"kp\[1\], ki\[1\]: expected K_P\^2 > 2 K_I at joint 2 \(condition of \(4\.2\)\), "
+     r"received kp\^2 = 4 <= 2 ki = 4"),
+    (dict(kp=[1, 15], ki=[3, 15]), r"K_P\^2 > 2 K_I at joint 1 .*raise kp\[0\] above 2\.449"),
+    (dict(kp="abc", ki=[15]), r"kp: expected a vector of numbers or a diagonal matrix"),
+    (dict(kp=[], ki=[15]), r"kp: expected at least one joint, received an empty list"),
+    (dict(alpha0=0.0), r"alpha0: expected a positive number, received 0\.0"),
+    (dict(alpha0=-2.0), r"alpha0: expected a positive number"),
+    (dict(alpha1=float("nan")), r"alpha1: expected a finite positive number"),
+    (dict(alpha1="x"), r"alpha1: expected a finite positive number, received x"),
+]
+
+
+@pytest.mark.parametrize(("kwargs", "message"), BAD)
+def test_bad_inputs_name_the_field(kwargs, message):
+    args = {"kp": [15, 15], "ki": [15, 15], "alpha0": 2.0, "alpha1": 32.0, **kwargs}
+    with pytest.raises(ValidationError, match=message):
+        PIDGains(**args)
+
+
+def test_several_problems_are_reported_together():
+    with pytest.raises(ValidationError) as info:
+        PIDGains([-1, 15], [15, 15], alpha0=0, alpha1=1)
+    text = str(info.value)
+    assert "kp[0]" in text and "alpha0" in text
+
+
+@pytest.mark.parametrize(("data", "message"), [
+    ({"kp": [15], "ki": [15], "alpha0": 2}, r"gains: expected keys .* missing alpha1"),
+    ({"kp": [15], "ki": [15], "alpha0": 2, "alpha1": 3, "kd": 1}, r"unknown kd"),
+    ({"kp": [15], "ki": [15], "alpha0": 2, "alpha1": 3, "alpha": 6}, r"alpha: expected alpha0"),
+    ([1, 2], r"gains: expected a mapping"),
+])
+def test_from_dict_bad_inputs(data, message):
+    with pytest.raises(ValidationError, match=message):
+        PIDGains.from_dict(data)
+
+
+@settings(max_examples=60, deadline=None)
+@given(st.floats(0.01, 1e4, allow_nan=False), st.integers(-3, 3))
+def test_condition_4_2_is_decided_exactly(ki, ulps):
+    """At the boundary kp = sqrt(2 ki) the verdict is the exact-arithmetic one, not a float's."""
+    kp = math.sqrt(2 * ki)
+    for _ in range(abs(ulps)):
+        kp = math.nextafter(kp, math.inf if ulps > 0 else 0.0)
+    holds = Fraction(kp) ** 2 > 2 * Fraction(ki)
+    if holds:
+        assert PIDGains([kp], [ki], 1, 1).kp[0] == kp
+    else:
+        with pytest.raises(ValidationError, match=r"K_P\^2 > 2 K_I at joint 1"):
+            PIDGains([kp], [ki], 1, 1)
