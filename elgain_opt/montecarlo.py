@@ -27,7 +27,7 @@ import sys
 import threading
 import time
 from collections.abc import Callable, Mapping, Sequence
-from dataclasses import dataclass, field
+from dataclasses import dataclass, field, fields, replace
 from typing import Any
 
 import numpy as np
@@ -188,6 +188,13 @@ class _Chunk:
     P: np.ndarray
     seeds: tuple[int, ...]
     threads: int
+
+    def __reduce__(self) -> tuple:
+        # a model object carries per-process caches (lambdified closures) that do not
+        # pickle; its dataclass fields are its whole content
+        values = [getattr(self, f.name) for f in fields(self)]
+        values[0] = replace(self.model)
+        return (_Chunk, tuple(values))
 
 
 def _run_chunk(job: _Chunk) -> np.ndarray:

@@ -151,7 +151,8 @@ def _interp3(u: Any, s0: Any, s1: Any, s2: Any) -> Any:
 
 
 class _Parts:
-    """The SX building blocks of one horizon (see :func:`_parts`)."""
+    """The SX building blocks of one horizon: the law on measurements, the quantities at a
+    point (X, w, w_eff), the plant integrator over a substep, one step, the final point."""
 
     def __init__(self, model: EulerLagrangeModel, controller: Controller, dt: float,
                  substeps: int, sampling: str, parametric: bool):
@@ -226,9 +227,10 @@ class _Parts:
         """One controller period: S = (q, qd, eps, eps^c) -> S_next, series row, peaks row.
 
         The series row holds q, qd, eps, e, edot, tau (and w, w_eff) at t_k just after the
-        sample; the peaks row the largest |X_i| (and |w|, |w_eff|) over the points of the
-        period other than its end t_{k+1}^-, whose left limits the horizon reconstructs
-        (zero-order hold) or which is evaluated here (continuous law).
+        sample; the peaks row the largest |X_i|, |tau_i| (and |w|_inf, |w|_2^2, |w_eff|_inf,
+        |w_eff|_2^2) over the points of the period other than its end t_{k+1}^-, whose left
+        limits the horizon reconstructs (zero-order hold), or over all of them (continuous
+        law).
         """
         n, blk = self.n, self.blk
         S = ca.SX.sym("S", 4 * n)
@@ -290,8 +292,11 @@ class _Parts:
 
 
 def _norms(w: Any, w_eff: Any) -> Any:
-    return ca.vertcat(ca.mmax(ca.fabs(w)), ca.norm_2(w), ca.mmax(ca.fabs(w_eff)),
-                      ca.norm_2(w_eff))
+    """|w|_inf, |w|_2^2, |w_eff|_inf, |w_eff|_2^2: squares, because the derivative of the
+    2-norm at w = 0 (the paper's loop starts there) is 0/0 and would poison gradients; the
+    horizon takes the square root after the sup."""
+    return ca.vertcat(ca.mmax(ca.fabs(w)), ca.sumsqr(w), ca.mmax(ca.fabs(w_eff)),
+                      ca.sumsqr(w_eff))
 
 
 @dataclass(frozen=True, eq=False)
@@ -578,23 +583,25 @@ def _build(model: EulerLagrangeModel, controller: Controller, steps: int, dt: fl
     # series rows: q, qd, eps, e, edot, tau [, w, w_eff]
     tau = SER[5 * n:6 * n, :]
     pk = rowmax(PK)
-    # t_N^-: the end of the last period (the state after the last hold)
-    fin = parts.final_point()(xf, R[(npts - 1) * blk:, steps - 1], tau[:, steps - 1],
-                              NZ[:, steps - 1], *gains, *extra)
-    xpk = ca.fmax(pk[:3 * n], ca.fabs(fin[0]))
+    xpk = pk[:3 * n]
     taupk = pk[3 * n:4 * n]
     dtau = rowmax(ca.fabs(tau[:, 1:] - tau[:, :-1])) if steps > 1 else ca.MX.zeros(n, 1)
-    wpk = []
-    if with_w:
-        wp = ca.fmax(pk[4 * n:], fin[1])
-        if sampling == "zoh" and steps > 1:
-            # w and x are continuous; only tau jumps at t_k, so the left limit there is
-            # w_eff(t_k^-) = w_eff(t_k^+) + tau_k - tau_{k-1}
-            left = SER[7 * n:8 * n, 1:] + tau[:, 1:] - tau[:, :-1]
-            linf = ca.mmax(ca.fabs(left))
-            l2 = ca.mmax(ca.sqrt(ca.sum1(left * left)))
-            wp = ca.fmax(wp, ca.vertcat(0, 0, linf, l2))
-        wpk = [wp]
+    wp = pk[4 * n:] if with_w else None
+    if sampling == "zoh":
+        # the step leaves out its end t_{k+1}^-. There x and w equal their values at
+        # t_{k+1}^+ (continuous); only tau jumps, so w_eff(t_k^-) = w_eff(t_k^+) + tau_k -
+        # tau_{k-1}. The end of the last period, t_N^-, is evaluated from the final state.
+        fin = parts.final_point()(xf, R[(npts - 1) * blk:, steps - 1], tau[:, steps - 1],
+                                  NZ[:, steps - 1], *gains, *extra)
+        xpk = ca.fmax(xpk, ca.fabs(fin[0]))
+        if with_w:
+            wp = ca.fmax(wp, fin[1])
+            if steps > 1:
+                left = SER[7 * n:8 * n, 1:] + tau[:, 1:] - tau[:, :-1]
+                linf = ca.mmax(ca.fabs(left))
+                l2sq = ca.mmax(ca.sum1(left * left))
+                wp = ca.fmax(wp, ca.vertcat(0, 0, linf, l2sq))
+    wpk = [ca.vertcat(wp[0], ca.sqrt(wp[1]), wp[2], ca.sqrt(wp[3]))] if with_w else []
     peaks = ca.vertcat(xpk, taupk, dtau, *wpk)
     labels = [f"{name}[{i}]" for name in ("eps", "e", "edot", "tau", "dtau") for i in range(n)]
     if with_w:

@@ -112,6 +112,21 @@ def test_thread_pool_executor_gives_the_same_runs(study):
     assert np.allclose(other.peaks["x_inf"], res.peaks["x_inf"], rtol=1e-12)
 
 
+def test_chunks_pickle_for_remote_workers():
+    import pickle
+
+    from elgain_opt.controllers import ModelFreePID
+    from elgain_opt.montecarlo import _Chunk, _run_chunk
+    from elgain_opt.signals import PaperReference, ZeroSignal
+
+    P, _ = sample_parameters(ARM, 2)
+    job = _Chunk(ARM, ModelFreePID(GAINS), PaperReference(), ZeroSignal(2), 0.05, 1e-3, 1,
+                 0.01, P, (1, 2), 1)
+    again = pickle.loads(pickle.dumps(job))
+    assert again.model == ARM and again.controller.gains == GAINS
+    assert np.array_equal(_run_chunk(again), _run_chunk(job))
+
+
 def test_dask_local_cluster_is_an_executor(study):
     distributed = pytest.importorskip("distributed")
     res, _ = study

@@ -253,6 +253,30 @@ def test_compiled_horizon_equals_the_casadi_graph():
         assert v == pytest.approx(b.metrics[k], rel=1e-10, abs=1e-12)
 
 
+@needs_cc
+def test_compiled_horizon_keeps_its_derivatives():
+    hz = build_horizon(PAPER, "pid", 0.1, 1e-3, outputs="peaks", compiled=True,
+                       derivatives=True)
+    ref = build_horizon(PAPER, "pid", 0.1, 1e-3, outputs="peaks")
+    r = hz.signal_samples(PaperReference(), ZeroSignal(2)).T
+    grads = []
+    for f in (hz.function, ref.function):
+        a = ca.MX.sym("alpha")
+        out = f(x0=np.zeros(6), r=r, noise=np.zeros((4, hz.steps)), kp=15, ki=15, alpha=a)
+        # sup |edot_1| and W = sup |w_eff|_2 (w = 0 at t = 0: the gradient must stay finite)
+        y = ca.vertcat(out["peaks"][6], out["peaks"][-1])
+        grads.append(ca.Function("g", [a], [ca.jacobian(y, a)])(34.0).full().ravel())
+
+    def val(alpha):
+        pk = hz.evaluate(r=r.T, kp=15, ki=15, alpha=alpha)["peaks"]
+        return np.array([pk[6], pk[-1]])
+
+    fd = (val(34.0 + 1e-5) - val(34.0 - 1e-5)) / 2e-5
+    assert np.all(np.isfinite(grads[0]))
+    assert np.allclose(grads[0], grads[1], rtol=1e-9)
+    assert np.allclose(grads[0], fd, rtol=1e-5)
+
+
 def test_peaks_match_the_series():
     res = simulate(PAPER, PAPER_GAINS, "paper", 1.0, 1e-3, noise_std=0.07, compiled=False,
                    bounds=False)
