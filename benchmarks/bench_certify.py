@@ -10,20 +10,22 @@ the same run:
 
 * numpy path: lambda_min(T) from the n 3x3 blocks vs ``eigvalsh`` of the dense 3n x 3n T;
 * SDP path: the SDPs (a)-(c) of :func:`elgain_opt.certify.certify` (per-block, cvxpy +
-  Clarabel) vs one cvxpy problem max t s.t. T - t I >= 0 on the dense T (compiled once, then
-  re-solved: only its solve is timed);
+  Clarabel, tolerance tiers until "optimal") vs the same three as single dense cvxpy problems
+  (T - t I, the 4n x 4n dissipation LMI in (x, w), P(m_lo I) - t I) at the tightest tolerance,
+  compiled once, then re-solved: only their solves are timed, and their statuses shown (a
+  dense problem that ends "optimal_inaccurate" would not be a certificate);
 * exact re-check: rational LDL^T of the n blocks of T - t I vs of the dense 3n x 3n matrix;
 * peak bounds: level set (a) and invariant ellipsoids by SDP (b) (no baseline: the dense SDP
   over all joints would be the same certificate, with 3n x 3n LMIs).
 
 "full certify" is one call of ``certify(gains, inertia_bounds=...)`` with everything on,
-after a first call that compiles the cvxpy problems (its time is "first call"). Times are
-medians of repeated calls.
+after a first call that compiles the cvxpy problems (its time is "first call"). Times are the
+best of repeated calls (the machine is shared; load is printed in the notes).
 """
 
 from __future__ import annotations
 
-import statistics
+import os
 import sys
 import time
 from fractions import Fraction
@@ -38,7 +40,8 @@ from _table import markdown
 from elgain_opt.certify import certify, lambda_min_T
 from elgain_opt.exact import ldl_psd
 from elgain_opt.gains import PIDGains
-from elgain_opt.joint_blocks import dense_T, t_block
+from elgain_opt.joint_blocks import dense_P, dense_T, t_block
+from elgain_opt.lmi import CLARABEL_TIGHT
 
 PAPER_M = (5.076884692381854, 11.243115307618146)
 
@@ -49,7 +52,7 @@ def _median_time(fn, repeat: int) -> float:
         t0 = time.perf_counter()
         fn()
         times.append(time.perf_counter() - t0)
-    return statistics.median(times)
+    return min(times)  # best of: the machine is shared, the minimum is the least disturbed
 
 
 def _cases() -> list[tuple[str, PIDGains, tuple[float, float]]]:
@@ -63,13 +66,26 @@ def _cases() -> list[tuple[str, PIDGains, tuple[float, float]]]:
     ]
 
 
-def _dense_sdp(n: int):
+def _dense_sdps(g: PIDGains, m_lo: float):
+    """The three SDPs without the per-joint structure: one cvxpy problem each, dense."""
     import cvxpy as cp
 
-    T = cp.Parameter((3 * n, 3 * n), symmetric=True)
-    t = cp.Variable()
-    prob = cp.Problem(cp.Maximize(t), [T - t * np.eye(3 * n) >> 0])
-    return prob, T
+    n = g.n
+    T = dense_T(g.kp, g.ki)
+    KP, KI, eye = np.diag(g.kp), np.diag(g.ki), np.eye(n)
+    H = np.hstack([KI, KP, eye])
+    D = np.diag(np.concatenate([g.ki ** 2, g.kp ** 2 - 2 * g.ki, np.ones(n)]))
+    diss = np.block([[g.alpha * (H.T @ H + D), -H.T], [-H, eye / g.alpha0]])
+    Bd = np.diag([g.alpha1] * (3 * n) + [0.0] * n)
+    P = dense_P(g.kp, g.ki, g.alpha, m_lo * eye)
+    problems = []
+    for A, B in ((T, np.eye(3 * n)), (diss, Bd), (P, np.eye(3 * n))):
+        Ap = cp.Parameter(A.shape, symmetric=True)
+        t = cp.Variable()
+        prob = cp.Problem(cp.Maximize(t), [Ap - t * B >> 0])
+        Ap.value = A
+        problems.append(prob)
+    return problems
 
 
 def _ms(x: float) -> str:
@@ -77,7 +93,12 @@ def _ms(x: float) -> str:
 
 
 def run() -> dict:
+    import warnings
+
     import cvxpy as cp
+
+    # the dense baselines' inaccurate statuses are reported in the table instead
+    warnings.filterwarnings("ignore", message="Solution may be inaccurate")
 
     rows = []
     full_times = {}
@@ -94,17 +115,22 @@ def run() -> dict:
         t_dense = _median_time(lambda T=T: np.linalg.eigvalsh(T)[0], 200)
 
         runs = [certify(g, inertia_bounds=inertia) for _ in range(5)]
-        t_sdp = statistics.median(r.timings["sdp"] for r in runs)
-        t_exact = statistics.median(r.timings["exact"] for r in runs)
-        t_peak = statistics.median(r.timings["peak"] for r in runs)
+        t_sdp = min(r.timings["sdp"] for r in runs)
+        t_exact = min(r.timings["exact"] for r in runs)
+        t_peak = min(r.timings["peak"] for r in runs)
         t_full = _median_time(lambda g=g, inertia=inertia: certify(g, inertia_bounds=inertia), 5)
         full_times[label] = t_full
 
-        prob, Tp = _dense_sdp(n)
-        Tp.value = T
-        prob.solve(solver=cp.CLARABEL, warm_start=False)  # compile once
-        t_dense_sdp = _median_time(
-            lambda prob=prob: prob.solve(solver=cp.CLARABEL, warm_start=False), 5)
+        dense = _dense_sdps(g, inertia[0])
+        for prob in dense:
+            prob.solve(solver=cp.CLARABEL, warm_start=False, **CLARABEL_TIGHT)  # compile once
+
+        def solve_dense(dense=dense):
+            for prob in dense:
+                prob.solve(solver=cp.CLARABEL, warm_start=False, **CLARABEL_TIGHT)
+
+        t_dense_sdp = _median_time(solve_dense, 5)
+        dense_status = "/".join("ok" if p.status == cp.OPTIMAL else "inacc." for p in dense)
 
         lam = Fraction(cert.lambda_min_T_interval[0])
         blocks = [t_block(Fraction(p), Fraction(i)) for p, i in zip(g.kp, g.ki, strict=True)]
@@ -121,7 +147,8 @@ def run() -> dict:
         rows.append([
             label,
             f"{1e6 * t_np:.0f} us / {1e6 * t_dense:.0f} us ({t_dense / t_np:.1f}x)",
-            f"{_ms(t_sdp)} / {_ms(t_dense_sdp)} ({t_dense_sdp / max(t_sdp, 1e-12):.2f}x)",
+            f"{_ms(t_sdp)} / {_ms(t_dense_sdp)} ({t_dense_sdp / max(t_sdp, 1e-12):.2f}x; dense "
+            f"status {dense_status})",
             f"{_ms(t_exact)} (T blocks alone {_ms(t_ldl_blocks)} / dense {_ms(t_ldl_dense)}, "
             f"{t_ldl_dense / t_ldl_blocks:.1f}x)",
             _ms(t_peak),
@@ -129,11 +156,14 @@ def run() -> dict:
             _ms(first),
             f"{t_full / 1.0:.2f}",
         ])
+    load = os.getloadavg()[0] if hasattr(os, "getloadavg") else float("nan")
     notes = (
+        f"1-minute load average at the end of the run: {load:.2f} (2 cores). "
         "Columns: numpy path = lambda_min(T) from per-joint 3x3 blocks / dense 3n x 3n "
         "eigvalsh (ratio dense/blocks); SDP path = the per-block SDPs (a) lambda_min(T), (b) "
-        "dissipation rate of (4.24), (c) P(M) > 0, all three / the single dense SDP (a) alone "
-        "(ratio); exact = all rational re-checks of certify() (in parentheses the LDL^T of "
+        "dissipation rate of (4.24), (c) P(M) > 0 (m_lo form), all three / the same three as "
+        "dense single problems (ratio dense/ours; their statuses a/b/c); exact = all rational "
+        "re-checks of certify() (in parentheses the LDL^T of "
         "T - tI on the blocks / on the dense matrix); peak = sound ||x||_inf bounds (level set "
         "and SDP line search, 18 conic solves of 3 blocks per distinct joint). All times in ms "
         "unless marked. Target (issue 3): full certificate for n = 7 under 1 s; the last "
@@ -142,7 +172,7 @@ def run() -> dict:
     )
     return {
         "title": "certify(): per-joint structure vs dense matrices",
-        "columns": ["case", "numpy path: blocks / dense", "SDP path (ms): ours / dense (a)",
+        "columns": ["case", "numpy path: blocks / dense", "SDP path (ms): ours / dense",
                     "exact re-check (ms)", "peak bounds (ms)", "full certify (ms)",
                     "first call (ms)", "fraction of 1 s target"],
         "rows": rows,

@@ -98,6 +98,15 @@ def dissipation_block(kp: Any, ki: Any, alpha0: Any, alpha1: Any, rho: Any) -> B
 
         [[alpha (H^T H + D) - alpha1 rho I,  -H^T],
          [-H,                                1 / alpha0]]  >= 0.
+
+    What it gains over lambda_min(T): by a Schur complement on the w entry the block is PSD
+    iff alpha (H^T H + D) - alpha0 H^T H - alpha1 rho I >= 0, i.e.
+    T + (alpha0 / alpha1) D >= rho I, so the best rho is lambda_min(T + (alpha0/alpha1) D),
+    never below lambda_min(T) since D >= 0 (K_P^2 > 2 K_I). The paper's (4.24) reaches
+    lambda_min(T) because, after using (4.23), it bounds -alpha/2 x^T D x by -alpha1/2 x^T D x,
+    dropping the -alpha0/2 x^T D x part; the LMI keeps it. The gain is largest for small
+    alpha1 / alpha0 and vanishes as alpha0 / alpha1 -> 0. The same V, the same inequality
+    shape, hence the same use in Theorem 2 with rho in place of lambda_min(T).
     """
     h = h_row(kp, ki)
     d = d_block(kp, ki)

@@ -143,26 +143,16 @@ class _Ellipsoid:
     component: int
     params: dict[str, Any]   # data of V (for V(0) and for the record)
 
-    def v0(self, gains_fr: tuple[list[Fraction], list[Fraction]], m_hi: Fraction,
-           x0: list[Fraction], n: int) -> Fraction:
-        """An upper bound on V(x0, 0) over all M in the inertia range."""
-        kp, ki = gains_fr
-        eps, e, ed = x0[:n], x0[n:2 * n], x0[2 * n:]
-        h = [ki[i] * eps[i] + kp[i] * e[i] + ed[i] for i in range(n)]
+    def v0(self, ctx: dict[str, Any]) -> Fraction:
+        """An upper bound on V(x0, 0) over all M in the inertia range (``ctx``: see
+        :func:`_initial_context`)."""
         if self.params["kind"] == "level_set":
-            alpha = self.params["alpha_exact"]
-            total = Fraction(0)
-            for i in range(n):
-                xi = (eps[i], e[i], ed[i])
-                P = p_block(kp[i], ki[i], alpha, m_hi)
-                total += sum((xi[a] * P[a][b] * xi[b] for a in range(3) for b in range(3)),
-                             Fraction(0))
-            return total / 2
+            return ctx["level_set_v0"]
         p11, p12, p22, s = self.params["exact"]
         j = self.joint
-        hh = sum((v * v for v in h), Fraction(0))
-        xiq = p11 * eps[j] ** 2 + 2 * p12 * eps[j] * e[j] + p22 * e[j] ** 2
-        return (s * m_hi * hh + xiq) / 2
+        eps, e = ctx["eps"][j], ctx["e"][j]
+        xiq = p11 * eps * eps + 2 * p12 * eps * e + p22 * e * e
+        return (s * ctx["m_hi"] * ctx["h2"] + xiq) / 2
 
     def bound_sq(self, W: Fraction, v0: Fraction | None = None) -> Fraction:
         level = self.level * W * W
@@ -255,23 +245,22 @@ class PeakBounds:
                 raise ValidationError("x0", f"{3 * n} finite numbers (eps, e, edot)", x0)
             if np.any(arr != 0):
                 x0_fr = [Fraction(float(v)) for v in arr]
-        gains_fr = ([fraction(v) for v in self.gains.kp], [fraction(v) for v in self.gains.ki])
+        ctx = None if x0_fr is None else _initial_context(self.gains, self.m_hi, x0_fr)
         Wq = Fraction(Wf)
         out: dict[str, Any] = {"W": Wf, "x0_zero": x0_fr is None}
         best = math.inf
         for m in self.methods():
             table = np.full((3, n), math.inf)
             for (k, j), ell in m._ellipsoids.items():
-                if x0_fr is None:
-                    table[k, j] = sqrt_up(ell.bound_sq(Wq))
-                else:
-                    v0 = ell.v0(gains_fr, Fraction(self.m_hi), x0_fr, n)
-                    table[k, j] = sqrt_up(ell.bound_sq(Wq, v0))
+                v0 = None if ctx is None else ell.v0(ctx)
+                table[k, j] = sqrt_up(ell.bound_sq(Wq, v0))
             entry = {name: table[k].tolist() for k, name in enumerate(COMPONENTS)}
             entry.update({f"{name}_inf": float(table[k].max())
                           for k, name in enumerate(COMPONENTS)})
             entry["x_inf"] = float(table.max())
             entry["sound"] = m.sound
+            entry["label"] = ("sound bound on ||x||_inf" if m.sound else
+                              "NOT sound (inertia bounds not certified or a proof failed)")
             entry["method"] = m.description
             out[m.method] = entry
             if m.sound:
@@ -300,6 +289,23 @@ class PeakBounds:
 
 
 # ---- (a) exact ----------------------------------------------------------------------------
+
+def _initial_context(gains: PIDGains, m_hi: float, x0: list[Fraction]) -> dict[str, Any]:
+    """Exact pieces of V(x0) shared by every ellipsoid: h(0), |h(0)|^2 and the paper's V."""
+    n = gains.n
+    kp = [fraction(v) for v in gains.kp]
+    ki = [fraction(v) for v in gains.ki]
+    alpha = fraction(gains.alpha0) + fraction(gains.alpha1)
+    mhi = fraction(m_hi)
+    eps, e, ed = x0[:n], x0[n:2 * n], x0[2 * n:]
+    h = [ki[i] * eps[i] + kp[i] * e[i] + ed[i] for i in range(n)]
+    # paper's V(x0) <= 1/2 x0^T P(m_hi I) x0 = 1/2 (m_hi |h|^2 + xi^T alpha Xi xi) by (4.10)
+    h2 = sum((v * v for v in h), Fraction(0))
+    xi = sum((ki[i] * kp[i] * eps[i] ** 2 + 2 * ki[i] * eps[i] * e[i] + kp[i] * e[i] ** 2
+              for i in range(n)), Fraction(0))
+    return {"eps": eps, "e": e, "h2": h2, "m_hi": mhi,
+            "level_set_v0": (mhi * h2 + alpha * xi) / 2}
+
 
 def _unique_joints(gains: PIDGains) -> tuple[list[tuple[float, float]], list[int]]:
     """Distinct (kp_i, ki_i) pairs and the index of each joint's pair."""
@@ -349,7 +355,7 @@ def _level_set(gains: PIDGains, m_lo: float, m_hi: float, certified: bool) -> Me
         for j in range(n):
             for k in range(3):
                 ell = _Ellipsoid(level, diag_cache[index[j]][k], j, k,
-                                 {"kind": "level_set", "alpha_exact": alpha})
+                                 {"kind": "level_set"})
                 ellipsoids[(k, j)] = ell
                 per_unit[k, j] = sqrt_up(ell.bound_sq(Fraction(1)))
                 verified[k, j] = True
