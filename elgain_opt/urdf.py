@@ -272,7 +272,7 @@ def read_chain(path: str | Path, locked_joints: Sequence[str] | None = None) -> 
             raise ValidationError(
                 where, "no <mimic> (mimic joints are not supported)",
                 f"mimics joint '{j.mimic.joint}'",
-                hint=f"lock it, e.g. locked_joints=['{j.name}'] (it is then held at 0)")
+                hint=f"lock it, e.g. locked_joints=['{j.name}']; it is then held at 0")
         moving.add(j.name)
     if not moving:
         raise ValidationError("urdf", "at least one movable (not fixed or locked) joint",
