@@ -208,22 +208,41 @@ def _interval_box_bound(M: sp.Matrix, q: Sequence[sp.Symbol]):
     return evaluate
 
 
+#: Above this many trigonometric atoms, a box is bounded by the centred form in the atoms
+#: instead of its 2**K vertices.
+MAX_VERTEX_ATOMS = 10
+
+
 def _vertex_box_bound(M: sp.Matrix, q: Sequence[sp.Symbol]):
-    """Per-box bound on (lambda_min, lambda_max) from the vertices of the atoms' box."""
+    """Per-box bound on (lambda_min, lambda_max) for M affine in trigonometric atoms.
+
+    With K <= :data:`MAX_VERTEX_ATOMS` atoms, from the 2**K vertices of the atoms' box.
+    With more, by the centred form in the atoms: with phi_k in [c_k - r_k, c_k + r_k],
+    M = M(c) + sum_k (phi_k - c_k) A_k, so by Weyl
+    lambda_min(M) >= lambda_min(M(c)) - sum_k r_k ||A_k||_2 (and likewise for lambda_max).
+    """
     dec = trig_affine_decomposition(M, q)
     if dec is None:
         return None
     atoms, M0, A = dec
     M0f = np.array(M0.tolist(), dtype=float)
     Af = np.array([np.array(a.tolist(), dtype=float) for a in A]) if A else None
+    norms = np.linalg.norm(Af, 2, axis=(1, 2)) if A else None
     f_atoms = interval_function(atoms, q) if atoms else None
 
     def evaluate(box: np.ndarray) -> tuple[float, float]:
         if f_atoms is None:
             return eig_extremes_vertices(M0f[None])
         vals = f_atoms(*[iv.mpf([a, b]) for a, b in box])
-        corners = np.array(list(itertools.product(*[(float(v.a), float(v.b)) for v in vals])))
-        return eig_extremes_vertices(M0f[None] + np.einsum("vk,kij->vij", corners, Af))
+        lo_hi = np.array([(float(v.a), float(v.b)) for v in vals])
+        if len(atoms) <= MAX_VERTEX_ATOMS:
+            corners = np.array(list(itertools.product(*lo_hi)))
+            return eig_extremes_vertices(M0f[None] + np.einsum("vk,kij->vij", corners, Af))
+        centre, radius = lo_hi.mean(axis=1), (lo_hi[:, 1] - lo_hi[:, 0]) / 2
+        eig = np.linalg.eigvalsh(M0f + np.einsum("k,kij->ij", centre, Af))
+        spread = float(radius @ norms)
+        scale = float(np.max(np.abs(eig)))
+        return _widen(eig[0] - spread, scale, True), _widen(eig[-1] + spread, scale, False)
 
     return evaluate, atoms
 

@@ -237,6 +237,7 @@ class ParametricForm:
     C: sp.ImmutableMatrix
     g: sp.ImmutableMatrix
     potential: sp.Expr | None = None
+    inertia_floor: sp.ImmutableMatrix | None = None
 
     def substitutions(self, values: Sequence[Any] | None = None) -> dict[sp.Symbol, sp.Expr]:
         vals = self.values if values is None else tuple(exact_number(v) for v in values)
@@ -274,6 +275,11 @@ class EulerLagrangeModel:
         with many joints (URDF chains) provide it so that nothing waits on large SymPy
         expressions; their SymPy terms are then built only on first access of ``M``, ``C`` or
         ``g`` (see :meth:`from_lazy_terms`).
+    inertia_floor : sympy.ImmutableMatrix or None
+        A constant matrix with M(q) >= inertia_floor for every q, known from the model's
+        structure (for a planar arm: the links' rotational inertias and the rotors, since the
+        translational part of M is positive semidefinite). It gives a certified m_* where
+        branch and bound over many joints cannot.
     content_key : str or None
         What :attr:`fingerprint` hashes instead of the SymPy terms for such models (for
         example the chain's parameters).
@@ -298,6 +304,7 @@ class EulerLagrangeModel:
     sx_terms: Callable[..., tuple[Any, Any, Any]] | None = field(default=None, repr=False)
     lazy_terms: Callable[[], tuple[Any, Any, Any]] | None = field(default=None, repr=False)
     content_key: str | None = field(default=None, repr=False)
+    inertia_floor: sp.ImmutableMatrix | None = field(default=None, repr=False)
 
     # ---- constructors ---------------------------------------------------------------------
     @classmethod
@@ -451,7 +458,8 @@ class EulerLagrangeModel:
 
     @classmethod
     def _build(cls, q, qd, M, C, g, params, ranges, name, potential=None,
-               check_positive: bool = True, **kwargs: Any) -> EulerLagrangeModel:
+               check_positive: bool = True, inertia_floor: Any = None,
+               **kwargs: Any) -> EulerLagrangeModel:
         subs = dict(params)
         parametric = None
         if params:
@@ -459,6 +467,7 @@ class EulerLagrangeModel:
                 symbols=tuple(p for p, _ in params), values=tuple(v for _, v in params),
                 M=sp.ImmutableMatrix(M), C=sp.ImmutableMatrix(C), g=sp.ImmutableMatrix(g),
                 potential=potential,
+                inertia_floor=None if inertia_floor is None else sp.ImmutableMatrix(inertia_floor),
             )
         # No expand after substituting: numeric coefficients of like terms combine on their own.
         sub = (lambda e: e.xreplace(subs)) if subs else (lambda e: e)
@@ -468,6 +477,8 @@ class EulerLagrangeModel:
                    sp.ImmutableMatrix(g).applyfunc(sub)),
             ranges=_ranges(ranges, q), name=name,
             parametric=parametric, potential=None if potential is None else sub(potential),
+            inertia_floor=(None if inertia_floor is None
+                           else sp.ImmutableMatrix(inertia_floor).applyfunc(sub)),
             **kwargs,
         )
         if check_positive:
@@ -613,7 +624,8 @@ class EulerLagrangeModel:
         pf = self.parametric
         model = self._build(
             self.q, self.qd, pf.M, pf.C, pf.g, _parameters(params), self.ranges, self.name,
-            potential=pf.potential, torque_limits=self.torque_limits, source=self.source,
+            potential=pf.potential, inertia_floor=pf.inertia_floor,
+            torque_limits=self.torque_limits, source=self.source,
             description=self.description,
         )
         return model

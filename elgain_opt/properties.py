@@ -217,10 +217,25 @@ def inertia_bounds(model: EulerLagrangeModel, *, samples: int = 2000, seed: int 
     else:
         method = f"sampling {samples} points and the range corners (not a proof)"
         return Bound(est_lo, False, method, est_lo), Bound(est_hi, False, method, est_hi)
-    lo, hi, boxes = eig_extremes_bnb(model.M, model.q, model.ranges_float, (est_lo, est_hi),
+    floor = _floor_bound(model)
+    floor_tight = floor is not None and floor >= est_lo - 1e-3 * abs(est_lo)
+    lo, hi, boxes = eig_extremes_bnb(model.M, model.q, model.ranges_float,
+                                     (-np.inf if floor_tight else est_lo, est_hi),
                                      evaluate, max_boxes=max_boxes)
     method = f"{what}, branch and bound over {boxes} box{'es' if boxes > 1 else ''}"
-    return Bound(lo, True, method, est_lo), Bound(hi, True, method, est_hi)
+    lower = Bound(lo, True, method, est_lo)
+    if floor is not None and floor > lo:
+        lower = Bound(floor, True, "structural floor: M(q) >= the constant rotational and rotor "
+                      "inertia matrix (the translational part is positive semidefinite)", est_lo)
+    return lower, Bound(hi, True, method, est_hi)
+
+
+def _floor_bound(model: EulerLagrangeModel) -> float | None:
+    """lambda_min of the model's certified constant floor of M, widened for rounding."""
+    if model.inertia_floor is None:
+        return None
+    eig = np.linalg.eigvalsh(np.array(model.inertia_floor.tolist(), dtype=float))
+    return float(eig[0] - 1e-12 * max(1.0, float(np.abs(eig).max())))
 
 
 def _coriolis_slices(model: EulerLagrangeModel) -> list[sp.ImmutableMatrix]:

@@ -196,9 +196,16 @@ def planar_arm(masses: Sequence[float], lengths: Sequence[float],
             values[s] = v
     values[g0] = gravity
     g = [sp.expand(sp.diff(V, qi)) for qi in q]
+    # M minus its translational part sum_i m_i J_i^T J_i (positive semidefinite) is constant:
+    # a certified floor M(q) >= sum_i I_i e_i e_i^T + diag(J) for every q.
+    floor = sp.diag(*jr) + sum((inertia[i] * sp.Matrix([[1 if max(k, l_) <= i else 0
+                                                           for l_ in range(n)]
+                                                          for k in range(n)])
+                                for i in range(n)), sp.zeros(n, n))
     return EulerLagrangeModel.from_matrices(
         M, C, g, q, qd, parameters=values, name=name or f"planar_{n}link",
         potential=V, source="planar_arm", description=planar_arm.__doc__ or "",
+        inertia_floor=floor,
     )
 
 
