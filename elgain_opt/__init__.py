@@ -1,7 +1,9 @@
 """elgain_opt: certified model-free PID gain design for Euler-Lagrange systems.
 
 The data flow (design.md) is ``model -> numeric -> certify -> simulate -> design -> outputs``.
-Heavy stages (CasADi, cvxpy) load on first use, so ``import elgain_opt`` stays fast.
+Most names load on first use. ``certify``, ``simulate`` and ``design`` are functions named like
+the modules that define them; they are imported here, at the end, because importing a submodule
+binds the package attribute to the module and would otherwise shadow the function.
 """
 
 from __future__ import annotations
@@ -31,10 +33,6 @@ _LAZY = {
     "numeric_model": "numeric",
     "NumericModel": "numeric",
     "PIDGains": "gains",
-    "certify": "certify",
-    "Certificate": "certify",
-    "simulate": "simulate",
-    "SimulationResult": "simulate",
     "PerformanceSpec": "spec",
     "design": "design",
     "GainDesign": "design",
@@ -51,6 +49,10 @@ __all__ = [
     "load_model",
     "robots",
     *sorted(_LAZY),
+    "Certificate",
+    "SimulationResult",
+    "certify",
+    "simulate",
 ]
 
 
@@ -64,3 +66,8 @@ def __getattr__(name: str) -> Any:
 
 def __dir__() -> list[str]:
     return sorted(set(globals()) | set(_LAZY))
+
+
+# Functions named like their modules: bind them after importing the modules (see docstring).
+from .certify import Certificate, certify  # noqa: E402
+from .simulate import SimulationResult, simulate  # noqa: E402
