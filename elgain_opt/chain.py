@@ -36,7 +36,7 @@ import keyword
 import math
 import re
 from collections.abc import Callable, Sequence
-from dataclasses import dataclass
+from dataclasses import dataclass, replace
 from typing import Any
 
 import casadi as ca
@@ -125,6 +125,10 @@ class Joint:
         Joint limits (rad or m); None for continuous joints, whose range is [-pi, pi].
     effort : float
         Effort (torque or force) limit; ``inf`` when the URDF gives none.
+    armature : sympy.Rational
+        Reflected rotor inertia (or, for a prismatic joint, mass) of the joint's drive, added
+        to M's diagonal [kg m^2 or kg]; URDF has no field for it (see :meth:`SerialChain.
+        with_armature`).
     """
 
     name: str
@@ -135,6 +139,7 @@ class Joint:
     lower: sp.Expr | None = None
     upper: sp.Expr | None = None
     effort: float = math.inf
+    armature: sp.Expr = sp.S.Zero
 
     @classmethod
     def create(cls, name: str, kind: str, axis: Sequence[float], *,
@@ -343,6 +348,7 @@ class SerialChain:
         for j, b in zip(self.joints, self.bodies, strict=True):
             parts += [j.name, j.kind, sp.srepr(j.axis), sp.srepr(j.rotation),
                       sp.srepr(j.translation), sp.srepr(j.range), repr(j.effort),
+                      sp.srepr(j.armature),
                       b.name, sp.srepr(b.mass), sp.srepr(b.com), sp.srepr(b.inertia)]
         return "serial-chain:" + hashlib.sha256("\0".join(parts).encode()).hexdigest()
 
@@ -355,11 +361,73 @@ class SerialChain:
             lim = f"[{float(lo):.4g}, {float(hi):.4g}]"
             eff = "no effort limit" if math.isinf(j.effort) else f"effort {j.effort:g}"
             folded = f" (+ {', '.join(b.links[1:])})" if len(b.links) > 1 else ""
+            arm = f", armature {float(j.armature):g}" if j.armature else ""
             lines.append(f"  {j.name}: {j.kind}, axis {[float(v) for v in j.axis]}, range {lim},"
-                         f" {eff}; body {b.name}{folded}: m = {float(b.mass):.6g} kg")
+                         f" {eff}{arm}; body {b.name}{folded}: m = {float(b.mass):.6g} kg")
         if self.locked:
             lines.append(f"  locked at 0 and folded in: {', '.join(self.locked)}")
         return "\n".join(lines)
+
+    def with_armature(self, armature: Sequence[float] | None) -> SerialChain:
+        """The chain with reflected drive inertias on M's diagonal (one per joint, >= 0).
+
+        Real arms carry the rotor inertia times the gear ratio squared on each joint; URDF
+        has no field for it. It also gives a certified m_* (see :meth:`inertia_floor`).
+        """
+        if armature is None:
+            return self
+        vals = list(np.atleast_1d(np.asarray(armature, dtype=object)))
+        if len(vals) == 1:
+            vals = vals * self.n
+        if len(vals) != self.n:
+            raise ValidationError("armature", f"one number or {self.n} numbers (one per joint)",
+                                  f"{len(vals)} numbers")
+        joints = []
+        for i, (j, v) in enumerate(zip(self.joints, vals, strict=True)):
+            try:
+                fv = float(v)
+            except (TypeError, ValueError):
+                raise ValidationError(f"armature[{i}]", "a number >= 0", v) from None
+            if not (math.isfinite(fv) and fv >= 0):
+                raise ValidationError(f"armature[{i}]", "a finite number >= 0", v)
+            joints.append(replace(j, armature=exact_number(fv)))
+        return replace(self, joints=tuple(joints))
+
+    def inertia_floor(self) -> sp.ImmutableMatrix | None:
+        """diag(armature), a certified constant lower bound of M(q) (None without armature).
+
+        M(q) - diag(armature) is the rigid-body part sum_i J_i^T G_i J_i >= 0.
+        """
+        if not any(j.armature for j in self.joints):
+            return None
+        return sp.ImmutableMatrix(sp.diag(*[j.armature for j in self.joints]))
+
+    def inertia_ceiling(self) -> float:
+        """A certified upper bound on lambda_max(M(q)) over the joint ranges: a trace bound.
+
+        lambda_max(M) <= tr(M) = sum_i [m_i sum_{j<=i} |J_v,ij|^2 + sum_{j<=i} a_j^T I_i a_j]
+        + sum_j armature_j, where J_v,ij = a_j x (c_i - o_j) for a revolute joint j (so
+        |J_v,ij| <= |c_i - o_j|) and a_j for a prismatic one, and a_j^T I_i a_j <=
+        lambda_max(I_i) for revolute j. |c_i - o_j| is bounded by the triangle inequality over
+        the constant joint offsets, the prismatic strokes (|q_k| <= max(|low|, |high|)) and
+        |com_i|. Conservative (up to a factor n) but independent of q.
+        """
+        trans = [float(np.linalg.norm(np.array(j.translation.tolist(), dtype=float)))
+                 for j in self.joints]
+        stroke = [0.0 if j.revolute else max(abs(float(j.range[0])), abs(float(j.range[1])))
+                  for j in self.joints]
+        total = sum(float(j.armature) for j in self.joints)
+        for i, b in enumerate(self.bodies):
+            m = float(b.mass)
+            com = float(np.linalg.norm(np.array(b.com.tolist(), dtype=float)))
+            lam = float(np.linalg.eigvalsh(np.array(b.inertia.tolist(), dtype=float))[-1])
+            for j in range(i + 1):
+                if self.joints[j].revolute:
+                    r = sum(trans[k] + stroke[k] for k in range(j + 1, i + 1)) + com
+                    total += m * r * r + lam
+                else:
+                    total += m
+        return total * (1 + 1e-12)
 
     # ---- numbers for the builders --------------------------------------------------------
     def _numbers(self, conv: Callable[[sp.Expr], Any]) -> list[dict[str, Any]]:
@@ -374,6 +442,7 @@ class SerialChain:
                 "mass": conv(b.mass),
                 "com": [conv(v) for v in b.com],
                 "inertia": [[conv(b.inertia[r, c]) for c in range(3)] for r in range(3)],
+                "armature": conv(j.armature),
             })
         return out
 
@@ -535,7 +604,8 @@ def sympy_terms(chain: SerialChain
             C[k, j] = sp.Add(*[expr((dM[i][k][j] + dM[j][k][i] - dM[k][i][j]) / 2) * qd[i]
                                for i in range(n)])
     g = sp.ImmutableMatrix([expr(red(derivs[k](V))) for k in range(n)])
-    Mx = sp.ImmutableMatrix(n, n, lambda i, j: expr(M[i][j]))
+    arm = [j.armature for j in chain.joints]
+    Mx = sp.ImmutableMatrix(n, n, lambda i, j: expr(M[i][j]) + (arm[i] if i == j else 0))
     return Mx, sp.ImmutableMatrix(C), g, expr(V)
 
 
@@ -616,7 +686,8 @@ class ChainDynamics:
                 nf, ff = _mv(IO, a), _cross(a, h)
             else:
                 nf, ff = _cross(h, a), _scale(m, a)
-            Mrows[i][i] = _dot(a, nf) if data[i]["revolute"] else _dot(a, ff)
+            Mrows[i][i] = (_dot(a, nf) if data[i]["revolute"] else _dot(a, ff)) + data[i][
+                "armature"]
             for j in range(i - 1, -1, -1):
                 R, p = rel[j + 1]
                 ff = _mv(R, ff)
@@ -667,6 +738,8 @@ class ChainDynamics:
             nm = _add(nm, _add(N, _cross(c, F)))
             f = _add(f, F)
             tau[i] = _dot(data[i]["axis"], nm if data[i]["revolute"] else f)
+            if qdd is not None:
+                tau[i] = tau[i] + data[i]["armature"] * qdd[i]
         return ca.vertcat(*[ca.SX(t) for t in tau])
 
     def bias(self, q: ca.SX, qd: ca.SX) -> ca.SX:
@@ -729,6 +802,8 @@ class ChainDynamics:
                 return _jacobian_formula(data, motion, g0, mpmath.mpf(0), mpmath.mpf(1))
 
             M, _ = mass(qv)
+            M = [[M[i][j] + (data[i]["armature"] if i == j else 0) for j in range(n)]
+                 for i in range(n)]
             h = mpmath.mpf(10) ** (-(dps + 5))
             dM = []
             for k in range(n):
@@ -780,7 +855,8 @@ def chain_model(chain: SerialChain, *, source: str = "", description: str = "",
     lazy = chain.n >= LAZY_MIN_JOINTS if lazy is None else lazy
     desc = description or chain.describe()
     common = {"name": chain.name, "torque_limits": chain.torque_limits, "source": source,
-              "description": desc}
+              "description": desc, "inertia_floor": chain.inertia_floor(),
+              "inertia_ceiling": chain.inertia_ceiling()}
     if not lazy:
         M, C, g, V = sympy_terms(chain)
         return EulerLagrangeModel.from_matrices(M, C, g, q, qd, ranges=list(chain.ranges),

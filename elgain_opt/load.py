@@ -14,7 +14,8 @@ __all__ = ["load_model"]
 
 
 def load_model(name_or_path: str | Path | EulerLagrangeModel,
-               locked_joints: Sequence[str] | None = None) -> EulerLagrangeModel:
+               locked_joints: Sequence[str] | None = None,
+               armature: Sequence[float] | float | None = None) -> EulerLagrangeModel:
     """Load a model by built-in name, TOML model file or URDF.
 
     Parameters
@@ -24,6 +25,9 @@ def load_model(name_or_path: str | Path | EulerLagrangeModel,
         file. A model passes through unchanged.
     locked_joints : sequence of str, optional
         URDF joints held fixed at zero (to turn a tree, e.g. a gripper, into a serial chain).
+    armature : float or sequence of float, optional
+        URDF only: reflected drive inertia per joint added to M's diagonal (URDF has no field
+        for it; ``planar_arm`` takes ``rotor_inertias``).
 
     Raises
     ------
@@ -33,6 +37,9 @@ def load_model(name_or_path: str | Path | EulerLagrangeModel,
     if isinstance(name_or_path, EulerLagrangeModel):
         return name_or_path
     text = str(name_or_path)
+    if armature is not None and Path(text).suffix.lower() != ".urdf":
+        raise ValidationError("armature", "only with a URDF model (model files write rotor "
+                              "inertia into the kinetic energy)", armature)
     if text in BUILTIN_MODELS and not Path(text).exists():
         if locked_joints:
             raise ValidationError("locked_joints", "nothing for a built-in model",
@@ -43,7 +50,7 @@ def load_model(name_or_path: str | Path | EulerLagrangeModel,
     if suffix == ".urdf":
         from .urdf import load_urdf  # optional heavy dependency, loaded on demand
 
-        return load_urdf(path, locked_joints=locked_joints)
+        return load_urdf(path, locked_joints=locked_joints, armature=armature)
     if locked_joints:
         raise ValidationError("locked_joints", "only with a URDF model", list(locked_joints))
     if suffix == ".toml":

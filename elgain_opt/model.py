@@ -280,6 +280,9 @@ class EulerLagrangeModel:
         structure (for a planar arm: the links' rotational inertias and the rotors, since the
         translational part of M is positive semidefinite). It gives a certified m_* where
         branch and bound over many joints cannot.
+    inertia_ceiling : float or None
+        A number with lambda_max(M(q)) <= inertia_ceiling for every q in the ranges, known from
+        the model's structure (serial chains: a trace bound).
     content_key : str or None
         What :attr:`fingerprint` hashes instead of the SymPy terms for such models (for
         example the chain's parameters).
@@ -305,6 +308,7 @@ class EulerLagrangeModel:
     lazy_terms: Callable[[], tuple[Any, Any, Any]] | None = field(default=None, repr=False)
     content_key: str | None = field(default=None, repr=False)
     inertia_floor: sp.ImmutableMatrix | None = field(default=None, repr=False)
+    inertia_ceiling: float | None = field(default=None, repr=False)
 
     # ---- constructors ---------------------------------------------------------------------
     @classmethod

@@ -201,7 +201,8 @@ def inertia_bounds(model: EulerLagrangeModel, *, samples: int = 2000, seed: int 
     centred interval form. Boxes are split until the bounds meet the sampled extremes.
     """
     if numeric_only(model):
-        return _numeric_inertia_bounds(model, samples, seed)[:2]
+        lo, hi, _ = _numeric_inertia_bounds(model, samples, seed)
+        return _structural(model, lo, hi)
     est_lo, est_hi = _sampled_eigs(model, samples, seed)
     vertex = _vertex_box_bound(model.M, model.q)
     if vertex is not None:
@@ -216,18 +217,30 @@ def inertia_bounds(model: EulerLagrangeModel, *, samples: int = 2000, seed: int 
         what = "centred interval arithmetic"
     else:
         method = f"sampling {samples} points and the range corners (not a proof)"
-        return Bound(est_lo, False, method, est_lo), Bound(est_hi, False, method, est_hi)
+        return _structural(model, Bound(est_lo, False, method, est_lo),
+                           Bound(est_hi, False, method, est_hi))
     floor = _floor_bound(model)
     floor_tight = floor is not None and floor >= est_lo - 1e-3 * abs(est_lo)
     lo, hi, boxes = eig_extremes_bnb(model.M, model.q, model.ranges_float,
                                      (-np.inf if floor_tight else est_lo, est_hi),
                                      evaluate, max_boxes=max_boxes)
     method = f"{what}, branch and bound over {boxes} box{'es' if boxes > 1 else ''}"
-    lower = Bound(lo, True, method, est_lo)
-    if floor is not None and floor > lo:
-        lower = Bound(floor, True, "structural floor: M(q) >= the constant rotational and rotor "
-                      "inertia matrix (the translational part is positive semidefinite)", est_lo)
-    return lower, Bound(hi, True, method, est_hi)
+    return _structural(model, Bound(lo, True, method, est_lo), Bound(hi, True, method, est_hi))
+
+
+def _structural(model: EulerLagrangeModel, lower: Bound, upper: Bound) -> tuple[Bound, Bound]:
+    """Improve (or certify) m_*, m^* by the model's structural floor and ceiling, if any."""
+    floor = _floor_bound(model)
+    if floor is not None and floor > 0 and (not lower.certified or floor > lower.value):
+        lower = Bound(floor, True, "structural floor: M(q) >= a constant matrix (rotor and "
+                      "rotational link inertias; the rest of M is positive semidefinite)",
+                      lower.estimate)
+    ceiling = model.inertia_ceiling
+    if ceiling is not None and (not upper.certified or ceiling < upper.value):
+        upper = Bound(float(ceiling), True, "structural ceiling: lambda_max(M) <= tr(M) bounded "
+                      "by link masses, inertias and joint offsets (sound, conservative)",
+                      upper.estimate)
+    return lower, upper
 
 
 def _floor_bound(model: EulerLagrangeModel) -> float | None:

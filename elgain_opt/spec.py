@@ -35,6 +35,9 @@ gains (:mod:`elgain_opt.design`). The shipped example is ``examples/paper_2dof.t
     [spec.targets]                  # optional
     x_inf = 0.1
 
+For a URDF, ``locked_joints = ["finger_left", ...]`` holds joints at zero and
+``armature = [0.4, 0.4, ...]`` adds each drive's reflected inertia (kg m^2) to M's diagonal.
+
 Every problem in a file is reported at once, each naming its field.
 """
 
@@ -51,6 +54,8 @@ from typing import Any
 import numpy as np
 
 from .errors import Problems, ValidationError
+from .load import load_model
+from .model import EulerLagrangeModel
 from .modelfile import parse_expression
 
 __all__ = ["OBJECTIVES", "PerformanceSpec", "default_spec_path"]
@@ -60,7 +65,7 @@ OBJECTIVES = ("paper", "bound", "tracking")
 
 _KEYS = {
     "spec": {"model", "reference", "duration", "period", "alpha0", "objective", "limits",
-             "noise", "disturbance", "gains", "targets", "locked_joints", "name"},
+             "noise", "disturbance", "gains", "targets", "locked_joints", "armature", "name"},
     "limits": {"torque", "torque_rate"},
     "noise": {"velocity_std", "position_std", "seed"},
     "disturbance": {"expressions", "bound"},
@@ -108,6 +113,10 @@ class PerformanceSpec:
         K_P,i^2 >= (2 + margin) K_I,i, keeping (4.2)'s strict inequality with room.
     targets : Mapping[str, float]
         Optional targets, e.g. ``{"x_inf": 0.1}``.
+    locked_joints : tuple of str
+        URDF joints held at zero (a gripper's fingers).
+    armature : tuple of float or None
+        URDF only: reflected drive inertia per joint added to M's diagonal.
     source : str
         Where the spec came from.
     """
@@ -131,6 +140,7 @@ class PerformanceSpec:
     margin: float = 0.1
     targets: Mapping[str, float] = field(default_factory=dict)
     locked_joints: tuple[str, ...] = ()
+    armature: tuple[float, ...] | None = None
     name: str = "spec"
     source: str = ""
 
@@ -244,6 +254,15 @@ class PerformanceSpec:
             elif v is not None:
                 targets[key] = v
         kw["targets"] = targets
+        if "armature" in s:
+            arm = s["armature"]
+            vals = arm if isinstance(arm, list) else [arm]
+            parsed = [_number(v, f"spec.armature[{i}]", problems) for i, v in enumerate(vals)]
+            if any(v is not None and v < 0 for v in parsed):
+                problems.add("spec.armature", "numbers >= 0 (reflected drive inertia per "
+                             "joint, kg m^2)", arm)
+            elif vals and all(v is not None for v in parsed):
+                kw["armature"] = tuple(parsed)
         locked = s.get("locked_joints", [])
         if not (isinstance(locked, list) and all(isinstance(j, str) for j in locked)):
             problems.add("spec.locked_joints", "a list of joint names", locked)
@@ -251,6 +270,11 @@ class PerformanceSpec:
             kw["locked_joints"] = tuple(locked)
         problems.raise_if_any()
         return cls(**kw)
+
+    def load_model(self) -> EulerLagrangeModel:
+        """The spec's model (built-in, model file or URDF with its locked joints and armature)."""
+        return load_model(self.model, locked_joints=list(self.locked_joints) or None,
+                          armature=self.armature)
 
     def for_joints(self, n: int, default_torque: tuple[float, ...] | None = None
                    ) -> PerformanceSpec:

@@ -49,8 +49,8 @@ __all__ = ["load_urdf", "read_chain"]
 _FLOATING = ("floating", "planar")
 
 
-def load_urdf(path: str | Path, locked_joints: Sequence[str] | None = None
-              ) -> EulerLagrangeModel:
+def load_urdf(path: str | Path, locked_joints: Sequence[str] | None = None,
+              armature: Sequence[float] | float | None = None) -> EulerLagrangeModel:
     """Load a URDF serial chain as an Euler-Lagrange model (3.1).
 
     Parameters
@@ -59,6 +59,9 @@ def load_urdf(path: str | Path, locked_joints: Sequence[str] | None = None
         The ``.urdf`` file.
     locked_joints : sequence of str, optional
         Movable joints held fixed at zero (their links folded into their parents).
+    armature : float or sequence of float, optional
+        Reflected drive inertia per remaining joint (rotor inertia times gear ratio squared)
+        added to M's diagonal; URDF has no field for it. It also certifies m_* (3.3).
 
     Returns
     -------
@@ -72,7 +75,7 @@ def load_urdf(path: str | Path, locked_joints: Sequence[str] | None = None
     ValidationError
         For a missing or malformed file and every unsupported structure (see the module text).
     """
-    chain = read_chain(path, locked_joints)
+    chain = read_chain(path, locked_joints).with_armature(armature)
     return chain_model(chain, source=f"urdf:{Path(path)}")
 
 

@@ -267,3 +267,32 @@ def test_chain_needs_one_body_per_joint():
         SerialChain("x", (j,), ())
     with pytest.raises(ValidationError, match=r"chain: expected at least one movable joint"):
         SerialChain("x", (), ())
+
+
+# ---- armature (reflected drive inertia) -------------------------------------------------------
+def test_armature_adds_to_the_diagonal_and_certifies_m_lo():
+    from pathlib import Path
+
+    from elgain_opt import ValidationError, load_model
+    from elgain_opt.properties import inertia_bounds
+
+    urdf = Path(__file__).resolve().parents[1] / "examples"
+    plain = load_model(urdf / "planar2.urdf")
+    geared = load_model(urdf / "planar2.urdf", armature=[0.1, 0.2])
+    assert geared.M - plain.M == sp.diag(sp.Rational(1, 10), sp.Rational(1, 5))
+    lo, hi = inertia_bounds(load_model(urdf / "arm7.urdf", armature=0.2))
+    assert lo.certified and lo.value <= lo.estimate and abs(lo.value - 0.2) < 1e-9
+    assert hi.certified and hi.value >= hi.estimate
+    arm7 = load_model(urdf / "arm7.urdf", armature=0.3).numeric()
+    rng = np.random.default_rng(5)
+    q, qd, qdd = rng.uniform(-1, 1, (3, 7))
+    tau = arm7.inverse_dynamics(q, qd, qdd)
+    assert np.allclose(arm7.forward_dynamics(q, qd, tau), qdd, atol=1e-10)
+    M0 = load_model(urdf / "arm7.urdf").numeric().M(q)
+    assert np.allclose(arm7.M(q) - M0, 0.3 * np.eye(7), atol=1e-12)
+    with pytest.raises(ValidationError, match=r"armature: expected one number or 7 numbers"):
+        load_model(urdf / "arm7.urdf", armature=[0.1, 0.2])
+    with pytest.raises(ValidationError, match=r"armature\[0\]: expected a finite number >= 0"):
+        load_model(urdf / "planar2.urdf", armature=[-1, 0])
+    with pytest.raises(ValidationError, match=r"armature: expected only with a URDF model"):
+        load_model("paper_2dof", armature=0.1)
