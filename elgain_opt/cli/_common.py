@@ -13,7 +13,7 @@ import numpy as np
 from ..errors import ValidationError
 
 __all__ = ["Output", "UsageError", "add_json_flag", "add_locked_joints_flag", "emit", "float_list",
-           "jsonable", "locked_joints"]
+           "jsonable", "locked_joints", "model_from_args"]
 
 
 class UsageError(Exception):
@@ -93,10 +93,24 @@ def float_list(text: str, field: str, n: int | None = None) -> list[float]:
 
 
 def add_locked_joints_flag(parser) -> None:
-    """``--locked-joints a,b``: URDF joints held at zero (issue 8)."""
+    """``--locked-joints a,b`` and ``--armature A``: URDF options of model loading (issue 8)."""
     parser.add_argument("--locked-joints", metavar="NAMES", default="",
                         help="URDF only: joints held fixed at 0 and folded in, comma-separated "
                              "(e.g. a gripper's finger joints, to make a tree a serial chain)")
+    parser.add_argument("--armature", metavar="A[,A...]", default=None,
+                        help="URDF only: reflected drive inertia per joint (rotor inertia times "
+                             "gear ratio squared, kg m^2), one number or one per joint, added "
+                             "to M's diagonal; it also certifies m_* (3.3)")
+
+
+def model_from_args(args, attr: str = "model"):
+    """Load ``args.<attr>`` with the URDF options of :func:`add_locked_joints_flag`."""
+    from ..load import load_model
+
+    arm = getattr(args, "armature", None)
+    armature = None if arm in (None, "") else float_list(arm, "--armature")
+    return load_model(getattr(args, attr), locked_joints=locked_joints(args),
+                      armature=armature)
 
 
 def locked_joints(args) -> list[str] | None:

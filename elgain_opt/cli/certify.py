@@ -7,7 +7,7 @@ import math
 from typing import Any
 
 from ..errors import ValidationError
-from ._common import Output, add_json_flag, float_list
+from ._common import Output, add_json_flag, add_locked_joints_flag, float_list, model_from_args
 
 ORDER = 20
 
@@ -46,6 +46,7 @@ def register(sub: argparse._SubParsersAction) -> None:
                    help="require the sound ||x||_inf bound for --w-bound to be <= X (else exit 3)")
     p.add_argument("--no-sdp", action="store_true",
                    help="skip the SDPs (eigenvalues, exact re-checks and level-set bound only)")
+    add_locked_joints_flag(p)
     add_json_flag(p)
     p.set_defaults(run=run)
 
@@ -90,7 +91,8 @@ def run(args: argparse.Namespace) -> Output:
     if W is not None and args.model is None and inertia is None:
         raise ValidationError("--w-bound", "--model or --inertia as well (the sound bound "
                               "needs inertia bounds m_lo, m_hi)", args.w_bound)
-    cert = certify(gains, args.model, inertia_bounds=inertia, sdp=not args.no_sdp,
+    model = None if args.model is None else model_from_args(args)
+    cert = certify(gains, model, inertia_bounds=inertia, sdp=not args.no_sdp,
                    peak_sdp=not args.no_sdp)
     data = cert.to_dict()
     problems = cert.failures()

@@ -4,9 +4,8 @@ from __future__ import annotations
 
 import argparse
 
-from ..load import load_model
 from ..properties import check
-from ._common import Output, add_json_flag, add_locked_joints_flag, locked_joints
+from ._common import Output, add_json_flag, add_locked_joints_flag, model_from_args
 
 ORDER = 10
 
@@ -42,7 +41,7 @@ def run(args: argparse.Namespace) -> Output:
 
     if args.samples < 1:
         raise ValidationError("--samples", "a positive integer", args.samples)
-    model = load_model(args.model, locked_joints=locked_joints(args))
+    model = model_from_args(args)
     report = check(model, lyapunov=not args.no_lyapunov, samples=args.samples, seed=args.seed)
     failed = [name for name, ok in (
         ("M symmetric", report.symmetric),

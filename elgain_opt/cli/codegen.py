@@ -8,7 +8,7 @@ from pathlib import Path
 from typing import Any
 
 from ..errors import ValidationError
-from ._common import Output, add_json_flag, add_locked_joints_flag, float_list, locked_joints
+from ._common import Output, add_json_flag, add_locked_joints_flag, float_list, model_from_args
 
 ORDER = 60
 
@@ -90,12 +90,11 @@ def parse_gains(text: str | None) -> Any:
 
 def run(args: argparse.Namespace) -> Output:
     from ..codegen import codegen
-    from ..load import load_model
 
     if args.states < 1:
         raise ValidationError("--states", "a positive integer", args.states)
     gains = parse_gains(args.gains)
-    model = load_model(args.model, locked_joints=locked_joints(args))
+    model = model_from_args(args)
     result = codegen(model, args.out, gains=gains, dt=args.dt, parametric=args.parametric,
                      verify=not args.no_verify, states=args.states, seed=args.seed)
     data = result.to_dict()
