@@ -34,6 +34,7 @@ from mpmath import iv
 
 __all__ = [
     "Bound",
+    "eig_extremes_vertices",
     "interval_function",
     "interval_sup",
     "trig_affine_decomposition",

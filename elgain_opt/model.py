@@ -601,6 +601,14 @@ class EulerLagrangeModel:
     def __hash__(self) -> int:
         return hash(self.fingerprint)
 
+    def __getstate__(self) -> dict[str, Any]:
+        # Caches (lambdified closures, derived matrices) are rebuilt on demand; dropping them
+        # lets models travel to process pools and Dask workers.
+        return {k: v for k, v in self.__dict__.items() if k in self.__dataclass_fields__}
+
+    def __setstate__(self, state: dict[str, Any]) -> None:
+        self.__dict__.update(state)
+
     def __eq__(self, other: object) -> bool:
         if not isinstance(other, EulerLagrangeModel):
             return NotImplemented

@@ -10,7 +10,14 @@ from pathlib import Path
 from typing import Any
 
 from ..errors import ValidationError
-from ._common import Output, add_json_flag, float_list, jsonable
+from ._common import (
+    Output,
+    add_json_flag,
+    add_locked_joints_flag,
+    float_list,
+    jsonable,
+    model_from_args,
+)
 
 ORDER = 30
 
@@ -72,6 +79,7 @@ def register(sub: argparse._SubParsersAction) -> None:
                    help="RK4 steps per period (default 1)")
     p.add_argument("--out", metavar="DIR",
                    help="write simulation.png, series.csv and simulation.json here")
+    add_locked_joints_flag(p)
     add_json_flag(p)
     p.set_defaults(run=run)
 
@@ -187,10 +195,9 @@ def write_outputs(result: Any, out: str) -> list[str]:
 
 
 def run(args: argparse.Namespace) -> Output:
-    from ..load import load_model
     from ..simulate import simulate
 
-    model = load_model(args.model)
+    model = model_from_args(args)
     controller = controller_from_args(args, model)
     reference = "paper" if args.reference == ["paper"] else list(args.reference)
     result = simulate(
