@@ -1,0 +1,121 @@
+"""``elgain design [SPEC.toml]``: gains from a performance specification (the main job)."""
+
+from __future__ import annotations
+
+import argparse
+import json
+import sys
+import time
+from pathlib import Path
+
+from ..errors import ValidationError
+from ._common import Output, add_json_flag, jsonable
+
+ORDER = 50
+
+_OBJECTIVES = ("paper", "bound", "tracking")
+
+
+def register(sub: argparse._SubParsersAction) -> None:
+    p = sub.add_parser(
+        "design",
+        help="design certified PID gains from a performance specification (TOML)",
+        description=(
+            "Design diagonal K_P, K_I and alpha1 (alpha0 from the spec) of the model-free PID "
+            "(4.1)-(4.2), tau = alpha (K_I eps + K_P e + edot), for a performance specification: "
+            "the robot, the trajectory, the controller period, per-joint torque and torque-rate "
+            "limits, measurement noise, disturbance, gain bounds, objective and optional targets "
+            "(see examples/paper_2dof.toml; with no argument the shipped paper example is used). "
+            "Objectives (CasADi + IPOPT): 'paper' maximises alpha1 lambda_min(T) (Section 4.2); "
+            "'bound' minimises the sound level-set bound on ||x||_inf; 'tracking' minimises the "
+            "simulated ||x||_inf on the spec's trajectory with gradients through the CasADi "
+            "simulation, starting from the 'paper' solution. Torque limits enter through a "
+            "stated torque model (inverse dynamics along the reference plus the measurement "
+            "noise times alpha, at a design confidence). Every result is certified (Theorems "
+            "1-2, SDPs, exact re-check, sound peak bounds) and validated by a fresh noisy "
+            "simulation; if that run breaks a limit alpha1 is backed off until it does not. "
+            "--out DIR writes the validation-run plot, gains.json and gains.yaml (standard "
+            "per-joint PID gains p = alpha K_P, i = alpha K_I, d = alpha) and design.json. "
+            "Progress goes to stderr. Exit code 3 when the specification cannot be met (the "
+            "message names the binding limit and the best value reached), 2 for a malformed "
+            "specification."
+        ),
+    )
+    p.add_argument("spec", nargs="?", metavar="SPEC.toml",
+                   help="the specification (default: the shipped examples/paper_2dof.toml)")
+    p.add_argument("--objective", choices=_OBJECTIVES,
+                   help="override the spec's objective")
+    p.add_argument("--out", metavar="DIR",
+                   help="write validation.png, gains.json, gains.yaml and design.json here")
+    p.add_argument("--confidence", default="0.95", metavar="P",
+                   help="probability (torque model) that a fresh noise draw meets every limit "
+                        "(default 0.95)")
+    p.add_argument("--validation-seed", metavar="K",
+                   help="noise seed of the validation run (default: the spec's seed + 1)")
+    p.add_argument("--metric", choices=("x", "e"), default="x",
+                   help="what 'tracking' minimises: ||x||_inf (default) or ||e||_inf")
+    p.add_argument("--quiet", action="store_true", help="no progress lines on stderr")
+    add_json_flag(p)
+    p.set_defaults(run=run)
+
+
+def _progress(quiet: bool):
+    t0 = time.perf_counter()
+
+    def say(msg: str) -> None:
+        if not quiet:
+            print(f"[{time.perf_counter() - t0:6.1f} s] {msg}", file=sys.stderr, flush=True)
+
+    return say
+
+
+def run(args: argparse.Namespace) -> Output:
+    from ..design import design
+    from ..spec import PerformanceSpec
+
+    try:
+        confidence = float(args.confidence)
+    except ValueError:
+        raise ValidationError("--confidence", "a probability in [0.5, 1)",
+                              args.confidence) from None
+    seed = None
+    if args.validation_seed is not None:
+        try:
+            seed = int(args.validation_seed)
+        except ValueError:
+            raise ValidationError("--validation-seed", "a whole number >= 0",
+                                  args.validation_seed) from None
+        if seed < 0:
+            raise ValidationError("--validation-seed", "a whole number >= 0", seed)
+    spec = PerformanceSpec.from_toml(args.spec)
+    result = design(spec, objective=args.objective, progress=_progress(args.quiet),
+                    confidence=confidence, validation_seed=seed, tracking_metric=args.metric)
+    data = result.to_dict()
+    text = result.summary()
+    if args.out:
+        files = _write(result, data, Path(args.out))
+        data["files"] = files
+        text += "\nwrote " + ", ".join(files)
+    return Output(data=data, text=text)
+
+
+def _write(result, data: dict, out: Path) -> list[str]:
+    from ..export import write_gains
+    from ..plots import run_figure
+
+    files = [str(f) for f in write_gains(result, out)]
+    if result.result is not None:
+        v = result.validation
+        title = (f"{result.problem.model.name}: {result.objective} design, validation run "
+                 f"(seed {v['seed']}): ||x||_inf = {v['x_inf']:.4g}, ||tau||_inf = "
+                 f"{v['tau_inf']:.4g} N m, ||Delta tau||_inf = {v['dtau_inf']:.4g} N m")
+        files.append(str(run_figure(result.result, out / "validation.png", title)))
+    path = out / "design.json"
+    try:
+        path.write_text(json.dumps(jsonable(data), indent=2, allow_nan=False) + "\n",
+                        encoding="utf-8")
+    except OSError as exc:
+        raise ValidationError("--out", "a writable directory", str(out),
+                              hint=exc.strerror) from None
+    files.append(str(path))
+    return files
