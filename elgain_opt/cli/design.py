@@ -4,6 +4,7 @@ from __future__ import annotations
 
 import argparse
 import json
+import math
 import sys
 import time
 from pathlib import Path
@@ -76,8 +77,9 @@ def run(args: argparse.Namespace) -> Output:
     try:
         confidence = float(args.confidence)
     except ValueError:
-        raise ValidationError("--confidence", "a probability in [0.5, 1)",
-                              args.confidence) from None
+        confidence = math.nan
+    if not 0.5 <= confidence < 1:
+        raise ValidationError("--confidence", "a probability in [0.5, 1)", args.confidence)
     seed = None
     if args.validation_seed is not None:
         try:
