@@ -55,6 +55,7 @@ reached; gains that break a limit in the validation run are never returned.
 
 from __future__ import annotations
 
+import hashlib
 import math
 import time
 from collections.abc import Callable, Sequence
@@ -724,9 +725,52 @@ class _Tracker:
         rows = ["eps", "e", "edot"] if metric == "x" else ["e"]
         self.rows = rows
         self.X = ca.vec(ca.vertcat(*[out[k] for k in rows]))  # column-major: k * R + j
-        self.R = len(rows) * n
-        self.TAU = ca.vec(out["tau"])  # k * n + i
-        self.u, self.v, self.a, self.alpha = u, v, a, alpha
+        self.TAU = out["tau"]  # n x N
+        self.compiled = False
+        self.note = ""
+        self.fg = self._surrogates()
+
+    def _surrogates(self) -> ca.Function:
+        """FG(x, par) -> (f, g): the smoothed objective and the smoothed torque and rate limits,
+        par = (1 / objective scale, kappa); compiled with its Jacobian where a C compiler is
+        found (about 4x faster derivatives; built once per content, cached on disk)."""
+        from .cache import compiled_library, find_compiler
+
+        p, n = self.p, self.p.n
+        par = ca.MX.sym("par", 2)
+        f = smooth_max(self.X * par[0], par[1])
+        g = []
+        steps = self.TAU.shape[1]
+        for rows, lim in ((self.TAU, p.torque_limit),
+                          (self.TAU[:, 1:] - self.TAU[:, :-1] if steps > 1 else None,
+                           p.rate_limit)):
+            keep = [i for i in range(n) if math.isfinite(lim[i])]
+            if rows is None or not keep:
+                g.append(ca.MX(0))
+                continue
+            # one smoothed constraint per kind over all joints and samples (each scaled by its
+            # limit): few outputs keep the derivatives cheap for many joints
+            g.append(smooth_max(ca.vertcat(*[rows[i, :].T / lim[i] for i in keep]), par[1]))
+        h = hashlib.sha256(repr((p.model.fingerprint, self.rows, p.spec.duration,
+                                 p.spec.period, p.spec.alpha0, p.torque_limit.tolist(),
+                                 p.rate_limit.tolist())).encode())
+        h.update(self.r.tobytes())
+        h.update(self.noise.tobytes())
+        tag = "elgain_tracking_" + h.hexdigest()[:16]
+        fun = ca.Function(tag, [self.x, par], [f, ca.vertcat(*g)], ["x", "par"], ["f", "g"])
+        if find_compiler() is None:
+            self.note = "no C compiler: the tracking NLP runs in CasADi's virtual machine"
+            return fun
+        try:
+            cg = ca.CodeGenerator(f"{tag}.c", {"with_header": False, "verbose": False})
+            cg.add(fun)
+            cg.add(fun.jacobian())
+            lib = compiled_library({f"{tag}.c": cg.dump()}, name=tag, flags=("-std=c99", "-O2"))
+        except Exception as exc:  # a compiler failure only costs speed
+            self.note = f"compiling the tracking NLP failed ({type(exc).__name__}); uncompiled"
+            return fun
+        self.compiled = True
+        return ca.external(tag, str(lib))
 
     def evaluate(self, gains: PIDGains) -> dict[str, Any]:
         """True peaks and the series (time-major) at ``gains`` (compiled horizon)."""
@@ -766,8 +810,9 @@ def solve_tracking(p: DesignProblem, start: PIDGains, *, metric: str = "x",
     the best stage meeting every limit on the optimised run is kept (the start included).
     """
     t_start = time.perf_counter()
-    n = p.n
     s = p.spec
+    progress("tracking: building the simulation as a CasADi function of the gains, with its "
+             "derivatives (compiled once per spec and noise draw, then cached)")
     tr = _Tracker(p, metric, s.noise_seed)
     gv = _GainVariables(p, extra=0)  # the shared (model) constraints, SX in (u, v, a)
     gv.shared()
@@ -787,25 +832,16 @@ def solve_tracking(p: DesignProblem, start: PIDGains, *, metric: str = "x",
     progress(f"tracking: start (paper solution) simulated ||{metric}||_inf = "
              f"{ev['metric']:.5f} on noise seed {s.noise_seed}")
     x_ref = max(ev["metric"], 1e-12)
-    tau_rows = ca.reshape(tr.TAU, n, -1)
-    steps = tau_rows.shape[1]
     iterations = 0
     status = "not run"
     xv = np.array([*np.log(start.kp), *np.log(start.ki), math.log(start.alpha1)])
+    if tr.note:
+        progress(f"tracking: {tr.note}")
     for stage, kappa in enumerate(kappas, start=1):
-        g = [shared_mx]
-        lbg, ubg = list(gv.g.lb), list(gv.g.ub)
-        for i in range(n):
-            if math.isfinite(p.torque_limit[i]):
-                g.append(smooth_max(tau_rows[i, :].T / p.torque_limit[i], kappa))
-                lbg.append(-math.inf)
-                ubg.append(1.0)
-            if math.isfinite(p.rate_limit[i]) and steps > 1:
-                d = tau_rows[i, 1:] - tau_rows[i, :-1]
-                g.append(smooth_max(d.T / p.rate_limit[i], kappa))
-                lbg.append(-math.inf)
-                ubg.append(1.0)
-        nlp = {"x": tr.x, "f": smooth_max(tr.X / x_ref, kappa), "g": ca.vertcat(*g)}
+        out = tr.fg(tr.x, ca.DM([1.0 / x_ref, kappa]))
+        lbg = [*gv.g.lb, -math.inf, -math.inf]
+        ubg = [*gv.g.ub, 1.0, 1.0]
+        nlp = {"x": tr.x, "f": out[0], "g": ca.vertcat(shared_mx, out[1])}
         opts = {"ipopt.print_level": 0, "print_time": False, "ipopt.sb": "yes",
                 "ipopt.hessian_approximation": "limited-memory", "ipopt.max_iter": 60,
                 "ipopt.tol": 1e-6, "ipopt.acceptable_tol": 1e-4,
@@ -840,7 +876,8 @@ def solve_tracking(p: DesignProblem, start: PIDGains, *, metric: str = "x",
                                         f"{s.noise_seed}", "start_metric": start_metric,
                       "stages": history, "design_seed": s.noise_seed,
                       "smoothing": "log-sum-exp, continuation in kappa " +
-                                   ", ".join(f"{k:g}" for k in kappas)})
+                                   ", ".join(f"{k:g}" for k in kappas),
+                      "compiled": tr.compiled})
 
 
 def _shared_ok(gv: _GainVariables, xv: np.ndarray) -> bool:
