@@ -806,8 +806,10 @@ def solve_tracking(p: DesignProblem, start: PIDGains, *, metric: str = "x",
     The maxima over the horizon are replaced by :func:`smooth_max` with sharpness kappa (in
     units of the start's value, resp. of each limit), solved for increasing kappa from the
     previous solution (continuation). Since LSE >= max, a solution meeting the smoothed limits
-    meets the true ones on the optimised run. The true maxima of every stage are evaluated and
-    the best stage meeting every limit on the optimised run is kept (the start included).
+    meets the true ones on the optimised run. The torque model's constraints (the noise
+    robustness of the limits) use a_k from a noise-free run at the previous stage's gains. The
+    true maxima of every stage are evaluated and the best stage meeting every limit on the
+    optimised run is kept (the start included).
     """
     t_start = time.perf_counter()
     s = p.spec
@@ -838,6 +840,10 @@ def solve_tracking(p: DesignProblem, start: PIDGains, *, metric: str = "x",
     if tr.note:
         progress(f"tracking: {tr.note}")
     for stage, kappa in enumerate(kappas, start=1):
+        if stage > 1:  # the torque model's a_k from a noise-free run at the current gains
+            gv = _GainVariables(refine_load(p, gv.gains(xv)), extra=0)
+            gv.shared()
+            shared_mx = ca.Function("shared", [gv.x], [ca.vertcat(*gv.g.exprs)])(tr.x)
         out = tr.fg(tr.x, ca.DM([1.0 / x_ref, kappa]))
         lbg = [*gv.g.lb, -math.inf, -math.inf]
         ubg = [*gv.g.ub, 1.0, 1.0]

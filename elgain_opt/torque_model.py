@@ -40,9 +40,10 @@ P(max <= L_i) >= 1 - beta (:func:`max_noise_std`); with beta = (1 - p) / (number
 every limit holds together with probability >= p (union bound), p the design ``confidence``.
 
 With velocity noise only (Section 5) both constraints bound alpha alone: the torque-rate limit
-14 N m per period with s_v = sqrt(5e-3) allows alpha of about 30 at p = 0.95 -- the paper's
-alpha = 34 meets it on a typical noise draw (its own reported 14.00 "just meets" it) but not at
-that confidence. The model *closely tracks* the simulated peaks (the median of the model's peak
+14 N m per period with s_v = sqrt(5e-3) over 8 s at 1 ms allows alpha = 29.2 at p = 0.95 (the
+model's median peak there is 11.5 N m) -- the paper's alpha = 34 meets it on a typical noise
+draw (median peak 13.3 N m; its own reported 14.00 "just meets" it) but not at that
+confidence. The model *closely tracks* the simulated peaks (the median of the model's peak
 is within a few per cent of simulated runs, tests/test_design.py) and its 1 - beta quantile bounds
 them for all but a fraction beta of noise draws; it is not a worst-case bound. The magnitude part
 takes a_k from the reference, so tracking errors (a few per cent of tau at moderate gains) are
