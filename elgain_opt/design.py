@@ -247,9 +247,9 @@ class DesignProblem:
 
 def _representative_disturbance(bound: float, n: int) -> tuple[str, ...]:
     """A smooth d(t) with |d(t)|_2 <= bound and d(0) = 0, for validation when only a bound is
-    given: d_i = bound / sqrt(n) sin(t / 2 + ... ) with phases making d(0) = 0."""
-    amp = bound / math.sqrt(n)
-    return tuple(f"{amp!r}*sin({(i + 1) / 2!r}*t)" for i in range(n))
+    given: d_i = bound / sqrt(n) sin((i + 1) t / 2)."""
+    amp = math.floor(bound / math.sqrt(n) * 1e6) / 1e6  # rounded down: |d|_2 stays <= bound
+    return tuple(f"{amp:.6f}*sin({(i + 1) / 2:g}*t)" for i in range(n))
 
 
 def prepare(spec: PerformanceSpec, *, model: EulerLagrangeModel | None = None,
@@ -290,7 +290,8 @@ def prepare(spec: PerformanceSpec, *, model: EulerLagrangeModel | None = None,
     disturbance = expression_signal(list(dist_exprs) if dist_exprs else None, n,
                                     field="spec.disturbance.expressions")
     if dist_exprs:
-        dist_text = f"{disturbance.describe()} ({dist_text})"
+        shown = ", ".join(f"d{i + 1}(t) = {e}" for i, e in enumerate(dist_exprs))
+        dist_text = f"{shown} N m ({dist_text})"
     load = reference_load(model, reference, disturbance, spec.duration, spec.period)
     if spec.disturbance is None and spec.disturbance_bound:
         # the bound, not the sample, is what the design must tolerate
