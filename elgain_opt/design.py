@@ -1287,8 +1287,8 @@ def design(spec: PerformanceSpec | str | None = None, *, objective: str | None =
                 f"objective {obj!r} reaches {item['value']:.5g} on the validation run"
                 + ("" if obj == "tracking" else
                    "; objective 'tracking' minimises the simulated ||x||_inf directly"))
-    if not cert.iss:
-        notes.append("Theorem 1's conditions do not hold for these gains")
+    if not cert.holds:
+        notes.append("certificate: " + "; ".join(cert.failures()))
     timings["total"] = time.perf_counter() - t_all
     solution = {"objective": sol.objective, "objective_name": sol.extra["objective_name"],
                 "status": sol.status, "success": sol.success, "iterations": sol.iterations,
