@@ -31,7 +31,10 @@ Constraints shared by all objectives:
 
 * K_P,i^2 >= (2 + margin) K_I,i (the condition of (4.2), with room);
 * the torque model of :mod:`elgain_opt.torque_model` for every torque and torque-rate limit, at
-  the design confidence (default 0.95 that a fresh noise draw meets every limit);
+  the design confidence (default 0.95 that a fresh noise draw meets every limit). Its
+  noise-free torque a_k starts as the inverse dynamics along q_d; ``paper`` and ``bound`` are
+  then solved once more with a_k from a noise-free simulation at the first solution
+  (:func:`refine_load`), which adds what the tracking error costs in torque;
 * a stability guard alpha K_P,i >= f m^* K_I,i (f = ``stability_factor``, default 2). The
   theory treats w of (4.3) as exogenous, but w contains M (K_P edot + K_I e): the loop
   M e''' + alpha e'' + alpha K_P e' + alpha K_I e = 0 (constant M, no gravity) is unstable when
