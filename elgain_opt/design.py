@@ -1245,7 +1245,7 @@ def design(spec: PerformanceSpec | str | None = None, *, objective: str | None =
         f"{p.validation_seed})")
     t0 = time.perf_counter()
     gains, val, res, steps = _back_off(p, sol.gains, say)
-    backoff += steps
+    backoff += [{"stage": "paper" if obj == "tracking" else obj, **st_} for st_ in steps]
     timings["validate"] = time.perf_counter() - t0
     if obj == "tracking":
         t0 = time.perf_counter()
@@ -1262,7 +1262,7 @@ def design(spec: PerformanceSpec | str | None = None, *, objective: str | None =
                                 paper_val[key]}
         if val_t[key] <= paper_val[key]:
             gains, val, res = gains_t, val_t, res_t
-            backoff += steps_t
+            backoff += [{"stage": "tracking", **st_} for st_ in steps_t]
             sol = sol_t
         else:
             notes.append(f"tracking's gains gave ||{tracking_metric}||_inf = {val_t[key]:.5g} "

@@ -28,7 +28,11 @@ tau = M(q) qdd + C(q, qd) qd + g(q) - d along the *actual* motion, so where the 
 with zeta, zeta' standard normal and s_v, s_q the velocity and position noise standard
 deviations (T the horizon; the K_I term is the integrated position noise at its largest, t = T).
 The plant's own response to the noise over one period is neglected (its time constant M/alpha is
-far longer than dt). The peaks of the model are taken as maxima of independent Gaussians:
+far longer than dt). That fails for a joint whose effective inertia is close to alpha dt: the
+7-link benchmark arm's last joint (reflected inertia 0.02 kg m^2, alpha ~ 15, dt = 1 ms) reacts
+within a period, and its torque peak came out 5% above the model's quantile -- the validation
+run caught it and the design backed alpha1 off (benchmarks/bench_design.py). The peaks of the
+model are taken as maxima of independent Gaussians:
 
     P(max_k |a_k + s zeta_k| <= L) = prod_k [Phi((L - a_k)/s) - Phi((-L - a_k)/s)],
 
