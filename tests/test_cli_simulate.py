@@ -8,15 +8,6 @@ import pytest
 
 from elgain_opt.cli import main
 
-
-@pytest.fixture(scope="module", autouse=True)
-def _cache(tmp_path_factory):
-    mp = pytest.MonkeyPatch()
-    mp.setenv("ELGAIN_CACHE_DIR", str(tmp_path_factory.getbasetemp() / "elgain_sim_cache"))
-    yield
-    mp.undo()
-
-
 PID = ["simulate", "--kp", "15", "--ki", "15,15", "--alpha0", "2", "--alpha1", "32",
        "--duration", "2"]
 

@@ -22,15 +22,6 @@ from elgain_opt.numeric import numeric_model
 from elgain_opt.robots import paper_2dof, paper_2dof_nominal
 from elgain_opt.simulate import simulate
 
-
-@pytest.fixture(scope="module", autouse=True)
-def _cache(tmp_path_factory):
-    mp = pytest.MonkeyPatch()
-    mp.setenv("ELGAIN_CACHE_DIR", str(tmp_path_factory.getbasetemp() / "elgain_sim_cache"))
-    yield
-    mp.undo()
-
-
 PAPER = paper_2dof()
 
 

@@ -21,15 +21,6 @@ from elgain_opt.numeric import numeric_model
 from elgain_opt.robots import paper_2dof
 from elgain_opt.simulate import simulate
 
-
-@pytest.fixture(scope="module", autouse=True)
-def _cache(tmp_path_factory):
-    mp = pytest.MonkeyPatch()
-    mp.setenv("ELGAIN_CACHE_DIR", str(tmp_path_factory.getbasetemp() / "elgain_sim_cache"))
-    yield
-    mp.undo()
-
-
 ARM = paper_arm_physical()
 GAINS = PIDGains([15, 15], [15, 15], 2, 32)
 DIST = ["0.5*sin(t)", "0.5*sin(2*t)"]

@@ -23,14 +23,6 @@ from elgain_opt.reproduce import (
 )
 
 
-@pytest.fixture(scope="module", autouse=True)
-def _cache(tmp_path_factory):
-    mp = pytest.MonkeyPatch()
-    mp.setenv("ELGAIN_CACHE_DIR", str(tmp_path_factory.getbasetemp() / "elgain_sim_cache"))
-    yield
-    mp.undo()
-
-
 @pytest.fixture(scope="module")
 def reproduction(tmp_path_factory):
     out = tmp_path_factory.mktemp("paper")

@@ -24,15 +24,6 @@ from elgain_opt.robots import paper_2dof
 from elgain_opt.signals import ExpressionReference, PaperReference, ZeroSignal
 from elgain_opt.simulate import build_horizon, check_bounds, simulate
 
-
-@pytest.fixture(scope="module", autouse=True)
-def _cache(tmp_path_factory):
-    mp = pytest.MonkeyPatch()
-    mp.setenv("ELGAIN_CACHE_DIR", str(tmp_path_factory.getbasetemp() / "elgain_sim_cache"))
-    yield
-    mp.undo()
-
-
 PAPER = paper_2dof()
 PAPER_GAINS = PIDGains([15, 15], [15, 15], 2, 32)
 MASS = 2.0
