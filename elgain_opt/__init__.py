@@ -44,8 +44,6 @@ _LAZY = {
     "ComputedTorquePID": "controllers",
     "ZeroTorque": "controllers",
     "load_urdf": "urdf",
-    "design": "design",
-    "GainDesign": "design",
 }
 
 __all__ = [
@@ -61,7 +59,9 @@ __all__ = [
     *sorted(_LAZY),
     "Certificate",
     "SimulationResult",
+    "GainDesign",
     "certify",
+    "design",
     "simulate",
 ]
 
@@ -80,4 +80,5 @@ def __dir__() -> list[str]:
 
 # Functions named like their modules: bind them after importing the modules (see docstring).
 from .certify import Certificate, certify  # noqa: E402
+from .design import GainDesign, design  # noqa: E402
 from .simulate import SimulationResult, simulate  # noqa: E402

@@ -66,11 +66,23 @@ from dataclasses import dataclass
 from typing import Any
 
 import numpy as np
-from scipy import special, stats
-from scipy.optimize import brentq
 
 from .model import EulerLagrangeModel
 from .signals import Reference, Signal
+
+
+def _special():
+    # scipy loads on first use: `import elgain_opt` binds design() eagerly (see __init__)
+    from scipy import special
+
+    return special
+
+
+def _brentq():
+    from scipy.optimize import brentq
+
+    return brentq
+
 
 __all__ = [
     "NoiseLevels",
@@ -193,7 +205,7 @@ def log_prob_peak_within(a: np.ndarray, s: float, limit: float) -> float:
     if s <= 0:
         return 0.0
     # P(|a + s zeta| > L) = Phi((-L - a)/s) + Phi((a - L)/s); log1p keeps tiny tails exact
-    tail = special.ndtr((-limit - a) / s) + special.ndtr((a - limit) / s)
+    tail = _special().ndtr((-limit - a) / s) + _special().ndtr((a - limit) / s)
     if np.any(tail >= 1):
         return -math.inf
     return float(np.sum(np.log1p(-tail)))
@@ -222,7 +234,7 @@ def max_noise_std(a: np.ndarray, limit: float, beta: float) -> float:
     lo = hi / 2
     while f(lo) < 0 and lo > 1e-300:
         lo /= 2
-    return float(brentq(f, lo, hi, xtol=1e-12 * hi, rtol=1e-12))
+    return float(_brentq()(f, lo, hi, xtol=1e-12 * hi, rtol=1e-12))
 
 
 def peak_quantile(a: np.ndarray, s: float, q: float) -> float:
@@ -242,12 +254,13 @@ def peak_quantile(a: np.ndarray, s: float, q: float) -> float:
         hi = peak + 2 * (hi - peak)
     if f(lo) >= 0:
         return lo
-    return float(brentq(f, lo, hi, xtol=1e-10 * hi, rtol=1e-12))
+    return float(_brentq()(f, lo, hi, xtol=1e-10 * hi, rtol=1e-12))
 
 
 def vector_peak_median(n: int, count: int) -> float:
     """Median of max over ``count`` draws of |zeta|_2, zeta standard normal in R^n (chi_n)."""
-    return float(stats.chi(n).ppf(0.5 ** (1.0 / max(count, 1))))
+    # chi_n quantile via the inverse regularised gamma (cheaper to import than scipy.stats)
+    return math.sqrt(2.0 * float(_special().gammaincinv(n / 2, 0.5 ** (1.0 / max(count, 1)))))
 
 
 def per_limit_beta(confidence: float, limits: Sequence[float]) -> float:
