@@ -723,7 +723,7 @@ class _Tracker:
         self.x = ca.MX.sym("x", 2 * n + 1)  # u = log K_P, v = log K_I, a = log alpha1
         u, v, a = self.x[:n], self.x[n:2 * n], self.x[2 * n]
         alpha = s.alpha0 + ca.exp(a)
-        out = hz_sym.function(x0=ca.DM.zeros(3 * n), r=ca.DM(self.r.T),
+        out = hz_sym.function(x0=ca.DM(self.hz.start_state(self.r)), r=ca.DM(self.r.T),
                               noise=ca.DM(self.noise.T), kp=ca.exp(u), ki=ca.exp(v),
                               alpha=alpha)
         rows = ["eps", "e", "edot"] if metric == "x" else ["e"]
@@ -778,7 +778,7 @@ class _Tracker:
 
     def evaluate(self, gains: PIDGains) -> dict[str, Any]:
         """True peaks and the series (time-major) at ``gains`` (compiled horizon)."""
-        out = self.hz.evaluate(x0=np.zeros(3 * self.p.n), r=self.r, noise=self.noise,
+        out = self.hz.evaluate(r=self.r, noise=self.noise,
                                kp=gains.kp, ki=gains.ki, alpha=np.array([gains.alpha]))
         n = self.p.n
         pk = out["peaks"]

@@ -215,7 +215,8 @@ def _run_chunk(job: _Chunk) -> np.ndarray:
     for i, s in enumerate(job.seeds):
         if job.noise_std > 0:
             noise[i, :, n:] = job.noise_std * np.random.default_rng(s).standard_normal((N, n))
-    values = {"x0": np.zeros(3 * n), "r": hz.signal_samples(job.reference, job.disturbance),
+    r = hz.signal_samples(job.reference, job.disturbance)
+    values = {"x0": hz.start_state(r), "r": r,
               "noise": noise, "p": np.ascontiguousarray(job.P, dtype=float),
               **job.controller.gain_values(n)}
     local = memoized(("mc_buffers", id(mapped)), threading.local)
@@ -448,9 +449,8 @@ def _check_all(controller: ModelFreePID, model: EulerLagrangeModel, P: np.ndarra
     cert = certify(controller.gains, inertia_bounds=(Bound(lo, certified, how, lo),
                                                      Bound(hi, certified, how, hi)),
                    sdp=False, peak_sdp=sdp)
-    q_d, qd_d, _ = ref.evaluate(np.array([0.0]))
-    n = model.n
-    x0 = [0.0] * n + list(q_d[0]) + list(qd_d[0])  # x = 0 start: e(0) = q_d(0), edot = qd_d(0)
+    # every run starts at rest on the reference (Horizon.start_state): x(0) = 0
+    x0 = None
     tab: dict[str, dict[str, list]] = {}
     for i in range(len(W)):
         pj = {comp: per[comp][i].tolist() for comp in ("eps", "e", "edot")}

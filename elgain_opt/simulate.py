@@ -386,6 +386,16 @@ class Horizon:
         self._signal_cache[key] = out
         return out
 
+    def start_state(self, r: np.ndarray) -> np.ndarray:
+        """The default ``x0``: at rest on the reference, q = q_d(0), qd = qd_d(0), eps = 0.
+
+        The error state x(0) = (eps, e, edot)(0) is then zero, as property (i) of Section 3
+        assumes; for the paper's reference this is q = qd = 0.
+        """
+        row = np.asarray(r, dtype=float)[0]
+        n = self.n
+        return np.concatenate([row[:n], row[n:2 * n], np.zeros(n)])
+
     def noise_samples(self, velocity_std: float = 0.0, position_std: float = 0.0,
                       seed: int = 0) -> np.ndarray:
         """The ``noise`` input, time-major (N, 2n): position then velocity noise, Gaussian,
@@ -411,7 +421,8 @@ class Horizon:
         """
         f = self.function
         args = dict(inputs)
-        args.setdefault("x0", np.zeros(3 * self.n))
+        if "x0" not in args:
+            args["x0"] = self.start_state(args["r"]) if "r" in args else np.zeros(3 * self.n)
         args.setdefault("noise", np.zeros((self.steps, 2 * self.n)))
         if self.parametric:
             args.setdefault("p", self.p0)
@@ -817,7 +828,8 @@ def simulate(model: EulerLagrangeModel | str, controller: Any, reference: Any = 
     noise : array (N, 2n), optional
         The noise itself (per period: position, then velocity noise), instead of drawing it.
     x0 : array, optional
-        q, qd (and eps) at t = 0; default zero (property (i)).
+        q, qd (and eps) at t = 0; default on the reference, q_d(0), qd_d(0), eps = 0, so that
+        the error state starts at zero (property (i)).
     sampling : {"zoh", "continuous"}
         Zero-order hold at dt, or the continuous law (4.1)-(4.2).
     substeps : int
@@ -877,7 +889,7 @@ def simulate(model: EulerLagrangeModel | str, controller: Any, reference: Any = 
     if isinstance(seed, bool) or not isinstance(seed, (int, np.integer)) or seed < 0:
         problems.add("seed", "a whole number >= 0", seed)
     problems.raise_if_any()
-    init = _x0(x0, n)
+    init = None if x0 is None else _x0(x0, n)
     parametric = p is not None
     hz = build_horizon(model, ctrl, duration, dt, substeps=substeps, sampling=sampling,
                        parametric=parametric, outputs="series", compiled=compiled)
@@ -892,7 +904,8 @@ def simulate(model: EulerLagrangeModel | str, controller: Any, reference: Any = 
                                   f"shape {noise_arr.shape}")
         noise_text = "given sequence"
     r = hz.signal_samples(ref, dist)
-    args: dict[str, Any] = {"x0": init, "r": r, "noise": noise_arr,
+    args: dict[str, Any] = {"x0": hz.start_state(r) if init is None else init, "r": r,
+                            "noise": noise_arr,
                             **ctrl.gain_values(n)}
     if parametric:
         pv = np.asarray(p, dtype=float).reshape(-1)

@@ -95,3 +95,16 @@ def test_bad_options_exit_2(capsys, args, field):
     rc = main(["design", "--quiet", *args])
     _, err = capsys.readouterr()
     assert rc == 2 and field in err
+
+
+def test_design_runs_on_the_seven_joint_urdf_arm(capsys):
+    """Issue 8: the design command on examples/arm7.urdf (via its shipped spec)."""
+    from pathlib import Path
+
+    spec = Path(__file__).resolve().parents[1] / "examples" / "arm7_spec.toml"
+    code = main(["design", str(spec), "--json", "--quiet"])
+    data = json.loads(capsys.readouterr().out)
+    assert code == 0
+    assert len(data["kp"]) == 7 and data["certificate"]["exact_verified"] is True
+    limits = data["validation"]["limits"]
+    assert limits and all(v["met"] for v in limits)

@@ -53,8 +53,9 @@ def _zoh_exact(kp, ki, alpha, q_ref, dt, steps):
 def test_single_joint_zero_order_hold_matches_closed_form():
     kp, ki, a0, a1 = 3.0, 2.0, 1.0, 3.0
     dt, dur = 1e-3, 2.0
+    # a step: the joint starts at rest at 0 (x0), not on the reference
     res = simulate(JOINT, ModelFreePID.from_values(kp, ki, a0, a1), ["0.3"], dur, dt,
-                   compiled=False, bounds=False)
+                   x0=[0.0, 0.0], compiled=False, bounds=False)
     exact = _zoh_exact(kp, ki, a0 + a1, 0.3, dt, round(dur / dt))
     # RK4 is exact for these polynomial pieces: agreement to rounding
     assert np.max(np.abs(res.q[:, 0] - exact[:, 0])) < 1e-12
@@ -68,7 +69,7 @@ def test_single_joint_continuous_law_matches_matrix_exponential():
     kp, ki, a0, a1 = 3.0, 2.0, 1.0, 3.0
     alpha = a0 + a1
     res = simulate(JOINT, ModelFreePID.from_values(kp, ki, a0, a1), ["0.3"], 2.0, 1e-3,
-                   sampling="continuous", compiled=False, bounds=False)
+                   x0=[0.0, 0.0], sampling="continuous", compiled=False, bounds=False)
     # z = (eps, e, edot): eps' = e, e' = edot, edot' = -qdd = -(alpha/m)(ki eps + kp e + edot)
     A = np.array([[0, 1, 0], [0, 0, 1], [-alpha * ki / MASS, -alpha * kp / MASS, -alpha / MASS]])
     z0 = np.array([0.0, 0.3, 0.0])
@@ -180,8 +181,9 @@ def test_sound_bounds_hold_in_the_paper_scenario_with_noise():
 
 
 def test_bounds_with_an_initial_error_use_the_initial_state():
-    ref = ["0.2 + 0.3*sin(t)", "0.1*cos(2*t)"]  # e(0) != 0
-    res = simulate(PAPER, PAPER_GAINS, ref, 2.0, 1e-3, noise_std=0.05, compiled=False)
+    ref = ["0.2 + 0.3*sin(t)", "0.1*cos(2*t)"]  # e(0) != 0 from rest at q = 0
+    res = simulate(PAPER, PAPER_GAINS, ref, 2.0, 1e-3, noise_std=0.05, x0=[0, 0, 0, 0],
+                   compiled=False)
     assert abs(res.e[0, 0] - 0.2) < 1e-12
     assert res.bounds_held is True
 
@@ -346,3 +348,10 @@ def test_wrong_controller_and_joint_count():
                  compiled=False)
     with pytest.raises(ValidationError, match=r"^nominal: expected a nominal model with 1"):
         simulate(JOINT, ComputedTorquePID.paper_rule(2.0), ["0"], 1.0, compiled=False)
+
+
+def test_default_start_is_at_rest_on_the_reference():
+    res = simulate(JOINT, ModelFreePID.from_values(3.0, 2.0, 1.0, 3.0), ["0.3 + 0.1*t"], 0.2,
+                   1e-3, compiled=False, bounds=False)
+    assert res.q[0, 0] == pytest.approx(0.3) and res.qd[0, 0] == pytest.approx(0.1)
+    assert np.abs(res.e).max() < 1e-12  # a ramp of a free mass is followed exactly
