@@ -248,6 +248,16 @@ def _vertex_box_bound(M: sp.Matrix, q: Sequence[sp.Symbol]):
     return evaluate, atoms
 
 
+def _halves(box: np.ndarray, used: Sequence[int]) -> tuple[np.ndarray, np.ndarray]:
+    """Split a box in two across its widest coordinate among ``used``."""
+    k = used[int(np.argmax([box[i, 1] - box[i, 0] for i in used]))]
+    mid = box[k].mean()
+    a, b = box.copy(), box.copy()
+    a[k, 1] = mid
+    b[k, 0] = mid
+    return a, b
+
+
 def eig_extremes_bnb(M: sp.Matrix, q: Sequence[sp.Symbol], ranges: np.ndarray,
                      targets: tuple[float, float], evaluate: Callable, *,
                      max_boxes: int = 600, rel_tol: float = 1e-3) -> tuple[float, float, int]:
@@ -270,12 +280,7 @@ def eig_extremes_bnb(M: sp.Matrix, q: Sequence[sp.Symbol], ranges: np.ndarray,
     def refine(heap: list, upper: bool) -> None:
         nonlocal evals
         _, _, box = heapq.heappop(heap)
-        widths = [box[i, 1] - box[i, 0] for i in used]
-        k = used[int(np.argmax(widths))]
-        mid = box[k].mean()
-        for half in ((box[k, 0], mid), (mid, box[k, 1])):
-            child = box.copy()
-            child[k] = half
+        for child in _halves(box, used):
             clo, chi = evaluate(child)
             evals += 1
             heapq.heappush(heap, (-chi if upper else clo, next(counter), child))
@@ -317,12 +322,7 @@ def interval_sup(exprs: Sequence[sp.Expr], args: Sequence[sp.Symbol], ranges: np
         if ub <= target + rel_tol * abs(target):
             break
         _, _, box = heapq.heappop(heap)
-        widths = [box[i, 1] - box[i, 0] for i in used]
-        k = used[int(np.argmax(widths))]
-        mid = box[k].mean()
-        for half in ((box[k, 0], mid), (mid, box[k, 1])):
-            child = box.copy()
-            child[k] = half
+        for child in _halves(box, used):
             heapq.heappush(heap, (-evaluate(child), next(counter), child))
             evals += 1
     return -heap[0][0], evals

@@ -239,6 +239,14 @@ class ParametricForm:
     potential: sp.Expr | None = None
     inertia_floor: sp.ImmutableMatrix | None = None
 
+    @cached_property
+    def fingerprint(self) -> str:
+        """SHA-256 of the parametric terms and values (a cache key of parametric code)."""
+        h = hashlib.sha256()
+        for part in (self.symbols, self.values, self.M, self.C, self.g):
+            h.update(sp.srepr(part).encode())
+        return h.hexdigest()
+
     def substitutions(self, values: Sequence[Any] | None = None) -> dict[sp.Symbol, sp.Expr]:
         vals = self.values if values is None else tuple(exact_number(v) for v in values)
         return dict(zip(self.symbols, vals, strict=True))
@@ -564,6 +572,11 @@ class EulerLagrangeModel:
     def n(self) -> int:
         """Number of degrees of freedom."""
         return len(self.q)
+
+    @property
+    def parametric_fingerprint(self) -> str:
+        """Fingerprint of :attr:`parametric` ("" for a model without parameters)."""
+        return "" if self.parametric is None else self.parametric.fingerprint
 
     @property
     def parameters(self) -> Mapping[str, float]:

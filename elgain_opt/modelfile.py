@@ -36,7 +36,7 @@ from sympy.parsing.sympy_parser import (
 from .errors import Problems, ValidationError
 from .model import EulerLagrangeModel
 
-__all__ = ["FUNCTIONS", "load_model_file", "model_from_toml", "parse_expression"]
+__all__ = ["FUNCTIONS", "load_model_file", "model_from_toml", "parse_expression", "read_toml"]
 
 #: Functions and constants allowed in model-file expressions.
 FUNCTIONS: dict[str, Any] = {
@@ -188,16 +188,19 @@ def model_from_toml(data: dict[str, Any], *, source: str = "") -> EulerLagrangeM
                                             **kwargs)
 
 
-def load_model_file(path: str | Path) -> EulerLagrangeModel:
-    """Read a TOML model file (design.md format)."""
+def read_toml(path: str | Path, what: str) -> dict[str, Any]:
+    """Parse a TOML file; errors name ``what`` (e.g. "model file") and the path."""
     p = Path(path)
     try:
         text = p.read_text(encoding="utf-8")
     except OSError as exc:
-        raise ValidationError("model file", "a readable file", str(p),
-                              hint=exc.strerror) from None
+        raise ValidationError(what, "a readable TOML file", str(p), hint=exc.strerror) from None
     try:
-        data = tomllib.loads(text)
+        return tomllib.loads(text)
     except tomllib.TOMLDecodeError as exc:
-        raise ValidationError("model file", "valid TOML", str(p), hint=str(exc)) from None
-    return model_from_toml(data, source=str(p))
+        raise ValidationError(what, "valid TOML", str(p), hint=str(exc)) from None
+
+
+def load_model_file(path: str | Path) -> EulerLagrangeModel:
+    """Read a TOML model file (design.md format)."""
+    return model_from_toml(read_toml(path, "model file"), source=str(path))

@@ -43,7 +43,6 @@ masses and lengths without re-deriving anything.
 from __future__ import annotations
 
 import ctypes
-import hashlib
 from collections import OrderedDict
 from dataclasses import dataclass
 from typing import TYPE_CHECKING, Any
@@ -640,15 +639,6 @@ def _squeeze(arr: np.ndarray, matrix: bool) -> np.ndarray:
 # --------------------------------------------------------------------------------------------
 # Entry point (cached)
 # --------------------------------------------------------------------------------------------
-def _parametric_key(model: EulerLagrangeModel) -> str:
-    pf = model.parametric
-    h = hashlib.sha256()
-    if pf is not None:
-        for part in (pf.symbols, pf.values, pf.M, pf.C, pf.g):
-            h.update(sp.srepr(part).encode())
-    return h.hexdigest()
-
-
 def numeric_model(model: EulerLagrangeModel, parametric: bool = False) -> NumericModel:
     """The CasADi-backed :class:`NumericModel` of ``model``, cached by content.
 
@@ -676,6 +666,6 @@ def numeric_model(model: EulerLagrangeModel, parametric: bool = False) -> Numeri
     """
     key: tuple[Any, ...] = ("numeric_model", model.fingerprint, bool(parametric))
     if parametric:
-        key += (_parametric_key(model),)
+        key += (model.parametric_fingerprint,)
     return memoized(key, lambda: NumericModel(model, parametric=parametric))
 

@@ -58,7 +58,6 @@ from typing import Any
 
 import casadi as ca
 import numpy as np
-import sympy as sp
 
 from .cache import find_compiler, memoized
 from .controllers import Controller, ModelFreePID
@@ -131,15 +130,6 @@ def _choice(value: Any, field_name: str, options: Sequence[str]) -> str:
     if value not in options:
         raise ValidationError(field_name, "one of " + ", ".join(repr(o) for o in options), value)
     return str(value)
-
-
-def _parametric_key(model: EulerLagrangeModel) -> str:
-    pf = model.parametric
-    h = hashlib.sha256()
-    if pf is not None:
-        for part in (pf.symbols, pf.values, pf.M, pf.C, pf.g):
-            h.update(sp.srepr(part).encode())
-    return h.hexdigest()[:16]
 
 
 # --------------------------------------------------------------------------------------------
@@ -538,7 +528,7 @@ def build_horizon(model: EulerLagrangeModel, controller: Controller | str, durat
     if parametric and model.parametric is None:
         raise ValidationError("parametric", "a model with physical parameters",
                               f"model {model.name!r} has none")
-    key = ("horizon", model.fingerprint, _parametric_key(model) if parametric else "",
+    key = ("horizon", model.fingerprint, model.parametric_fingerprint if parametric else "",
            controller.structure(), steps, dtf, sub, sampling, bool(parametric), outputs,
            compiled, bool(derivatives))
     return memoized(key, lambda: _build(model, controller, steps, dtf, sub, sampling,
@@ -624,7 +614,8 @@ def _build(model: EulerLagrangeModel, controller: Controller, steps: int, dt: fl
         outs += [SER[i * n:(i + 1) * n, :] for i in range(len(names))]
         out_names += names
     tag = "elgain_horizon_" + hashlib.sha256(repr((
-        model.fingerprint, _parametric_key(model) if parametric else "", controller.structure(),
+        model.fingerprint, model.parametric_fingerprint if parametric else "",
+        controller.structure(),
         steps, dt, substeps, sampling, parametric, outputs)).encode()).hexdigest()[:16]
     in_names = ["x0", "r", "noise", *gain_names, *(["p"] if parametric else [])]
     fun = ca.Function(tag, [x0, R, NZ, *gains, *extra], outs, in_names, out_names)

@@ -44,7 +44,6 @@ Every problem in a file is reported at once, each naming its field.
 from __future__ import annotations
 
 import math
-import tomllib
 from collections.abc import Mapping
 from dataclasses import dataclass, field, replace
 from importlib import resources
@@ -56,7 +55,7 @@ import numpy as np
 from .errors import Problems, ValidationError
 from .load import load_model
 from .model import EulerLagrangeModel
-from .modelfile import parse_expression
+from .modelfile import parse_expression, read_toml
 
 __all__ = ["OBJECTIVES", "PerformanceSpec", "default_spec_path"]
 
@@ -149,16 +148,7 @@ class PerformanceSpec:
     def from_toml(cls, path: str | Path | None = None) -> PerformanceSpec:
         """Read and validate a spec file (default: the shipped paper example)."""
         p = default_spec_path() if path is None else Path(path)
-        try:
-            text = p.read_text(encoding="utf-8")
-        except OSError as exc:
-            raise ValidationError("spec file", "a readable TOML file", str(p),
-                                  hint=exc.strerror) from None
-        try:
-            data = tomllib.loads(text)
-        except tomllib.TOMLDecodeError as exc:
-            raise ValidationError("spec file", "valid TOML", str(p), hint=str(exc)) from None
-        return cls.from_dict(data, base_dir=p.parent, source=str(p))
+        return cls.from_dict(read_toml(p, "spec file"), base_dir=p.parent, source=str(p))
 
     @classmethod
     def from_dict(cls, data: Mapping[str, Any], *, base_dir: str | Path | None = None,
