@@ -27,9 +27,9 @@ def lagranges_method_arm(n: int):
     q = me.dynamicsymbols(f"q1:{n + 1}")
     qd = [me.dynamicsymbols(f"q{i}", 1) for i in range(1, n + 1)]
     N = me.ReferenceFrame("N")
-    O = me.Point("O")
-    O.set_vel(N, 0)
-    frame, joint, bodies = N, O, []
+    origin = me.Point("O")
+    origin.set_vel(N, 0)
+    frame, joint, bodies = N, origin, []
     for i in range(n):
         F = frame.orientnew(f"F{i + 1}", "Axis", [q[i], N.z])
         F.set_ang_vel(N, sum(qd[: i + 1]) * N.z)
@@ -37,7 +37,7 @@ def lagranges_method_arm(n: int):
         G.v2pt_theory(joint, N, F)
         inertia = me.inertia(F, 0, 0, sp.Rational(1, 12))
         body = me.RigidBody(f"B{i + 1}", G, F, 1, (inertia, G))
-        body.potential_energy = GRAVITY * G.pos_from(O).dot(N.y)
+        body.potential_energy = GRAVITY * G.pos_from(origin).dot(N.y)
         bodies.append(body)
         nxt = joint.locatenew(f"J{i + 2}", -F.y)
         nxt.v2pt_theory(joint, N, F)

@@ -21,7 +21,7 @@ import subprocess
 import sys
 import tempfile
 import time
-from datetime import datetime, timezone
+from datetime import UTC, datetime
 from pathlib import Path
 
 HERE = Path(__file__).resolve().parent
@@ -78,7 +78,7 @@ def main(argv: list[str] | None = None) -> int:
                   f"{', '.join(p.stem[6:] for p in paths)}", file=sys.stderr)
             return 2
         paths = [p for p in paths if p.stem in wanted]
-    stamp = datetime.now(timezone.utc).strftime("%Y-%m-%d %H:%M UTC")
+    stamp = datetime.now(UTC).strftime("%Y-%m-%d %H:%M UTC")
     sections = [f"Run {stamp} on: {machine()}.", ""]
     failed = []
     with tempfile.TemporaryDirectory() as cache:
