@@ -41,6 +41,7 @@ import numpy as np
 sys.path.insert(0, str(Path(__file__).resolve().parent))
 
 from _table import markdown
+from _timing import best_of
 
 from elgain_opt.design import (
     PAPER_HAND_PICKED,
@@ -77,15 +78,6 @@ def arm7_spec():
     spec = PerformanceSpec(**{**base.__dict__, "torque_limit": limits,
                               "torque_rate_limit": (14.0,)})
     return spec, model
-
-
-def best_of(fn, repeat: int = 3):
-    best, out = math.inf, None
-    for _ in range(repeat):
-        t0 = time.perf_counter()
-        out = fn()
-        best = min(best, time.perf_counter() - t0)
-    return best, out
 
 
 def paper_fixed_point(p):

@@ -42,6 +42,10 @@ from pathlib import Path
 import numpy as np
 import sympy as sp
 
+sys.path.insert(0, str(Path(__file__).resolve().parent))
+
+from _timing import C_FORWARD_DYNAMICS_LOOP
+
 from elgain_opt.cache import cache_dir, find_compiler
 from elgain_opt.codegen import CFLAGS, generate_c, verify_c
 from elgain_opt.robots import paper_2dof, planar_arm
@@ -90,49 +94,12 @@ def _best(fn, number: int, repeat: int = 3) -> float:
 
 
 # ---- generated C -----------------------------------------------------------------------------
-_C_LOOP = r"""
-#define _POSIX_C_SOURCE 199309L
-#include <stdio.h>
-#include <stdlib.h>
-#include <time.h>
-#include "PREFIX.h"
-#define NJ NJOINTS
-#define S NSTATES
-static volatile double states[S][3 * NJ];
-int main(int argc, char **argv) {
-  long iters = argc > 1 ? atol(argv[1]) : 1000000L, k;
-  double in[3 * NJ], d[NJ], out[NJ];
-  volatile double sink = 0.0;
-  struct timespec t0, t1;
-  int i;
-  FILE *f = fopen(argv[2], "r");
-  for (k = 0; k < S; ++k) for (i = 0; i < 3 * NJ; ++i) {
-    double v; if (fscanf(f, "%lf", &v) != 1) return 2; states[k][i] = v;
-  }
-  fclose(f);
-  for (i = 0; i < NJ; ++i) d[i] = 0.0;
-  for (k = 0; k < iters / 10; ++k) {  /* warm-up */
-    for (i = 0; i < 3 * NJ; ++i) in[i] = states[k % S][i];
-    PREFIX_forward_dynamics(in, in + NJ, in + 2 * NJ, d, out);
-    sink += out[0];
-  }
-  clock_gettime(CLOCK_MONOTONIC, &t0);
-  for (k = 0; k < iters; ++k) {
-    for (i = 0; i < 3 * NJ; ++i) in[i] = states[k % S][i];
-    PREFIX_forward_dynamics(in, in + NJ, in + 2 * NJ, d, out);
-    sink += out[0];
-  }
-  clock_gettime(CLOCK_MONOTONIC, &t1);
-  printf("%.6f\n", ((t1.tv_sec - t0.tv_sec) * 1e9 + (t1.tv_nsec - t0.tv_nsec)) / iters);
-  return sink == 12345.678 ? 1 : 0;
-}
-"""
 
 
 def _time_generated_c(model, workdir: Path, states_file: Path, flags, iters: int):
     out = workdir / f"cg_{model.name}"
     res = generate_c(model, out)
-    src = (_C_LOOP.replace("PREFIX", res.prefix).replace("NJOINTS", str(model.n))
+    src = (C_FORWARD_DYNAMICS_LOOP.replace("PREFIX", res.prefix).replace("NJOINTS", str(model.n))
            .replace("NSTATES", str(STATES)))
     (out / "bench_loop.c").write_text(src)
     exe = out / ("bench_" + hashlib.sha1(" ".join(flags).encode()).hexdigest()[:8])

@@ -31,6 +31,7 @@ from scipy.integrate import solve_ivp
 
 sys.path.insert(0, str(Path(__file__).resolve().parent))
 from _table import markdown
+from _timing import best_of
 
 from elgain_opt.gains import PIDGains
 from elgain_opt.montecarlo import monte_carlo, paper_arm_physical
@@ -97,15 +98,6 @@ def _numpy_loop(noise: np.ndarray, integrator: str) -> np.ndarray:
     return out
 
 
-def _time(fn, repeat: int) -> tuple[float, object]:
-    best, out = math.inf, None
-    for _ in range(repeat):
-        t0 = time.perf_counter()
-        out = fn()
-        best = min(best, time.perf_counter() - t0)
-    return best, out
-
-
 def _fmt(t: float) -> str:
     return f"{t * 1e3:.2f} ms" if t < 1 else f"{t:.2f} s"
 
@@ -116,19 +108,19 @@ def run() -> dict:
     t0 = time.perf_counter()
     first = simulate(model, GAINS, "paper", DURATION, DT, compiled=True, bounds=False, **kw)
     t_first = time.perf_counter() - t0
-    t_sim, res = _time(lambda: simulate(model, GAINS, "paper", DURATION, DT, compiled=True,
+    t_sim, res = best_of(lambda: simulate(model, GAINS, "paper", DURATION, DT, compiled=True,
                                         bounds=False, **kw), 20)
-    t_bounds, res_b = _time(lambda: simulate(model, GAINS, "paper", DURATION, DT,
+    t_bounds, res_b = best_of(lambda: simulate(model, GAINS, "paper", DURATION, DT,
                                              compiled=True, **kw), 5)
     hz = build_horizon(model, res.controller, DURATION, DT, compiled=True)
     r = hz.signal_samples(PaperReference(), expression_signal(DIST, 2))
     noise = hz.noise_samples(STD, 0.0, 0)
     gains = res.controller.gain_values(2)
-    t_hz, _ = _time(lambda: hz.evaluate(r=r, noise=noise, **gains), 20)
-    t_vm, res_vm = _time(lambda: simulate(model, GAINS, "paper", DURATION, DT, compiled=False,
+    t_hz, _ = best_of(lambda: hz.evaluate(r=r, noise=noise, **gains), 20)
+    t_vm, res_vm = best_of(lambda: simulate(model, GAINS, "paper", DURATION, DT, compiled=False,
                                           bounds=False, **kw), 3)
-    t_np, q_np = _time(lambda: _numpy_loop(noise, "rk4"), 2)
-    t_ivp, q_ivp = _time(lambda: _numpy_loop(noise, "ivp"), 1)
+    t_np, q_np = best_of(lambda: _numpy_loop(noise, "rk4"), 2)
+    t_ivp, q_ivp = best_of(lambda: _numpy_loop(noise, "ivp"), 1)
     err = lambda q: f"{np.max(np.abs(q - q_np)):.1e}"  # noqa: E731
     rows = [
         ["paper, 16 s at 1 kHz", "elgain_opt simulate() (compiled, warm)", _fmt(t_sim),

@@ -42,6 +42,7 @@ from pathlib import Path
 
 import casadi as ca
 import numpy as np
+from _timing import C_FORWARD_DYNAMICS_LOOP
 
 from elgain_opt.cache import cache_dir, clear_cache, find_compiler
 from elgain_opt.chain import SerialChain, chain_model, sympy_terms
@@ -53,52 +54,6 @@ ROOT = Path(__file__).resolve().parents[1]
 ARM7 = ROOT / "examples" / "arm7.urdf"
 STATES = 64
 
-_C_LOOP = r"""
-#define _POSIX_C_SOURCE 199309L
-#include <stdio.h>
-#include <stdlib.h>
-#include <time.h>
-#include "PREFIX.h"
-#define NJ NJOINTS
-#define S NSTATES
-static volatile double states[S][3 * NJ];
-int main(int argc, char **argv) {
-  long iters = atol(argv[1]), k;
-  double in[3 * NJ], d[NJ], out[NJ];
-  volatile double sink = 0.0;
-  struct timespec t0, t1;
-  int i;
-  FILE *f = fopen(argv[2], "r");
-  for (k = 0; k < S; ++k) for (i = 0; i < 3 * NJ; ++i) {
-    double v; if (fscanf(f, "%lf", &v) != 1) return 2; states[k][i] = v;
-  }
-  fclose(f);
-  for (i = 0; i < NJ; ++i) d[i] = 0.0;
-  if (argc > 3) {  /* print the results for the agreement check */
-    for (k = 0; k < S; ++k) {
-      for (i = 0; i < 3 * NJ; ++i) in[i] = states[k][i];
-      PREFIX_forward_dynamics(in, in + NJ, in + 2 * NJ, d, out);
-      for (i = 0; i < NJ; ++i) printf("%.17g ", out[i]);
-      printf("\n");
-    }
-    return 0;
-  }
-  for (k = 0; k < iters / 10; ++k) {  /* warm-up */
-    for (i = 0; i < 3 * NJ; ++i) in[i] = states[k % S][i];
-    PREFIX_forward_dynamics(in, in + NJ, in + 2 * NJ, d, out);
-    sink += out[0];
-  }
-  clock_gettime(CLOCK_MONOTONIC, &t0);
-  for (k = 0; k < iters; ++k) {
-    for (i = 0; i < 3 * NJ; ++i) in[i] = states[k % S][i];
-    PREFIX_forward_dynamics(in, in + NJ, in + 2 * NJ, d, out);
-    sink += out[0];
-  }
-  clock_gettime(CLOCK_MONOTONIC, &t1);
-  printf("%.6f\n", ((t1.tv_sec - t0.tv_sec) * 1e9 + (t1.tv_nsec - t0.tv_nsec)) / iters);
-  return sink == 12345.678 ? 1 : 0;
-}
-"""
 
 _PIN_CPP = r"""
 #include <pinocchio/multibody.hpp>
@@ -349,7 +304,7 @@ def _time_fd_c(model, res, work: Path) -> tuple[float, np.ndarray, np.ndarray]:
     states_file = work / f"states_{model.name}_{n}.txt"
     np.savetxt(states_file, X, fmt="%.17g")
     out = res.out_dir
-    src = (_C_LOOP.replace("PREFIX", res.prefix).replace("NJOINTS", str(n))
+    src = (C_FORWARD_DYNAMICS_LOOP.replace("PREFIX", res.prefix).replace("NJOINTS", str(n))
            .replace("NSTATES", str(STATES)))
     (out / "bench_loop.c").write_text(src)
     _compile(out, res.prefix, CFLAGS, "bench_loop", "bench_loop.c")
