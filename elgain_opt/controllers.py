@@ -25,6 +25,7 @@ tau_k using eps_k (both controllers; (4.1) and (5.2) are the same integrator).
 from __future__ import annotations
 
 import math
+from abc import ABC, abstractmethod
 from collections.abc import Mapping
 from dataclasses import dataclass
 from typing import Any, ClassVar
@@ -48,23 +49,23 @@ __all__ = [
 CONTROLLER_KINDS = ("pid", "pid-ctc", "zero")
 
 
-class Controller:
+class Controller(ABC):
     """Interface of the controller strategies (see the module docstring)."""
 
     kind: ClassVar[str]
 
+    @abstractmethod
     def gain_inputs(self, n: int) -> tuple[tuple[str, int], ...]:
         """Names and sizes of the symbolic gain inputs of the simulation horizon."""
-        raise NotImplementedError
 
+    @abstractmethod
     def gain_values(self, n: int) -> dict[str, np.ndarray]:
         """Numeric values of :meth:`gain_inputs` (name -> array of that size)."""
-        raise NotImplementedError
 
+    @abstractmethod
     def torque(self, q: Any, qd: Any, eps: Any, q_d: Any, qd_d: Any, qdd_d: Any,
                gains: Mapping[str, Any]) -> Any:
         """The torque law as a CasADi expression of measured q, qd and the integrator eps."""
-        raise NotImplementedError
 
     def structure(self) -> tuple:
         """What a simulation horizon bakes in (hashable): never the gain values."""
@@ -72,12 +73,15 @@ class Controller:
 
     def check_model(self, model: EulerLagrangeModel) -> None:
         """Raise :class:`ValidationError` if the controller cannot drive ``model``."""
+        return  # the model-free laws drive any model; controllers with a model override this
 
+    @abstractmethod
     def describe(self) -> str:
-        raise NotImplementedError
+        """One line for reports."""
 
+    @abstractmethod
     def to_dict(self) -> dict[str, Any]:
-        raise NotImplementedError
+        """Plain data (for JSON reports)."""
 
 
 def _positive_vector(value: Any, field: str, n: int | None, problems: Problems) -> tuple:

@@ -19,8 +19,10 @@ take steps that end on those instants; the controller period does (1 ms divides 
 from __future__ import annotations
 
 import math
+from abc import ABC, abstractmethod
 from collections.abc import Sequence
 from dataclasses import dataclass
+from functools import cached_property
 from typing import Any
 
 import casadi as ca
@@ -36,25 +38,36 @@ __all__ = ["ExpressionReference", "ExpressionSignal", "PaperReference", "Referen
 T_SYMBOL = sp.Symbol("t", real=True)
 
 
-class Reference:
+class _Compiled:
+    """Pickles without the compiled evaluators (closures), rebuilt on first use."""
+
+    def __getstate__(self) -> dict[str, Any]:
+        return {k: v for k, v in self.__dict__.items() if k != "_compiled"}
+
+    def __setstate__(self, state: dict[str, Any]) -> None:
+        self.__dict__.update(state)
+
+
+class Reference(ABC):
     """Interface of reference trajectories (q_d, qd_d, qdd_d as functions of t)."""
 
     n: int
 
+    @abstractmethod
     def evaluate(self, t: Any) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
         """q_d, qd_d, qdd_d at the times ``t`` (array of shape (N,)) -> three (N, n) arrays."""
-        raise NotImplementedError
 
+    @abstractmethod
     def casadi(self, t: Any) -> tuple[Any, Any, Any]:
         """q_d, qd_d, qdd_d as CasADi column vectors of the scalar symbol ``t``."""
-        raise NotImplementedError
 
     def kinks(self, duration: float) -> np.ndarray:
         """Instants in [0, duration] where qdd_d is not smooth."""
         return np.array([])
 
+    @abstractmethod
     def describe(self) -> str:
-        raise NotImplementedError
+        """One line for reports."""
 
 
 def _paper_piece(tau: Any, period: float, slope: float, freq: float, lib: Any):
@@ -104,12 +117,16 @@ def _compile(exprs: Sequence[sp.Expr]):
         return np.stack([np.broadcast_to(np.asarray(v, dtype=float), t.shape) for v in vals],
                         axis=1)
 
-    def casadi_eval(t: Any) -> Any:
-        from .sx import to_sx  # numeric layer's translator (shared common subexpressions)
+    built: list[ca.Function] = []
 
-        sym = ca.SX.sym("t")
-        out = ca.vertcat(*to_sx(list(exprs), {T_SYMBOL: sym}))
-        return ca.Function("signal", [sym], [out])(t)
+    def casadi_eval(t: Any) -> Any:
+        if not built:  # translate on first use only
+            from .sx import to_sx  # numeric layer's translator (shared subexpressions)
+
+            sym = ca.SX.sym("t")
+            out = ca.vertcat(*to_sx(list(exprs), {T_SYMBOL: sym}))
+            built.append(ca.Function("signal", [sym], [out]))
+        return built[0](t)
 
     return numpy_eval, casadi_eval
 
@@ -137,7 +154,7 @@ def _parse_exprs(exprs: Sequence[Any], field: str) -> tuple[sp.Expr, ...]:
 
 
 @dataclass(frozen=True)
-class ExpressionReference(Reference):
+class ExpressionReference(_Compiled, Reference):
     """A reference given by one expression in t per joint; derivatives are exact (SymPy).
 
     Parameters
@@ -155,19 +172,20 @@ class ExpressionReference(Reference):
     def n(self) -> int:  # type: ignore[override]
         return len(self.exprs)
 
-    def _all(self) -> list[sp.Expr]:
+    @cached_property
+    def _compiled(self):
         d1 = [sp.diff(e, T_SYMBOL) for e in self.exprs]
         d2 = [sp.diff(e, T_SYMBOL) for e in d1]
-        return [*self.exprs, *d1, *d2]
+        return _compile([*self.exprs, *d1, *d2])
 
     def evaluate(self, t: Any) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
         t = np.atleast_1d(np.asarray(t, dtype=float))
-        vals = _compile(self._all())[0](t)
+        vals = self._compiled[0](t)
         n = self.n
         return vals[:, :n], vals[:, n:2 * n], vals[:, 2 * n:]
 
     def casadi(self, t: Any) -> tuple[Any, Any, Any]:
-        out = _compile(self._all())[1](t)
+        out = self._compiled[1](t)
         n = self.n
         return out[:n], out[n:2 * n], out[2 * n:]
 
@@ -176,19 +194,22 @@ class ExpressionReference(Reference):
                                            enumerate(self.exprs))
 
 
-class Signal:
+class Signal(ABC):
     """Interface of a vector signal of time (disturbances)."""
 
     n: int
 
+    @abstractmethod
     def evaluate(self, t: Any) -> np.ndarray:
-        raise NotImplementedError
+        """The signal at the times ``t`` (N,) -> (N, n)."""
 
+    @abstractmethod
     def casadi(self, t: Any) -> Any:
-        raise NotImplementedError
+        """The signal as a CasADi column vector of the scalar ``t``."""
 
+    @abstractmethod
     def describe(self) -> str:
-        raise NotImplementedError
+        """One line for reports."""
 
 
 @dataclass(frozen=True)
@@ -208,7 +229,7 @@ class ZeroSignal(Signal):
 
 
 @dataclass(frozen=True)
-class ExpressionSignal(Signal):
+class ExpressionSignal(_Compiled, Signal):
     """A signal given by one expression in t per component, e.g. a disturbance torque."""
 
     exprs: tuple[sp.Expr, ...]
@@ -221,10 +242,14 @@ class ExpressionSignal(Signal):
         return len(self.exprs)
 
     def evaluate(self, t: Any) -> np.ndarray:
-        return _compile(self.exprs)[0](np.atleast_1d(np.asarray(t, dtype=float)))
+        return self._compiled[0](np.atleast_1d(np.asarray(t, dtype=float)))
 
     def casadi(self, t: Any) -> Any:
-        return _compile(self.exprs)[1](t)
+        return self._compiled[1](t)
+
+    @cached_property
+    def _compiled(self):
+        return _compile(self.exprs)
 
     def describe(self) -> str:
         return ", ".join(f"d{i + 1}(t) = {e}" for i, e in enumerate(self.exprs))
