@@ -136,8 +136,7 @@ def _timed(fn):
 
 
 def _compile(out_dir: Path, prefix: str, flags, exe: str, main_c: str) -> None:
-    cmd = [find_compiler(), *flags, "-o", exe, main_c, f"{prefix}.c", f"{prefix}_casadi.c",
-           "-lm"]
+    cmd = [find_compiler(), *flags, "-o", exe, main_c, f"{prefix}.c", "-lm"]
     subprocess.run(cmd, cwd=out_dir, check=True, capture_output=True, text=True)
 
 

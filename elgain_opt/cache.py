@@ -93,7 +93,8 @@ def _compiler_identity(cc: str) -> str:
 
 def compiled_library(sources: Mapping[str, str], *, name: str,
                      flags: Sequence[str] = ("-std=c99", "-O2"),
-                     compiler: str | None = None) -> Path:
+                     compiler: str | None = None,
+                     compile: Sequence[str] | None = None) -> Path:
     """Compile C sources into a shared library, or return the cached one with the same key.
 
     Parameters
@@ -106,6 +107,9 @@ def compiled_library(sources: Mapping[str, str], *, name: str,
         Compiler flags; ``-shared -fPIC`` are added.
     compiler : str, optional
         C compiler; default :func:`find_compiler`.
+    compile : sequence of str, optional
+        The ``.c`` files to compile (default: all of them); the others are only written, for
+        sources that ``#include`` them.
 
     Returns
     -------
@@ -126,6 +130,11 @@ def compiled_library(sources: Mapping[str, str], *, name: str,
     h = hashlib.sha256()
     h.update(_compiler_identity(cc).encode())
     h.update("\0".join(flags).encode())
+    c_files = sorted(f for f in sources if f.endswith(".c")) if compile is None else list(compile)
+    missing = [f for f in c_files if f not in sources]
+    if missing:
+        raise ValidationError("compile", "names of files among the sources", str(missing))
+    h.update(("\0compile\0" + "\0".join(c_files)).encode())
     for fname in sorted(sources):
         h.update(b"\0" + fname.encode() + b"\0" + sources[fname].encode())
     key = h.hexdigest()[:32]
@@ -143,7 +152,6 @@ def compiled_library(sources: Mapping[str, str], *, name: str,
     try:
         for fname, text in sources.items():
             (work / fname).write_text(text)
-        c_files = sorted(f for f in sources if f.endswith(".c"))
         cmd = [cc, *flags, "-shared", "-fPIC", "-o", str(work / lib.name), *c_files, "-lm"]
         proc = subprocess.run(cmd, cwd=work, capture_output=True, text=True, timeout=600)
         if proc.returncode != 0:

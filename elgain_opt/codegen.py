@@ -8,7 +8,13 @@ identifier):
   and caller-supplied work arrays);
 * ``arm.h`` / ``arm.c`` -- the documented API: one plain C function per quantity,
   ``int arm_forward_dynamics(const double q[N], ..., double qdd[N])``, whose work arrays are
-  fixed-size locals sized at generation time;
+  fixed-size locals sized at generation time. ``arm.c`` includes ``arm_casadi.c`` with
+  CasADi's symbols made ``static inline`` (its internal helpers renamed), so it is the one file
+  to compile and the compiler inlines CasADi's code into the documented functions; the joint
+  angles are handed on as a local copy, which lets the compiler drop CasADi's per-read NULL
+  tests and fuse each angle's sin and cos into one ``sincos`` call (the 2-DOF forward dynamics
+  went from 29 to about 25 ns at ``-O2``, see ``benchmarks/bench_dynamics.py``). Linking
+  ``arm_casadi.c`` as well, for CasADi's calling convention, defines no symbol twice;
 * ``example_main.c`` and a ``Makefile``; the build line is in the header and in the result.
 
 No generated code path allocates memory: CasADi is run with ``with_mem`` off (its memory API is
@@ -240,7 +246,8 @@ def _header(prefix: str, nm: NumericModel, funcs: list[GeneratedFunction], build
         " * model-free PID (4.1)-(4.2) as a sampled controller step.",
         " *",
         " * Conventions: arrays of doubles, vectors of length N, matrices column-major;",
-        " * every function returns 0 on success. No function allocates memory: work arrays",
+        " * output arrays must not overlap input arrays; every function returns 0 on",
+        " * success. No function allocates memory: work arrays",
         " * are fixed-size locals (sizes known at generation time), so the calls are",
         " * reentrant and safe in real-time loops.",
         " *",
@@ -276,23 +283,58 @@ def _header(prefix: str, nm: NumericModel, funcs: list[GeneratedFunction], build
     return "\n".join(lines)
 
 
-def _wrappers(prefix: str, funcs: list[GeneratedFunction]) -> str:
-    lines = [f"/* {prefix}.c -- the documented API of {prefix}.h over CasADi's generated code",
-             f" * in {prefix}_casadi.c. Work arrays are fixed-size locals: no allocation. */",
-             f'#include "{prefix}.h"', f'#include "{prefix}_casadi.h"', ""]
+#: Inputs that carry joint angles; the documented functions pass them to CasADi's code as
+#: local copies (see :func:`_wrappers`).
+_ANGLE_INPUTS = ("q", "x")
+
+
+def _wrappers(prefix: str, funcs: list[GeneratedFunction],
+              sizes: dict[str, tuple[int, int, int, int]]) -> str:
+    cg_name = f"{prefix}_casadi"
+    lines = [
+        f"/* {prefix}.c -- the documented API of {prefix}.h.",
+        " *",
+        f" * This file includes CasADi's generated {cg_name}.c with every CasADi symbol made",
+        " * static (its internal ones renamed), so it compiles on its own and the compiler can",
+        " * inline CasADi's code into each function below. The joint angles (q, or x for the",
+        " * closed loop) are passed on as a local copy: CasADi's code tests each argument",
+        " * pointer for NULL before every read, and on a local array those tests fold away, so",
+        " * the compiler sees one value per angle and computes its sin and cos in one sincos",
+        " * call. Linking the separately compiled",
+        f" * {cg_name}.c as well (for CasADi's own calling convention) is fine: no symbol",
+        " * is defined twice. Work arrays are fixed-size locals: no allocation. */",
+        f'#include "{prefix}.h"',
+        "#undef CASADI_SYMBOL_EXPORT",
+        "#define CASADI_SYMBOL_EXPORT static inline",
+        "#define CASADI_CODEGEN_PREFIX",
+        f"#define CODEGEN_PREFIX {prefix}_api_",
+        f'#include "{cg_name}.c"',
+        "",
+    ]
     for f in funcs:
-        cn = f.casadi_name
+        n_arg, n_res, n_iw, n_w = (max(v, 1) for v in sizes[f.name])
         lines.append(f.signature() + " {")
-        lines.append(f"  const casadi_real* arg[{cn}_SZ_ARG > 0 ? {cn}_SZ_ARG : 1];")
-        lines.append(f"  casadi_real* res[{cn}_SZ_RES > 0 ? {cn}_SZ_RES : 1];")
-        lines.append(f"  casadi_int iw[{cn}_SZ_IW > 0 ? {cn}_SZ_IW : 1];")
-        lines.append(f"  casadi_real w[{cn}_SZ_W > 0 ? {cn}_SZ_W : 1];")
+        lines.append(f"  const casadi_real* arg[{n_arg}];")
+        lines.append(f"  casadi_real* res[{n_res}];")
+        lines.append(f"  casadi_int iw[{n_iw}];")
+        lines.append(f"  casadi_real w[{n_w}];")
+        copied = [(a, s) for a, s in f.inputs if a in _ANGLE_INPUTS]
+        if copied:
+            lines.append(f"  double {', '.join(f'in_{a}[{s}]' for a, s in copied)};")
+            # element by element: a copy loop is vectorised at -O2, and its 16-byte loads of
+            # arrays the caller wrote 8 bytes at a time stall on store forwarding
+            for a, s in copied:
+                lines += [f"  in_{a}[{i}] = {a}[{i}];" for i in range(s)]
         for k, (a, s) in enumerate(f.inputs):
-            lines.append(f"  arg[{k}] = &{a};" if s == 1 and a in ("alpha", "dt")
-                         else f"  arg[{k}] = {a};")
+            if a in _ANGLE_INPUTS:
+                lines.append(f"  arg[{k}] = in_{a};")
+            elif s == 1 and a in ("alpha", "dt"):
+                lines.append(f"  arg[{k}] = &{a};")
+            else:
+                lines.append(f"  arg[{k}] = {a};")
         for k, (a, _) in enumerate(f.outputs):
             lines.append(f"  res[{k}] = {a};")
-        lines.append(f"  return {cn}(arg, res, iw, w, 0);")
+        lines.append(f"  return {f.casadi_name}(arg, res, iw, w, 0);")
         lines.append("}")
         lines.append("")
     return "\n".join(lines)
@@ -412,10 +454,13 @@ def generate_c(model: EulerLagrangeModel | NumericModel, out_dir: str | Path, *,
     cg = ca.CodeGenerator(f"{cg_name}.c", {"with_header": True, "with_mem": False,
                                             "verbose": False, "casadi_int": "int"})
     funcs: list[GeneratedFunction] = []
+    sizes: dict[str, tuple[int, int, int, int]] = {}
     for name in order:
         f = sources[name]
         casadi_name = f"{cg_name}_{name}"
-        cg.add(_renamed(f, casadi_name))
+        renamed = _renamed(f, casadi_name)
+        cg.add(renamed)
+        sizes[name] = (renamed.sz_arg(), renamed.sz_res(), renamed.sz_iw(), renamed.sz_w())
         ins = tuple((f.name_in(i), f.numel_in(i)) for i in range(f.n_in()))
         outs = tuple((f.name_out(i), f.numel_out(i)) for i in range(f.n_out()))
         funcs.append(GeneratedFunction(name, f"{prefix}_{name}", casadi_name, ins, outs,
@@ -426,18 +471,17 @@ def generate_c(model: EulerLagrangeModel | NumericModel, out_dir: str | Path, *,
         raise ValidationError("out", "a writable directory", str(out), hint=str(exc)) from None
     c_text = _silence_unused_parameters((out / f"{cg_name}.c").read_text())
     h_text = (out / f"{cg_name}.h").read_text()
-    build = (f"gcc {' '.join(CFLAGS)} -o example_main example_main.c {prefix}.c "
-             f"{cg_name}.c -lm")
+    build = f"gcc {' '.join(CFLAGS)} -o example_main example_main.c {prefix}.c -lm"
     files = {
         f"{cg_name}.c": c_text,
         f"{cg_name}.h": h_text,
         f"{prefix}.h": _header(prefix, nm, funcs, build, baked, dt),
-        f"{prefix}.c": _wrappers(prefix, funcs),
+        f"{prefix}.c": _wrappers(prefix, funcs, sizes),
         "example_main.c": _example(prefix, nm, {f.name: f for f in funcs}, baked, dt),
         "Makefile": (f"CC ?= gcc\nCFLAGS ?= {' '.join(CFLAGS)}\n\n"
-                     f"example_main: example_main.c {prefix}.c {cg_name}.c {prefix}.h "
-                     f"{cg_name}.h\n\t$(CC) $(CFLAGS) -o $@ example_main.c {prefix}.c "
-                     f"{cg_name}.c -lm\n\nclean:\n\trm -f example_main\n"),
+                     f"example_main: example_main.c {prefix}.c {cg_name}.c {prefix}.h\n"
+                     f"\t$(CC) $(CFLAGS) -o $@ example_main.c {prefix}.c -lm\n\n"
+                     f"clean:\n\trm -f example_main\n"),
     }
     for fname, text in files.items():
         if fname.endswith((".c", ".h")) and _ALLOCATORS.search(text):
@@ -594,8 +638,7 @@ def verify_c(result: CodegenResult, model: EulerLagrangeModel | NumericModel, *,
         result.notes.append("no C compiler found: the CasADi SX functions were verified "
                             "instead of the generated C")
     else:
-        cmd = [cc, *CFLAGS, "-o", "example_main", "example_main.c", f"{result.prefix}.c",
-               f"{result.prefix}_casadi.c", "-lm"]
+        cmd = [cc, *CFLAGS, "-o", "example_main", "example_main.c", f"{result.prefix}.c", "-lm"]
         proc = subprocess.run(cmd, cwd=out, capture_output=True, text=True, timeout=600)
         result.compiled = proc.returncode == 0
         if not result.compiled:
@@ -610,7 +653,8 @@ def verify_c(result: CodegenResult, model: EulerLagrangeModel | NumericModel, *,
                        if fn.endswith((".c", ".h")) and fn != "example_main.c"}
             try:
                 lib = ctypes.CDLL(str(compiled_library(sources, name=result.prefix,
-                                                       flags=tuple(flags), compiler=cc)))
+                                                       flags=tuple(flags), compiler=cc,
+                                                       compile=[f"{result.prefix}.c"])))
             except CompilerError as exc:
                 result.compiled = False
                 result.notes.append(str(exc)[:2000])

@@ -63,6 +63,20 @@ def test_compiled_library_is_keyed_by_content(_tmp_cache):
 
 
 @needs_cc
+def test_compiled_library_compiles_only_the_named_files():
+    import ctypes
+
+    sources = {"api.c": '#include "impl.c"\ndouble thrice(double x) { return 3 * impl(x); }\n',
+               "impl.c": "static double impl(double x) { return x; }\n"}
+    lib = cache.compiled_library(sources, name="thrice", compile=["api.c"])
+    f = ctypes.CDLL(str(lib)).thrice
+    f.restype, f.argtypes = ctypes.c_double, [ctypes.c_double]
+    assert f(2.0) == 6.0
+    with pytest.raises(ValidationError, match=r"^compile: expected names of files among"):
+        cache.compiled_library(sources, name="thrice", compile=["missing.c"])
+
+
+@needs_cc
 def test_compiler_error_is_reported():
     with pytest.raises(cache.CompilerError, match="failed"):
         cache.compiled_library({"bad.c": "int f( {"}, name="bad")

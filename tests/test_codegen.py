@@ -106,6 +106,44 @@ def test_strict_pedantic_compile(paper_result, tmp_path):
     assert proc.returncode == 0, proc.stderr
 
 
+_BOTH_CONVENTIONS = r"""
+#include <math.h>
+#include <stdio.h>
+#include "paper_2dof.h"
+#include "paper_2dof_casadi.h"
+int main(void) {
+  const double q[2] = {0.3, -1.1}, qd[2] = {0.7, -0.2}, tau[2] = {1.5, -2.0}, d[2] = {0, 0};
+  double a[2], b[2];
+  const double *arg[4] = {q, qd, tau, d};
+  double *res[1] = {b};
+  int iw[paper_2dof_casadi_forward_dynamics_SZ_IW + 1];
+  double w[paper_2dof_casadi_forward_dynamics_SZ_W + 1];
+  if (paper_2dof_forward_dynamics(q, qd, tau, d, a) != 0) return 2;
+  if (paper_2dof_casadi_forward_dynamics(arg, res, iw, w, 0) != 0) return 3;
+  printf("%.17g %.17g %.17g %.17g\n", a[0], a[1], b[0], b[1]);
+  return a[0] == b[0] && a[1] == b[1] ? 0 : 1;
+}
+"""
+
+
+@needs_cc
+def test_documented_api_links_next_to_casadis_own_convention(paper_result, tmp_path):
+    # PREFIX.c includes PREFIX_casadi.c with its symbols made static, so a program may link
+    # both (one for the documented API, one for CasADi's calling convention)
+    out = paper_result.out_dir
+    (out / "both.c").write_text(_BOTH_CONVENTIONS)
+    cmd = [find_compiler(), *CFLAGS, "-pedantic", "-o", str(tmp_path / "both"), "both.c",
+           "paper_2dof.c", "paper_2dof_casadi.c", "-lm"]
+    proc = subprocess.run(cmd, cwd=out, capture_output=True, text=True)
+    assert proc.returncode == 0, proc.stderr
+    run = subprocess.run([str(tmp_path / "both")], capture_output=True, text=True)
+    assert run.returncode == 0, run.stdout  # the two conventions give identical doubles
+    a0, a1, b0, b1 = (float(v) for v in run.stdout.split())
+    assert (a0, a1) == (b0, b1)
+    assert "-lm" in paper_result.build_command
+    assert "paper_2dof_casadi.c" not in paper_result.build_command  # one file to compile
+
+
 def test_silence_unused_parameters():
     src = ("static int f(const double** arg, double** res, int* iw, double* w, int mem) {\n"
            "  res[0][0] = arg[0][0];\n  return 0;\n}\n"
