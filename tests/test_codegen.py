@@ -4,6 +4,7 @@ from __future__ import annotations
 
 import json
 import re
+import shutil
 import subprocess
 
 import pytest
@@ -142,6 +143,32 @@ def test_documented_api_links_next_to_casadis_own_convention(paper_result, tmp_p
     assert (a0, a1) == (b0, b1)
     assert "-lm" in paper_result.build_command
     assert "paper_2dof_casadi.c" not in paper_result.build_command  # one file to compile
+
+
+def _calls_in(objdump: str, function: str) -> list[str]:
+    body = objdump.split(f"<{function}>:\n", 1)[1].split("\n\n", 1)[0]
+    return re.findall(r"call\s+\S+\s+<([\w.]+?)(?:@plt)?>", body)
+
+
+@needs_cc
+def test_forward_dynamics_computes_each_angles_sin_and_cos_in_one_call(paper_result, tmp_path):
+    # the point of handing CasADi's code a local copy of q (codegen._wrappers): gcc then sees
+    # one value per angle and fuses sin and cos into sincos; before, it made three libm calls
+    cc, objdump = find_compiler(), shutil.which("objdump")
+    ident = subprocess.run([cc, "--version"], capture_output=True, text=True).stdout
+    if objdump is None or "gcc" not in ident.lower():
+        pytest.skip("needs gcc and objdump")
+    obj = tmp_path / "paper_2dof.o"
+    subprocess.run([cc, *CFLAGS, "-c", "paper_2dof.c", "-o", str(obj)], cwd=paper_result.out_dir,
+                   check=True)
+    dump = subprocess.run([objdump, "-dr", "--no-show-raw-insn", str(obj)], capture_output=True,
+                          text=True, check=True).stdout
+    libm = [c for c in _calls_in(dump, "paper_2dof_forward_dynamics")
+            if c in ("sin", "cos", "sincos")]
+    if not libm:  # relocations print the target next to the call instead
+        body = dump.split("<paper_2dof_forward_dynamics>:\n", 1)[1].split("\n\n", 1)[0]
+        libm = re.findall(r"R_\w+\s+(sin|cos|sincos)\b", body)
+    assert sorted(libm) == ["sincos", "sincos"], libm
 
 
 def test_silence_unused_parameters():
