@@ -67,6 +67,19 @@ _MAP_CACHE_SIZE = 32
 # --------------------------------------------------------------------------------------------
 # Linear algebra in SX
 # --------------------------------------------------------------------------------------------
+def _reciprocal(d: Any) -> Any:
+    """1/d as an SX node that stays one, written 2 / (2 d) (the same double: scaling by 2 is
+    exact).
+
+    CasADi simplifies ``x * (1/d)`` to ``x / d`` whenever it builds or re-traces an expression
+    (also inside ``cse``), which turns every product with a pivot's reciprocal back into a
+    division: an unrolled 7x7 LDL^T solve then makes 28 divisions instead of 7. A division costs
+    several multiplications' time and sits on the solve's critical path. CasADi leaves
+    ``x * (2 / (2 d))`` alone.
+    """
+    return 2.0 / (2.0 * d)
+
+
 def ldl_solve(M: ca.SX, b: ca.SX) -> ca.SX:
     """Solve M x = b for a symmetric positive definite M by an unrolled LDL^T factorisation.
 
@@ -85,21 +98,22 @@ def ldl_solve(M: ca.SX, b: ca.SX) -> ca.SX:
     Notes
     -----
     Why LDL^T: M is SPD for every q (property (ii)), so no pivoting is needed; LDL^T needs no
-    square roots (Cholesky needs n) and n divisions only (one reciprocal per pivot), about
-    n^3/6 multiply-adds. For a dense 7x7 M it is 386 SX instructions with the solve, against
-    1002 for ``casadi.solve`` on SX (a QR factorisation with square roots) and 1296 for
-    ``inv(M) @ b``; the generated C is correspondingly faster. An explicit symbolic inverse is
-    also less accurate (it forms cofactors).
+    square roots (Cholesky needs n) and n divisions only (one reciprocal per pivot, kept one by
+    :func:`_reciprocal`), about n^3/6 multiply-adds. For a dense symbolic 7x7 M it is 337 SX
+    instructions with the solve (a Function with ``cse``), against 917 for ``casadi.solve`` on
+    SX (a QR factorisation with square roots) and 1211 for ``inv(M) @ b``; the generated C is
+    correspondingly faster. An explicit symbolic inverse is also less accurate (it forms
+    cofactors).
     """
     n = M.shape[0]
     if n == 2:
         # LDL^T with D_1 = det(M) / M_00 substituted: x_1 = (M_00 b_1 - M_10 b_0) / det and
-        # x_0 = (M_11 b_0 - M_10 b_1) / det -- the same factorisation, but the two divisions
-        # are independent instead of chained, which shortens the critical path of the 2-DOF
-        # forward dynamics by one division latency (~5 ns).
+        # x_0 = (M_11 b_0 - M_10 b_1) / det -- the same factorisation, but with one reciprocal
+        # that depends on M only instead of a chain of two divisions
         det = M[0, 0] * M[1, 1] - M[1, 0] * M[1, 0]
-        return ca.vertcat((M[1, 1] * b[0] - M[1, 0] * b[1]) / det,
-                          (M[0, 0] * b[1] - M[1, 0] * b[0]) / det)
+        inv = _reciprocal(det)
+        return ca.vertcat((M[1, 1] * b[0] - M[1, 0] * b[1]) * inv,
+                          (M[0, 0] * b[1] - M[1, 0] * b[0]) * inv)
     L: list[list[Any]] = [[None] * n for _ in range(n)]
     D: list[Any] = [None] * n
     Dinv: list[Any] = [None] * n
@@ -108,7 +122,7 @@ def ldl_solve(M: ca.SX, b: ca.SX) -> ca.SX:
         for k in range(j):
             d = d - L[j][k] * L[j][k] * D[k]
         D[j] = d
-        Dinv[j] = 1.0 / d
+        Dinv[j] = _reciprocal(d)
         for i in range(j + 1, n):
             v = M[i, j]
             for k in range(j):

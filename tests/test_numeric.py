@@ -111,6 +111,24 @@ def test_ldl_solve_matches_numpy():
     assert np.allclose(np.asarray(f(S, rhs)).ravel(), np.linalg.solve(S, rhs), rtol=1e-12)
 
 
+def _divisions(f: ca.Function) -> int:
+    return sum(f.instruction_id(k) == ca.OP_DIV for k in range(f.n_instructions()))
+
+
+@pytest.mark.parametrize("n", [2, 3, 5])
+def test_forward_dynamics_divides_once_per_pivot(n):
+    # CasADi rewrites x * (1/d) into x / d whenever it builds or re-traces a graph; ldl_solve's
+    # reciprocals must survive that (the Function's cse and a symbolic call of it), or an
+    # n-joint solve makes n(n+1)/2 divisions instead of n (n = 2: one reciprocal of det M)
+    model = planar_arm([1.0] * n, [0.5] * n, rotor_inertias=[0.1] * n)
+    fd = numeric_model(model).fn.forward_dynamics
+    assert _divisions(fd) == (1 if n == 2 else n)
+    ins = fd.sx_in()
+    retraced = ca.Function("g", ins, fd.call(ins), {"cse": True})
+    assert _divisions(retraced) == _divisions(fd)
+    assert _divisions(numeric_model(model).fn.closed_loop) == _divisions(fd)
+
+
 def test_batches_equal_single_calls_and_broadcast():
     nm = ARM3.numeric()
     rng = np.random.default_rng(2)
