@@ -54,6 +54,7 @@ from elgain_opt.codegen import CFLAGS, generate_c, verify_c
 from elgain_opt.robots import paper_2dof, planar_arm
 
 STATES = 64
+SPREAD_SEEDS = (0, 2, 3)  # further state sets for the 2-DOF arm (the table's is seed 1)
 O3_FLAGS = ("-std=c99", "-O3")
 FAST_FLAGS = ("-std=c99", "-O3", "-ffast-math", "-march=native")
 C_BUILDS = (("-O2 (documented build)", CFLAGS), ("-O3 (as Pinocchio's C++ here)", O3_FLAGS),
@@ -301,6 +302,20 @@ def _bench_model(label: str, model, arm_spec: dict, workdir: Path, notes: list[s
                                       trig_only=True)
         rows.append([label, f"floor: sin and cos of the {n} angles only (libm), -O2, C loop",
                      t_trig, None])
+        if n <= 2:  # how much the time depends on the states (libm's branches): other sets
+            spread = {flags: [] for _, flags in C_BUILDS[:2]}
+            for seed in SPREAD_SEEDS:
+                other = workdir / f"states_{label}_{seed}.txt"
+                np.savetxt(other, _states(n, STATES, seed=seed), fmt="%.17g")
+                for flags in spread:
+                    spread[flags].append(_time_generated_c(model, workdir, other, flags,
+                                                           c_iters)[0])
+            for (build, flags) in C_BUILDS[:2]:
+                ts = [rows[[r[1] for r in rows].index(f"generated C, {build}, C loop")][2],
+                      *spread[flags]]
+                notes.append(f"{label}: generated C {build.split(' (')[0]} over "
+                             f"{len(ts)} sets of {STATES} random states: "
+                             f"{min(ts) * 1e9:.1f} to {max(ts) * 1e9:.1f} ns")
     # Pinocchio C++
     exe, why = _pinocchio_cpp_binary()
     t_pin = None

@@ -12,9 +12,10 @@ identifier):
   CasADi's symbols made ``static inline`` (its internal helpers renamed), so it is the one file
   to compile and the compiler inlines CasADi's code into the documented functions; the joint
   angles are handed on as a local copy, which lets the compiler drop CasADi's per-read NULL
-  tests and fuse each angle's sin and cos into one ``sincos`` call (the 2-DOF forward dynamics
-  went from 29 to about 25 ns at ``-O2``, see ``benchmarks/bench_dynamics.py``). Linking
-  ``arm_casadi.c`` as well, for CasADi's calling convention, defines no symbol twice;
+  tests and fuse each angle's sin and cos into one ``sincos`` call (with one reciprocal per
+  pivot in the solve, the 2-DOF forward dynamics went from 29 to about 24 ns at ``-O2``, see
+  ``benchmarks/bench_dynamics.py``). Linking ``arm_casadi.c`` as well, for CasADi's calling
+  convention, defines no symbol twice;
 * ``example_main.c`` and a ``Makefile``; the build line is in the header and in the result.
 
 No generated code path allocates memory: CasADi is run with ``with_mem`` off (its memory API is
@@ -300,9 +301,9 @@ def _wrappers(prefix: str, funcs: list[GeneratedFunction],
         " * closed loop) are passed on as a local copy: CasADi's code tests each argument",
         " * pointer for NULL before every read, and on a local array those tests fold away, so",
         " * the compiler sees one value per angle and computes its sin and cos in one sincos",
-        " * call. Linking the separately compiled",
-        f" * {cg_name}.c as well (for CasADi's own calling convention) is fine: no symbol",
-        " * is defined twice. Work arrays are fixed-size locals: no allocation. */",
+        f" * call. Linking the separately compiled {cg_name}.c as well (for CasADi's own",
+        " * calling convention) is fine: no symbol is defined twice. Work arrays are",
+        " * fixed-size locals: no allocation. */",
         f'#include "{prefix}.h"',
         "#undef CASADI_SYMBOL_EXPORT",
         "#define CASADI_SYMBOL_EXPORT static inline",
