@@ -290,10 +290,11 @@ def _bench_model(label: str, model, arm_spec: dict, workdir: Path, notes: list[s
     cc = find_compiler()
     t_c = None
     if cc is not None:
+        times = {}
         for build, flags in C_BUILDS:
             t, res = _time_generated_c(model, workdir, states_file, flags, c_iters)
             check = verify_c(res, model, states=16, run_example=False, flags=(*flags, "-Wall"))
-            t_c = t if t_c is None else t_c  # the documented build is the reference column
+            times[build] = [t]
             rows.append([label, f"generated C, {build}, C loop", t, check.max_error])
             if check.max_error > 1e-12:
                 notes.append(f"{label}: the {build} build exceeds the 1e-12 tolerance "
@@ -302,17 +303,16 @@ def _bench_model(label: str, model, arm_spec: dict, workdir: Path, notes: list[s
                                       trig_only=True)
         rows.append([label, f"floor: sin and cos of the {n} angles only (libm), -O2, C loop",
                      t_trig, None])
+        t_c = times[C_BUILDS[0][0]][0]  # the documented build is the reference column
         if n <= 2:  # how much the time depends on the states (libm's branches): other sets
-            spread = {flags: [] for _, flags in C_BUILDS[:2]}
             for seed in SPREAD_SEEDS:
                 other = workdir / f"states_{label}_{seed}.txt"
                 np.savetxt(other, _states(n, STATES, seed=seed), fmt="%.17g")
-                for flags in spread:
-                    spread[flags].append(_time_generated_c(model, workdir, other, flags,
-                                                           c_iters)[0])
-            for (build, flags) in C_BUILDS[:2]:
-                ts = [rows[[r[1] for r in rows].index(f"generated C, {build}, C loop")][2],
-                      *spread[flags]]
+                for build, flags in C_BUILDS[:2]:
+                    times[build].append(_time_generated_c(model, workdir, other, flags,
+                                                          c_iters)[0])
+            for build, _ in C_BUILDS[:2]:
+                ts = times[build]
                 notes.append(f"{label}: generated C {build.split(' (')[0]} over "
                              f"{len(ts)} sets of {STATES} random states: "
                              f"{min(ts) * 1e9:.1f} to {max(ts) * 1e9:.1f} ns")
