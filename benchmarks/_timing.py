@@ -7,7 +7,7 @@ import time
 from collections.abc import Callable
 from typing import Any
 
-__all__ = ["C_FORWARD_DYNAMICS_LOOP", "best_of"]
+__all__ = ["C_FORWARD_DYNAMICS_LOOP", "best_of", "per_call"]
 
 
 def best_of(fn: Callable[[], Any], repeat: int = 3) -> tuple[float, Any]:
@@ -18,6 +18,17 @@ def best_of(fn: Callable[[], Any], repeat: int = 3) -> tuple[float, Any]:
         out = fn()
         best = min(best, time.perf_counter() - t0)
     return best, out
+
+
+def per_call(fn: Callable[[], Any], number: int, repeat: int = 3) -> float:
+    """Best-of-``repeat`` seconds per call of ``fn`` over ``number`` calls."""
+    best = math.inf
+    for _ in range(repeat):
+        t0 = time.perf_counter()
+        for _ in range(number):
+            fn()
+        best = min(best, (time.perf_counter() - t0) / number)
+    return best
 
 
 #: C harness timing one generated ``PREFIX_forward_dynamics`` call: ``./loop ITERS STATES``

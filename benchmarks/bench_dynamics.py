@@ -35,11 +35,9 @@ compile takes ~45 s; the binary is cached in the elgain cache directory).
 from __future__ import annotations
 
 import hashlib
-import os
 import subprocess
 import sys
 import tempfile
-import time
 from pathlib import Path
 
 import numpy as np
@@ -47,7 +45,8 @@ import sympy as sp
 
 sys.path.insert(0, str(Path(__file__).resolve().parent))
 
-from _timing import C_FORWARD_DYNAMICS_LOOP
+from _pinocchio import build_program
+from _timing import C_FORWARD_DYNAMICS_LOOP, per_call
 
 from elgain_opt.cache import cache_dir, find_compiler
 from elgain_opt.codegen import CFLAGS, generate_c, verify_c
@@ -98,17 +97,6 @@ def _states(n: int, count: int, seed: int = 0) -> np.ndarray:
     qd = rng.normal(size=(count, n))
     tau = rng.normal(size=(count, n)) * 5
     return np.hstack([q, qd, tau])
-
-
-def _best(fn, number: int, repeat: int = 3) -> float:
-    """Best-of-``repeat`` seconds per call of ``fn`` over ``number`` calls."""
-    best = float("inf")
-    for _ in range(repeat):
-        t0 = time.perf_counter()
-        for _ in range(number):
-            fn()
-        best = min(best, (time.perf_counter() - t0) / number)
-    return best
 
 
 # ---- generated C -----------------------------------------------------------------------------
@@ -201,55 +189,10 @@ int main(int argc, char **argv) {
 """
 
 
-def _pin_prefix() -> Path | None:
-    try:
-        import pinocchio
-    except ImportError:
-        return None
-    p = Path(pinocchio.__file__).resolve()
-    for parent in p.parents:
-        if parent.name == "cmeel.prefix":
-            return parent
-    return None
-
-
-def _eigen_include() -> Path | None:
-    for cand in [*(p / "include" for p in [_pin_prefix()] if p),
-                 Path(__import__("casadi").__file__).parent / "include" / "eigen3",
-                 Path("/usr/include/eigen3")]:
-        if (cand / "Eigen" / "Dense").exists():
-            return cand
-    return None
-
-
 def _pinocchio_cpp_binary() -> tuple[Path | None, str]:
     """Compile (once, cached) the C++ ABA loop; (path or None, reason)."""
-    prefix, eigen = _pin_prefix(), _eigen_include()
-    cxx = os.environ.get("CXX") or "g++"
-    if prefix is None:
-        return None, "pinocchio (pin) not installed"
-    if eigen is None:
-        return None, "no Eigen headers found"
-    key = hashlib.sha256((_PIN_CPP + str(prefix) + str(eigen)).encode()).hexdigest()[:16]
-    exe = cache_dir() / f"bench_pinocchio_aba_{key}"
-    if exe.exists():
-        return exe, ""
-    exe.parent.mkdir(parents=True, exist_ok=True)
-    with tempfile.TemporaryDirectory() as tmp:
-        src = Path(tmp) / "pin_aba.cpp"
-        src.write_text(_PIN_CPP)
-        # compile definitions as in the pin wheel's CMake config (pinocchioTargets.cmake)
-        cmd = [cxx, "-std=c++17", "-O3", "-DNDEBUG", "-DBOOST_MPL_LIMIT_LIST_SIZE=30",
-               "-DBOOST_MPL_LIMIT_VECTOR_SIZE=30", "-DBOOST_MPL_CFG_NO_PREPROCESSED_HEADERS",
-               "-DBOOST_FUSION_INVOKE_MAX_ARITY=12", "-DPINOCCHIO_ENABLE_TEMPLATE_INSTANTIATION",
-               f"-I{prefix / 'include'}", f"-I{eigen}", str(src), "-o", str(exe),
-               f"-L{prefix / 'lib'}", "-lpinocchio_default", f"-Wl,-rpath,{prefix / 'lib'}"]
-        print("compiling Pinocchio's ABA benchmark (C++, ~45 s, cached afterwards)...",
-              file=sys.stderr)
-        proc = subprocess.run(cmd, capture_output=True, text=True)
-        if proc.returncode != 0:
-            return None, "C++ build failed: " + proc.stderr.strip().splitlines()[-1][:200]
-    return exe, ""
+    return build_program(_PIN_CPP, "bench_pinocchio_aba", cache_dir(),
+                         about="Pinocchio's ABA benchmark")
 
 
 def _pinocchio_python_model(params: dict):
@@ -346,7 +289,7 @@ def _bench_model(label: str, model, arm_spec: dict, workdir: Path, notes: list[s
         err = np.max(np.abs(pin_py - phys_qdd)) / np.max(np.abs(phys_qdd))
         if err > 1e-9:
             notes.append(f"{label}: Pinocchio (Python) disagrees with our arm by {err:.2g}!")
-        t = _best(lambda: pin.aba(pmodel, pdata, q[0], qd[0], tau[0]), 20000)
+        t = per_call(lambda: pin.aba(pmodel, pdata, q[0], qd[0], tau[0]), 20000)
         rows.append([label, "Pinocchio aba, Python binding (one call)", t, None])
     except ImportError:
         notes.append("pinocchio not installed: its rows are missing")
@@ -354,17 +297,17 @@ def _bench_model(label: str, model, arm_spec: dict, workdir: Path, notes: list[s
     fd = nm.fn.forward_dynamics
     z = np.zeros(n)
     rows.append([label, "CasADi SX Function from Python (one state)",
-                 _best(lambda: fd(q[0], qd[0], tau[0], z), 3000), None])
+                 per_call(lambda: fd(q[0], qd[0], tau[0], z), 3000), None])
     rows.append([label, "NumericModel.forward_dynamics (one state, validated)",
-                 _best(lambda: nm.forward_dynamics(q[0], qd[0], tau[0]), 3000), None])
+                 per_call(lambda: nm.forward_dynamics(q[0], qd[0], tau[0]), 3000), None])
     N = 10_000
     QB, QDB, TB = (np.tile(a, (N // STATES + 1, 1))[:N] for a in (q, qd, tau))
     rows.append([label, f"NumericModel.forward_dynamics, batch of {N} (per state)",
-                 _best(lambda: nm.forward_dynamics(QB, QDB, TB), 3) / N, None])
+                 per_call(lambda: nm.forward_dynamics(QB, QDB, TB), 3) / N, None])
     if cc is not None:
         cm = nm.compiled()
         rows.append([label, f"NumericModel.compiled(), batch of {N} (per state)",
-                     _best(lambda: cm.forward_dynamics(QB, QDB, TB), 5) / N, None])
+                     per_call(lambda: cm.forward_dynamics(QB, QDB, TB), 5) / N, None])
     # sympy.lambdify + numpy
     args = [*model.q, *model.qd]
     fM = sp.lambdify(args, model.M, "numpy", cse=True)
@@ -378,7 +321,7 @@ def _bench_model(label: str, model, arm_spec: dict, workdir: Path, notes: list[s
     lam = np.array([lamb(k) for k in range(STATES)])
     err = np.max(np.abs(lam - ours)) / np.max(np.abs(ours))
     rows.append([label, "sympy.lambdify (numpy, cse) + numpy.linalg.solve (one state)",
-                 _best(lamb, 2000), err])
+                 per_call(lamb, 2000), err])
     return rows, t_c, t_pin
 
 

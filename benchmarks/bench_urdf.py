@@ -32,7 +32,6 @@ build takes ~90 s and is cached).
 
 from __future__ import annotations
 
-import hashlib
 import os
 import subprocess
 import sys
@@ -40,9 +39,9 @@ import tempfile
 import time
 from pathlib import Path
 
-import casadi as ca
 import numpy as np
-from _timing import C_FORWARD_DYNAMICS_LOOP
+from _pinocchio import build_program
+from _timing import C_FORWARD_DYNAMICS_LOOP, per_call
 
 from elgain_opt.cache import cache_dir, clear_cache, find_compiler
 from elgain_opt.chain import SerialChain, chain_model, sympy_terms
@@ -111,16 +110,6 @@ int main(int argc, char **argv) {
 """
 
 
-def _best(fn, number: int, repeat: int = 3) -> float:
-    best = float("inf")
-    for _ in range(repeat):
-        t0 = time.perf_counter()
-        for _ in range(number):
-            fn()
-        best = min(best, (time.perf_counter() - t0) / number)
-    return best
-
-
 def _fmt(t: float) -> str:
     if t < 1e-6:
         return f"{t * 1e9:.0f} ns"
@@ -141,54 +130,9 @@ def _compile(out_dir: Path, prefix: str, flags, exe: str, main_c: str) -> None:
 
 
 # ---- Pinocchio --------------------------------------------------------------------------------
-def _pin_prefix() -> Path | None:
-    try:
-        import pinocchio
-    except ImportError:
-        return None
-    for parent in Path(pinocchio.__file__).resolve().parents:
-        if parent.name == "cmeel.prefix":
-            return parent
-    return None
-
-
-def _eigen_include() -> Path | None:
-    # the pin wheel ships no Eigen headers; CasADi's wheel does (Eigen 3.4)
-    for cand in (Path(ca.__file__).parent / "include" / "eigen3", Path("/usr/include/eigen3")):
-        if (cand / "Eigen" / "Dense").exists():
-            return cand
-    return None
-
-
 def _pinocchio_cpp(persistent_cache: Path) -> tuple[Path | None, str]:
-    prefix, eigen = _pin_prefix(), _eigen_include()
-    if prefix is None:
-        return None, "pinocchio (pin) not installed"
-    if eigen is None:
-        return None, "no Eigen headers found"
-    key = hashlib.sha256((_PIN_CPP + str(prefix) + str(eigen)).encode()).hexdigest()[:16]
-    exe = persistent_cache / f"bench_urdf_pinocchio_aba_{key}"
-    if exe.exists():
-        return exe, ""
-    exe.parent.mkdir(parents=True, exist_ok=True)
-    with tempfile.TemporaryDirectory() as tmp:
-        src = Path(tmp) / "pin_aba_urdf.cpp"
-        src.write_text(_PIN_CPP)
-        # compile definitions as in the pin wheel's CMake config (pinocchioTargets.cmake)
-        cmd = [os.environ.get("CXX") or "g++", "-std=c++17", "-O3", "-DNDEBUG",
-               "-DBOOST_MPL_LIMIT_LIST_SIZE=30", "-DBOOST_MPL_LIMIT_VECTOR_SIZE=30",
-               "-DBOOST_MPL_CFG_NO_PREPROCESSED_HEADERS", "-DBOOST_FUSION_INVOKE_MAX_ARITY=12",
-               "-DPINOCCHIO_ENABLE_TEMPLATE_INSTANTIATION",
-               f"-I{prefix / 'include'}", f"-I{eigen}", str(src), "-o", str(exe),
-               f"-L{prefix / 'lib'}", "-lpinocchio_default", "-lboost_serialization",
-               f"-Wl,-rpath,{prefix / 'lib'}"]
-        print("compiling Pinocchio's URDF ABA benchmark (C++, ~90 s, cached afterwards)...",
-              file=sys.stderr)
-        proc = subprocess.run(cmd, capture_output=True, text=True)
-        if proc.returncode != 0:
-            tail = (proc.stderr.strip().splitlines() or ["?"])[-1][:200]
-            return None, "C++ build failed: " + tail
-    return exe, ""
+    return build_program(_PIN_CPP, "bench_urdf_pinocchio_aba", persistent_cache,
+                         libs=["-lboost_serialization"], about="Pinocchio's URDF ABA benchmark")
 
 
 def _pinocchio_q(pmodel, q: np.ndarray) -> np.ndarray:
@@ -269,20 +213,20 @@ def _forward_dynamics(model, nm, res, work: Path, persistent: Path, rows: list,
         pdata = pmodel.createData()
         qp = _pinocchio_q(pmodel, q[0])
         table.append(("Pinocchio aba, Python binding (one call, incl. binding overhead)",
-                      _best(lambda: pin.aba(pmodel, pdata, qp, qd[0], tau[0]), 20000)))
+                      per_call(lambda: pin.aba(pmodel, pdata, qp, qd[0], tau[0]), 20000)))
     except ImportError:
         notes.append("pinocchio not installed: its rows are missing")
     z = np.zeros(n)
     fd = nm.fn.forward_dynamics
     table.append(("CasADi SX Function from Python (one state)",
-                  _best(lambda: fd(q[0], qd[0], tau[0], z), 2000)))
+                  per_call(lambda: fd(q[0], qd[0], tau[0], z), 2000)))
     table.append(("NumericModel.forward_dynamics (one state, validated)",
-                  _best(lambda: nm.forward_dynamics(q[0], qd[0], tau[0]), 2000)))
+                  per_call(lambda: nm.forward_dynamics(q[0], qd[0], tau[0]), 2000)))
     N = 10_000
     QB, QDB, TB = (np.tile(a, (N // STATES + 1, 1))[:N] for a in (q, qd, tau))
     cm = nm.compiled()
     table.append((f"NumericModel.compiled(), batch of {N} (per state)",
-                  _best(lambda: cm.forward_dynamics(QB, QDB, TB), 5) / N))
+                  per_call(lambda: cm.forward_dynamics(QB, QDB, TB), 5) / N))
     for label, t in table:
         ratio = ("baseline" if label.startswith("Pinocchio aba, C++") else
                  f"{t / t_pin:.2f}x Pinocchio C++") if t_pin else ""
