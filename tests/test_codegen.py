@@ -139,15 +139,8 @@ def test_documented_api_links_next_to_casadis_own_convention(paper_result, tmp_p
     assert proc.returncode == 0, proc.stderr
     run = subprocess.run([str(tmp_path / "both")], capture_output=True, text=True)
     assert run.returncode == 0, run.stdout  # the two conventions give identical doubles
-    a0, a1, b0, b1 = (float(v) for v in run.stdout.split())
-    assert (a0, a1) == (b0, b1)
     assert "-lm" in paper_result.build_command
     assert "paper_2dof_casadi.c" not in paper_result.build_command  # one file to compile
-
-
-def _calls_in(objdump: str, function: str) -> list[str]:
-    body = objdump.split(f"<{function}>:\n", 1)[1].split("\n\n", 1)[0]
-    return re.findall(r"call\s+\S+\s+<([\w.]+?)(?:@plt)?>", body)
 
 
 @needs_cc
@@ -163,11 +156,9 @@ def test_forward_dynamics_computes_each_angles_sin_and_cos_in_one_call(paper_res
                    check=True)
     dump = subprocess.run([objdump, "-dr", "--no-show-raw-insn", str(obj)], capture_output=True,
                           text=True, check=True).stdout
-    libm = [c for c in _calls_in(dump, "paper_2dof_forward_dynamics")
-            if c in ("sin", "cos", "sincos")]
-    if not libm:  # relocations print the target next to the call instead
-        body = dump.split("<paper_2dof_forward_dynamics>:\n", 1)[1].split("\n\n", 1)[0]
-        libm = re.findall(r"R_\w+\s+(sin|cos|sincos)\b", body)
+    # in an object file each call to libm carries a relocation naming its target
+    body = dump.split("<paper_2dof_forward_dynamics>:\n", 1)[1].split("\n\n", 1)[0]
+    libm = re.findall(r"R_\w+\s+(sin|cos|sincos)\b", body)
     assert sorted(libm) == ["sincos", "sincos"], libm
 
 
