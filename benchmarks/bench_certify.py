@@ -9,7 +9,7 @@ Each stage is compared with the same computation done without the per-joint stru
 the same run:
 
 * numpy path: lambda_min(T) from the n 3x3 blocks vs ``eigvalsh`` of the dense 3n x 3n T;
-* SDP path: the SDPs (a)-(c) of :func:`elgain_opt.certify.certify` (per-block, cvxpy +
+* SDP path: the SDPs (a)-(c) of :func:`elgain_opt.certify.certificate.certify` (per-block, cvxpy +
   Clarabel, tolerance tiers until "optimal") vs the same three as single dense cvxpy problems
   (T - t I, the 4n x 4n dissipation LMI in (x, w), P(m_lo I) - t I) at the tightest tolerance,
   compiled once, then re-solved: only their solves are timed, and their statuses shown (a
@@ -37,11 +37,11 @@ sys.path.insert(0, str(Path(__file__).resolve().parent))
 
 from _table import markdown
 
-from elgain_opt.certify import certify, lambda_min_T
-from elgain_opt.exact import ldl_psd
+from elgain_opt.certify.certificate import certify, lambda_min_T
+from elgain_opt.certify.exact import ldl_psd
+from elgain_opt.certify.joint_blocks import dense_P, dense_T, t_block
+from elgain_opt.certify.lmi import CLARABEL_TIGHT
 from elgain_opt.gains import PIDGains
-from elgain_opt.joint_blocks import dense_P, dense_T, t_block
-from elgain_opt.lmi import CLARABEL_TIGHT
 
 PAPER_M = (5.076884692381854, 11.243115307618146)
 

@@ -17,7 +17,7 @@ import numpy as np
 import sympy as sp
 import sympy.physics.mechanics as me
 
-from elgain_opt.robots import planar_arm
+from elgain_opt.model.robots import planar_arm
 
 GRAVITY = sp.Rational(981, 100)
 

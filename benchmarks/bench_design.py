@@ -5,7 +5,7 @@ Specifications:
 * 2-DOF: the shipped ``examples/paper_2dof.toml`` (the paper's arm and reference over 8 s,
   1 ms, velocity noise std sqrt(5e-3), limits 40 N m and 14 N m per period, the reproduction's
   disturbance);
-* 7-link: :func:`elgain_opt.robots.planar_arm` with bench_dynamics' ARM7 parameters (masses,
+* 7-link: :func:`elgain_opt.model.robots.planar_arm` with bench_dynamics' ARM7 parameters (masses,
   lengths, reflected rotor inertias), built in code: references q_d,i = 0.3 (1 - cos(w_i t)),
   w_i = 0.5 + 0.1 i rad/s (zero initial velocity), 8 s at 1 ms, the same noise, torque limits
   1.3 x (what the reference needs) + 5 N m, torque-rate limit 14 N m per period.
@@ -43,7 +43,8 @@ sys.path.insert(0, str(Path(__file__).resolve().parent))
 from _table import markdown
 from _timing import best_of
 
-from elgain_opt.design import (
+from elgain_opt.certify.joint_blocks import stack, t_block
+from elgain_opt.design.gain_design import (
     PAPER_HAND_PICKED,
     _Tracker,
     design,
@@ -53,10 +54,9 @@ from elgain_opt.design import (
     solve_paper,
     validate,
 )
+from elgain_opt.design.spec import PerformanceSpec
 from elgain_opt.gains import PIDGains
-from elgain_opt.joint_blocks import stack, t_block
-from elgain_opt.robots import planar_arm
-from elgain_opt.spec import PerformanceSpec
+from elgain_opt.model.robots import planar_arm
 
 ARM7 = {
     "masses": [4.0, 3.5, 3.0, 2.5, 2.0, 1.5, 1.0],
@@ -129,7 +129,7 @@ def nelder_mead_tracking(p, start, evals: int = 400):
     from scipy.optimize import minimize
 
     tr = _Tracker.__new__(_Tracker)  # only the compiled evaluator is needed
-    from elgain_opt.simulate import build_horizon
+    from elgain_opt.simulate.horizon import build_horizon
 
     s = p.spec
     tr.p = p

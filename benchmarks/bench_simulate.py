@@ -4,7 +4,7 @@ The paper's scenario: the 2-DOF arm of Section 5 under the model-free PID (K_P =
 alpha = 2 + 32), 16 s at a 1 kHz controller with zero-order hold, velocity noise std sqrt(5e-3),
 disturbance (0.5 sin t, 0.5 sin 2t). Compared in the same run:
 
-* elgain_opt: :func:`elgain_opt.simulate.simulate` (compiled horizon, one CasADi function of
+* elgain_opt: :func:`elgain_opt.simulate.horizon.simulate` (compiled horizon, one CasADi function of
   the 16 000 steps), end to end and the horizon evaluation alone; the uncompiled CasADi graph;
   and the first call (graph building + C compilation into an empty cache);
 * a plain numpy RK4 loop: one Python iteration per period, classical RK4 on the printed M, C,
@@ -14,8 +14,8 @@ disturbance (0.5 sin t, 0.5 sin 2t). Compared in the same run:
   call per controller period (the torque is held over each).
 
 Monte Carlo: 1000 runs of 8 s of the paper's arm read as a planar arm
-(:func:`elgain_opt.montecarlo.paper_arm_physical`) with masses, lengths, centres of mass and link
-inertias +-20% and a noise seed per run, CasADi ``map`` with 2 threads, every run checked
+(:func:`elgain_opt.simulate.montecarlo.paper_arm_physical`) with masses, lengths, centres of mass
+and link inertias +-20% and a noise seed per run, CasADi ``map`` with 2 threads, every run checked
 against the certificate's sound bounds.
 """
 
@@ -34,10 +34,10 @@ from _table import markdown
 from _timing import best_of
 
 from elgain_opt.gains import PIDGains
-from elgain_opt.montecarlo import monte_carlo, paper_arm_physical
-from elgain_opt.robots import paper_2dof
-from elgain_opt.signals import PaperReference, expression_signal
-from elgain_opt.simulate import build_horizon, simulate
+from elgain_opt.model.robots import paper_2dof
+from elgain_opt.simulate.horizon import build_horizon, simulate
+from elgain_opt.simulate.montecarlo import monte_carlo, paper_arm_physical
+from elgain_opt.simulate.signals import PaperReference, expression_signal
 
 DURATION, DT = 16.0, 1e-3
 GAINS = PIDGains([15, 15], [15, 15], 2, 32)

@@ -43,11 +43,11 @@ import numpy as np
 from _pinocchio import build_program
 from _timing import C_FORWARD_DYNAMICS_LOOP, per_call
 
-from elgain_opt.cache import cache_dir, clear_cache, find_compiler
-from elgain_opt.chain import SerialChain, chain_model, sympy_terms
-from elgain_opt.codegen import CFLAGS, generate_c, verify_c
-from elgain_opt.numeric import numeric_model
-from elgain_opt.urdf import load_urdf, read_chain
+from elgain_opt.model.chain import SerialChain, chain_model, sympy_terms
+from elgain_opt.model.urdf import load_urdf, read_chain
+from elgain_opt.numeric.c_code import CFLAGS, generate_c, verify_c
+from elgain_opt.numeric.cache import cache_dir, clear_cache, find_compiler
+from elgain_opt.numeric.functions import numeric_model
 
 ROOT = Path(__file__).resolve().parents[1]
 ARM7 = ROOT / "examples" / "arm7.urdf"

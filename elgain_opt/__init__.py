@@ -1,9 +1,13 @@
 """elgain_opt: certified model-free PID gain design for Euler-Lagrange systems.
 
-The data flow (design.md) is ``model -> numeric -> certify -> simulate -> design -> outputs``.
-Most names load on first use. ``certify``, ``simulate`` and ``design`` are functions named like
-the modules that define them; they are imported here, at the end, because importing a submodule
-binds the package attribute to the module and would otherwise shadow the function.
+The data flow is ``model -> numeric -> certify -> simulate -> design -> outputs -> cli``, one
+subpackage per stage (the README's package map; ``docs/architecture.md``). This package is the
+one place that knows every stage: it exposes the public API, loading each name on first use,
+and installs the numeric stage behind the model stage's
+:class:`~elgain_opt.model.backend.NumericBackend` interface.
+
+``certify``, ``simulate`` and ``design`` are the stage packages themselves, which are callable:
+``elgain_opt.design(spec)`` runs ``elgain_opt.design.design(spec)``.
 """
 
 from __future__ import annotations
@@ -11,7 +15,6 @@ from __future__ import annotations
 import importlib
 from typing import Any
 
-from . import robots
 from ._version import __version__
 from .errors import (
     CertificateFailed,
@@ -20,65 +23,81 @@ from .errors import (
     UnsupportedExpression,
     ValidationError,
 )
-from .load import load_model
-from .model import EulerLagrangeModel
+from .model import backend as _backend
+
+
+class _NumericStage:
+    """:class:`~elgain_opt.model.backend.NumericBackend` of the numeric stage, loaded on use."""
+
+    def numeric_model(self, model: Any, parametric: bool = False) -> Any:
+        from .numeric.functions import numeric_model
+
+        return numeric_model(model, parametric=parametric)
+
+    def sampled_properties(self, model: Any, *, samples: int, seed: int) -> Any:
+        from .numeric.sampled import sampled_properties
+
+        return sampled_properties(model, samples=samples, seed=seed)
+
+
+_backend.set_numeric_backend(_NumericStage())
 
 # name -> module that defines it; imported on first access.
 _LAZY = {
-    "check_properties": "properties",
-    "PropertyReport": "properties",
-    "LyapunovObjects": "lyapunov",
-    "lyapunov_objects": "lyapunov",
-    "verify_lyapunov_identity": "lyapunov",
-    "numeric_model": "numeric",
-    "NumericModel": "numeric",
+    "EulerLagrangeModel": "model.euler_lagrange",
+    "load_model": "model.load",
+    "robots": None,  # the module elgain_opt.model.robots
+    "check_properties": "model.properties",
+    "PropertyReport": "model.properties",
+    "LyapunovObjects": "model.lyapunov",
+    "lyapunov_objects": "model.lyapunov",
+    "verify_lyapunov_identity": "model.lyapunov",
+    "load_urdf": "model.urdf",
+    "numeric_model": "numeric.functions",
+    "NumericModel": "numeric.functions",
+    "codegen": "numeric.c_code",
     "PIDGains": "gains",
-    "PerformanceSpec": "spec",
-    "build_horizon": "simulate",
-    "Horizon": "simulate",
-    "monte_carlo": "montecarlo",
-    "MonteCarloResult": "montecarlo",
-    "reproduce_paper": "reproduce",
-    "PaperReproduction": "reproduce",
-    "ModelFreePID": "controllers",
-    "ComputedTorquePID": "controllers",
-    "ZeroTorque": "controllers",
-    "load_urdf": "urdf",
+    "Certificate": "certify.certificate",
+    "build_horizon": "simulate.horizon",
+    "Horizon": "simulate.horizon",
+    "SimulationResult": "simulate.horizon",
+    "monte_carlo": "simulate.montecarlo",
+    "MonteCarloResult": "simulate.montecarlo",
+    "reproduce_paper": "simulate.reproduce",
+    "PaperReproduction": "simulate.reproduce",
+    "ModelFreePID": "simulate.controllers",
+    "ComputedTorquePID": "simulate.controllers",
+    "ZeroTorque": "simulate.controllers",
+    "PerformanceSpec": "design.spec",
+    "GainDesign": "design.gain_design",
 }
+# the callable stage packages (see elgain_opt._stage)
+_STAGES = ("certify", "simulate", "design")
 
 __all__ = [
     "CertificateFailed",
     "ElgainError",
-    "EulerLagrangeModel",
     "SpecificationInfeasible",
     "UnsupportedExpression",
     "ValidationError",
     "__version__",
-    "load_model",
-    "robots",
     *sorted(_LAZY),
-    "Certificate",
-    "SimulationResult",
-    "GainDesign",
-    "certify",
-    "design",
-    "simulate",
+    *_STAGES,
 ]
 
 
 def __getattr__(name: str) -> Any:
-    if name in _LAZY:
+    if name in _STAGES:
+        value = importlib.import_module(f".{name}", __name__)
+    elif name == "robots":
+        value = importlib.import_module(".model.robots", __name__)
+    elif name in _LAZY:
         value = getattr(importlib.import_module(f".{_LAZY[name]}", __name__), name)
-        globals()[name] = value
-        return value
-    raise AttributeError(f"module 'elgain_opt' has no attribute {name!r}")
+    else:
+        raise AttributeError(f"module 'elgain_opt' has no attribute {name!r}")
+    globals()[name] = value
+    return value
 
 
 def __dir__() -> list[str]:
-    return sorted(set(globals()) | set(_LAZY))
-
-
-# Functions named like their modules: bind them after importing the modules (see docstring).
-from .certify import Certificate, certify  # noqa: E402
-from .design import GainDesign, design  # noqa: E402
-from .simulate import SimulationResult, simulate  # noqa: E402
+    return sorted(set(globals()) | set(_LAZY) | set(_STAGES))

@@ -2,7 +2,7 @@
 <!--
   planar2: a 2-link arm in the vertical x-z plane, written for elgain_opt (issue 8) to equal
 
-      elgain_opt.robots.planar_arm(masses=[3.0, 1.5], lengths=[1.0, 0.8])
+      elgain_opt.model.robots.planar_arm(masses=[3.0, 1.5], lengths=[1.0, 0.8])
 
   i.e. uniform rods: centres of mass at half length (0.5 m, 0.4 m), inertias about the centre of
   mass m l^2 / 12 about the joint axis (0.25 and 0.08 kg m^2), no rotor inertia, gravity 9.81

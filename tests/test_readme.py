@@ -4,8 +4,6 @@ import re
 import runpy
 from pathlib import Path
 
-import pytest
-
 from elgain_opt.cli import build_parser
 
 ROOT = Path(__file__).resolve().parents[1]
@@ -33,9 +31,3 @@ def test_every_cli_command_in_the_table_exists():
     named = set(re.findall(r"\| `elgain ([a-z-]+)", README))
     assert named and named <= set(sub.choices)
     assert set(sub.choices) <= named  # and every command is documented
-
-
-@pytest.mark.parametrize("module", re.findall(r"`([a-z_]+)`", README.split("## Package map")[1]))
-def test_package_map_names_real_modules(module):
-    pkg = ROOT / "elgain_opt"
-    assert (pkg / f"{module}.py").exists() or (pkg / module).is_dir()

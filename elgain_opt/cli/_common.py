@@ -105,7 +105,7 @@ def add_locked_joints_flag(parser) -> None:
 
 def model_from_args(args, attr: str = "model"):
     """Load ``args.<attr>`` with the URDF options of :func:`add_locked_joints_flag`."""
-    from ..load import load_model
+    from ..model.load import load_model
 
     arm = getattr(args, "armature", None)
     armature = None if arm in (None, "") else float_list(arm, "--armature")

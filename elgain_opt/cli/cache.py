@@ -26,7 +26,7 @@ def register(sub: argparse._SubParsersAction) -> None:
 
 
 def run(args: argparse.Namespace) -> Output:
-    from ..cache import cache_info, clear_cache
+    from ..numeric.cache import cache_info, clear_cache
 
     if args.clear:
         removed = clear_cache()

@@ -73,7 +73,7 @@ def _fmt(x: Any, digits: int = 6) -> str:
 
 
 def run(args: argparse.Namespace) -> Output:
-    from ..certify import certify
+    from ..certify.certificate import certify
     from ..gains import PIDGains
 
     kp = float_list(args.kp, "--kp")

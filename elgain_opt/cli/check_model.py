@@ -4,7 +4,7 @@ from __future__ import annotations
 
 import argparse
 
-from ..properties import check
+from ..model.properties import check
 from ._common import Output, add_json_flag, add_locked_joints_flag, model_from_args
 
 ORDER = 10

@@ -90,7 +90,7 @@ def parse_gains(text: str | None) -> Any:
 
 
 def run(args: argparse.Namespace) -> Output:
-    from ..codegen import codegen
+    from ..numeric.c_code import codegen
 
     if args.states < 1:
         raise ValidationError("--states", "a positive integer", args.states)

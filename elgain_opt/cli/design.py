@@ -71,8 +71,8 @@ def _progress(quiet: bool):
 
 
 def run(args: argparse.Namespace) -> Output:
-    from ..design import design
-    from ..spec import PerformanceSpec
+    from ..design.gain_design import design
+    from ..design.spec import PerformanceSpec
 
     try:
         confidence = float(args.confidence)
@@ -102,8 +102,8 @@ def run(args: argparse.Namespace) -> Output:
 
 
 def _write(result, data: dict, out: Path) -> list[str]:
-    from ..export import write_gains
-    from ..plots import run_figure
+    from ..outputs.export import write_gains
+    from ..outputs.plots import run_figure
 
     files = [str(f) for f in write_gains(result, out)]
     if result.result is not None:

@@ -53,7 +53,7 @@ def _whole(text: str, field: str) -> int:
 
 
 def run(args: argparse.Namespace) -> Output:
-    from ..reproduce import PaperScenario, reproduce_paper
+    from ..simulate.reproduce import PaperScenario, reproduce_paper
 
     seeds = _whole(args.seeds, "--seeds")
     scenario = PaperScenario(seed=_whole(args.seed, "--seed"))
@@ -63,7 +63,7 @@ def run(args: argparse.Namespace) -> Output:
     data = rep.to_dict()
     text = rep.summary()
     if args.out:
-        from ..plots import paper_figures
+        from ..outputs.plots import paper_figures
 
         files = [str(f) for f in paper_figures(rep.runs, rep.conventional, args.out,
                                                rep.search.omega_c)]

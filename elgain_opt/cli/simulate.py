@@ -86,7 +86,7 @@ def register(sub: argparse._SubParsersAction) -> None:
 
 def number(text: Any, field: str, *, positive: bool = False, nonnegative: bool = False) -> float:
     """A number or an expression of numbers (``sqrt(5e-3)``), with a field-naming error."""
-    from ..modelfile import parse_expression
+    from ..model.modelfile import parse_expression
 
     expr = parse_expression(str(text), field)
     what = "a positive number" if positive else ("a number >= 0" if nonnegative else "a number")
@@ -126,8 +126,8 @@ def vector(text: str | None, field: str, n: int) -> list[float]:
 
 def controller_from_args(args: argparse.Namespace, model: Any) -> Any:
     """The controller the options describe (validated, naming the option at fault)."""
-    from ..controllers import ComputedTorquePID, ModelFreePID
-    from ..load import load_model
+    from ..model.load import load_model
+    from ..simulate.controllers import ComputedTorquePID, ModelFreePID
 
     n = model.n
     if args.controller == "pid":
@@ -168,7 +168,7 @@ def controller_from_args(args: argparse.Namespace, model: Any) -> Any:
 
 def write_outputs(result: Any, out: str) -> list[str]:
     """simulation.png, series.csv, simulation.json in ``out``."""
-    from ..plots import run_figure
+    from ..outputs.plots import run_figure
 
     d = Path(out)
     try:
@@ -195,7 +195,7 @@ def write_outputs(result: Any, out: str) -> list[str]:
 
 
 def run(args: argparse.Namespace) -> Output:
-    from ..simulate import simulate
+    from ..simulate.horizon import simulate
 
     model = model_from_args(args)
     controller = controller_from_args(args, model)

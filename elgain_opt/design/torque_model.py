@@ -1,0 +1,269 @@
+"""The torque model of the design stage: what peak |tau| and |Delta tau| gains will cause.
+
+:func:`elgain_opt.design.gain_design.design` needs the torque-magnitude and torque-rate limits of a
+specification as constraints on the gains *before* any simulation. This module states the model
+it uses and computes its pieces; the validation run (a fresh simulation with noise) then checks
+every limit, and the design backs off where this model was optimistic.
+
+The model
+---------
+The applied torque at controller sample t_k is tau_k = alpha h^c_k with the *measured* signals
+(4.2). Splitting off the measurement noise,
+
+    tau_k = alpha h_k - alpha (n_v,k + K_P n_q,k - K_I eps^n_k),    eps^n_k = -dt sum_{j<k} n_q,j,
+
+where h_k is built from the true state. By (4.13) the plant's torque is also
+tau = M(q) qdd + C(q, qd) qd + g(q) - d along the *actual* motion, so where the loop tracks
+(q ~ q_d) the noise-free part alpha h_k is close to the torque the reference needs,
+
+    a_k = tau_ref(t_k) = M(q_d) qdd_d + C(q_d, qd_d) qd_d + g(q_d) - d(t_k)
+
+(inverse dynamics along the reference, :func:`reference_load`). The model is
+
+    tau_i,k       ~ a_i,k        + s_i zeta_k,   s_i = alpha sqrt(s_v^2 + K_P,i^2 s_q^2
+                                                                 + K_I,i^2 dt T s_q^2),
+    Delta tau_i,k ~ Delta a_i,k  + r_i zeta'_k,  r_i = alpha sqrt(2 s_v^2 + (K_P,i^2 +
+                                                                 (K_P,i - K_I,i dt)^2) s_q^2),
+
+with zeta, zeta' standard normal and s_v, s_q the velocity and position noise standard
+deviations (T the horizon; the K_I term is the integrated position noise at its largest, t = T).
+The plant's own response to the noise over one period is neglected (its time constant M/alpha is
+far longer than dt). That fails for a joint whose effective inertia is close to alpha dt: the
+7-link benchmark arm's last joint (reflected inertia 0.02 kg m^2, alpha ~ 15, dt = 1 ms) reacts
+within a period, and its torque peak came out 5% above the model's quantile -- the validation
+run caught it and the design backed alpha1 off (benchmarks/bench_design.py). The peaks of the
+model are taken as maxima of independent Gaussians:
+
+    P(max_k |a_k + s zeta_k| <= L) = prod_k [Phi((L - a_k)/s) - Phi((-L - a_k)/s)],
+
+exact for independent zeta_k (the velocity noise of Section 5) and an approximation for the
+increments (consecutive Delta n share a sample: correlation -1/2, which leaves the extremes of a
+long sequence as for independent ones). A specification's limit L_i is met by the model with
+probability at least 1 - beta when s_i <= S_i, the largest noise level with
+P(max <= L_i) >= 1 - beta (:func:`max_noise_std`); with beta = (1 - p) / (number of limits)
+every limit holds together with probability >= p (union bound), p the design ``confidence``.
+
+With velocity noise only (Section 5) both constraints bound alpha alone: the torque-rate limit
+14 N m per period with s_v = sqrt(5e-3) over 8 s at 1 ms allows alpha = 29.2 at p = 0.95 (the
+model's median peak there is 11.5 N m) -- the paper's alpha = 34 meets it on a typical noise
+draw (median peak 13.3 N m; its own reported 14.00 "just meets" it) but not at that
+confidence. The model *closely tracks* the simulated peaks (the median of the model's peak
+is within a few per cent of simulated runs, tests/test_design.py) and its 1 - beta quantile bounds
+them for all but a fraction beta of noise draws; it is not a worst-case bound. The magnitude part
+takes a_k from the reference, so tracking errors (a few per cent of tau at moderate gains) are
+not in it: the validation run checks them.
+
+The exogenous input w of (4.3) -- for the ``bound`` objective's W = sup_t |w_eff(t)|_2 -- is
+modelled the same way: W(alpha) ~ sup_k |a_k|_2 + (median of sup_k |noise torque_k|_2), refined
+once from a simulation by the design.
+"""
+
+from __future__ import annotations
+
+import math
+from collections.abc import Sequence
+from dataclasses import dataclass
+from typing import Any
+
+import numpy as np
+
+from ..model.euler_lagrange import EulerLagrangeModel
+from ..simulate.signals import Reference, Signal
+
+
+def _special():
+    # scipy loads on first use: `import elgain_opt` binds design() eagerly (see __init__)
+    from scipy import special
+
+    return special
+
+
+def _brentq():
+    from scipy.optimize import brentq
+
+    return brentq
+
+
+__all__ = [
+    "NoiseLevels",
+    "ReferenceLoad",
+    "log_prob_peak_within",
+    "max_noise_std",
+    "peak_quantile",
+    "reference_load",
+]
+
+
+@dataclass(frozen=True)
+class ReferenceLoad:
+    """The torque the reference needs at the controller samples (a_k of the model).
+
+    Attributes
+    ----------
+    t : ndarray (N,)
+        Controller sample instants t_k = k dt.
+    tau : ndarray (N, n)
+        a_k = M(q_d) qdd_d + C(q_d, qd_d) qd_d + g(q_d) - d(t_k).
+    dtau : ndarray (N - 1, n)
+        a_{k+1} - a_k, the change per period.
+    """
+
+    t: np.ndarray
+    tau: np.ndarray
+    dtau: np.ndarray
+
+    @property
+    def n(self) -> int:
+        return int(self.tau.shape[1])
+
+    @property
+    def peak(self) -> np.ndarray:
+        """max_k |a_i,k| per joint."""
+        return np.abs(self.tau).max(axis=0)
+
+    @property
+    def peak_time(self) -> np.ndarray:
+        """t_k of each joint's peak."""
+        return self.t[np.abs(self.tau).argmax(axis=0)]
+
+    @property
+    def rate_peak(self) -> np.ndarray:
+        """max_k |a_i,k+1 - a_i,k| per joint (per period)."""
+        if self.dtau.shape[0] == 0:
+            return np.zeros(self.n)
+        return np.abs(self.dtau).max(axis=0)
+
+    @property
+    def w_peak(self) -> float:
+        """sup_k |a_k|_2: w of (4.3) at zero tracking error."""
+        return float(np.linalg.norm(self.tau, axis=1).max())
+
+
+def reference_load(model: EulerLagrangeModel, reference: Reference, disturbance: Signal,
+                   duration: float, dt: float) -> ReferenceLoad:
+    """Inverse dynamics along the reference at the controller samples, minus the disturbance.
+
+    Parameters
+    ----------
+    model : EulerLagrangeModel
+    reference : Reference
+        q_d, qd_d, qdd_d (exact derivatives).
+    disturbance : Signal
+        d(t) of (3.1).
+    duration, dt : float
+        Horizon and controller period; N = duration / dt samples.
+    """
+    steps = round(duration / dt)
+    t = np.arange(steps) * dt
+    q_d, qd_d, qdd_d = reference.evaluate(t)
+    nm = model.numeric()
+    tau = np.asarray(nm.inverse_dynamics(q_d, qd_d, qdd_d), dtype=float).reshape(steps, -1)
+    tau = tau - disturbance.evaluate(t)
+    return ReferenceLoad(t=t, tau=tau, dtau=np.diff(tau, axis=0))
+
+
+@dataclass(frozen=True)
+class NoiseLevels:
+    """Measurement noise of a specification and the noise torque it causes (the model above).
+
+    Attributes
+    ----------
+    velocity_std, position_std : float
+        s_v, s_q (per controller sample, Gaussian, seen only by the controller).
+    dt, duration : float
+    """
+
+    velocity_std: float
+    position_std: float
+    dt: float
+    duration: float
+
+    def torque_std(self, alpha: Any, kp: Any, ki: Any) -> Any:
+        """s_i: standard deviation of the noise part of tau_i (numbers or CasADi symbols)."""
+        sv, sq = self.velocity_std, self.position_std
+        var = sv * sv + (kp * kp + ki * ki * self.dt * self.duration) * (sq * sq)
+        return alpha * var ** 0.5
+
+    def rate_std(self, alpha: Any, kp: Any, ki: Any) -> Any:
+        """r_i: standard deviation of the noise part of Delta tau_i over one period."""
+        sv, sq = self.velocity_std, self.position_std
+        var = 2 * sv * sv + (kp * kp + (kp - ki * self.dt) ** 2) * (sq * sq)
+        return alpha * var ** 0.5
+
+    @property
+    def zero(self) -> bool:
+        return self.velocity_std == 0 and self.position_std == 0
+
+
+# ---- maxima of independent Gaussians around a known signal ---------------------------------
+
+def log_prob_peak_within(a: np.ndarray, s: float, limit: float) -> float:
+    """log P(max_k |a_k + s zeta_k| <= limit) for independent standard normal zeta_k."""
+    a = np.asarray(a, dtype=float).ravel()
+    if np.any(np.abs(a) >= limit):
+        return -math.inf
+    if s <= 0:
+        return 0.0
+    # P(|a + s zeta| > L) = Phi((-L - a)/s) + Phi((a - L)/s); log1p keeps tiny tails exact
+    tail = _special().ndtr((-limit - a) / s) + _special().ndtr((a - limit) / s)
+    if np.any(tail >= 1):
+        return -math.inf
+    return float(np.sum(np.log1p(-tail)))
+
+
+def max_noise_std(a: np.ndarray, limit: float, beta: float) -> float:
+    """S: the largest s with P(max_k |a_k + s zeta_k| <= limit) >= 1 - beta.
+
+    Returns 0 when the noise-free signal itself reaches the limit (no noise level is admissible)
+    and +inf for an infinite limit.
+    """
+    if not math.isfinite(limit):
+        return math.inf
+    a = np.asarray(a, dtype=float).ravel()
+    peak = float(np.abs(a).max()) if a.size else 0.0
+    if peak >= limit:
+        return 0.0
+    target = math.log1p(-beta)
+
+    def f(s: float) -> float:
+        return log_prob_peak_within(a, s, limit) - target
+
+    hi = (limit - peak) / 2 + 1e-300
+    while f(hi) > 0:
+        hi *= 2
+    lo = hi / 2
+    while f(lo) < 0 and lo > 1e-300:
+        lo /= 2
+    return float(_brentq()(f, lo, hi, xtol=1e-12 * hi, rtol=1e-12))
+
+
+def peak_quantile(a: np.ndarray, s: float, q: float) -> float:
+    """x with P(max_k |a_k + s zeta_k| <= x) = q: the model's predicted peak at level q."""
+    a = np.asarray(a, dtype=float).ravel()
+    peak = float(np.abs(a).max()) if a.size else 0.0
+    if s <= 0:
+        return peak
+    target = math.log(q)
+
+    def f(x: float) -> float:
+        return log_prob_peak_within(a, s, x) - target
+
+    lo = peak * (1 + 1e-12) + 1e-12 * s
+    hi = peak + s
+    while f(hi) < 0:
+        hi = peak + 2 * (hi - peak)
+    if f(lo) >= 0:
+        return lo
+    return float(_brentq()(f, lo, hi, xtol=1e-10 * hi, rtol=1e-12))
+
+
+def vector_peak_median(n: int, count: int) -> float:
+    """Median of max over ``count`` draws of |zeta|_2, zeta standard normal in R^n (chi_n)."""
+    # chi_n quantile via the inverse regularised gamma (cheaper to import than scipy.stats)
+    return math.sqrt(2.0 * float(_special().gammaincinv(n / 2, 0.5 ** (1.0 / max(count, 1)))))
+
+
+def per_limit_beta(confidence: float, limits: Sequence[float]) -> float:
+    """beta = (1 - p) / (number of finite limits): each limit's allowed failure probability."""
+    count = sum(1 for v in limits if math.isfinite(v))
+    return (1.0 - confidence) / max(count, 1)

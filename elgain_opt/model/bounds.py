@@ -1,0 +1,328 @@
+"""Sound bounds of model terms over the joint ranges, and sampled estimates beside them.
+
+Three ways to bound a quantity such as lambda_min(M(q)) over a box of joint positions, tried in
+this order by :mod:`elgain_opt.model.properties`:
+
+``vertices``
+    M is affine in a few trigonometric atoms phi_k(q) (cos q2 for the paper's arm; cos of joint
+    sums for planar arms). Over the box of the atoms' ranges, lambda_min is concave and
+    lambda_max convex in M, so their extremes over the box are attained at its vertices. The box
+    contains {phi(q)}, so the vertex values bound the true extremes; they are the true extremes
+    when the atoms move independently over their full ranges (one atom: the paper's model).
+``interval``
+    Interval arithmetic (:mod:`mpmath.iv`) with branch and bound: on a sub-box B with centre c,
+    every M(q) with q in B is M(c) + E with |E| <= R entrywise, so
+    lambda_min(M(q)) >= lambda_min(M(c)) - ||R||_2 (Weyl; R >= 0 so ||E||_2 <= ||R||_2).
+    Boxes are split until the bound meets the sampled estimate or the budget ends.
+``sampling``
+    Only an estimate; reported as not certified.
+
+Floating-point eigenvalues of the small matrices above are widened by a relative 1e-12 so that
+rounding cannot turn a bound into a non-bound.
+"""
+
+from __future__ import annotations
+
+import heapq
+import itertools
+from collections.abc import Callable, Sequence
+from dataclasses import dataclass
+
+import numpy as np
+import sympy as sp
+from mpmath import iv
+
+__all__ = [
+    "Bound",
+    "eig_extremes_vertices",
+    "interval_function",
+    "interval_sup",
+    "trig_affine_decomposition",
+    "vertex_matrices",
+]
+
+_ROUND = 1e-12  # relative widening of float eigenvalues
+
+
+@dataclass(frozen=True)
+class Bound:
+    """A bound on a model quantity over the joint ranges.
+
+    Attributes
+    ----------
+    value : float
+        The bound (a lower bound for m_*, an upper bound for m^*, c^*, g^*).
+    certified : bool
+        True when ``value`` is proved (vertices or interval arithmetic); False when it is only
+        a sampled estimate.
+    method : str
+        How it was obtained, in words.
+    estimate : float
+        The extreme seen by sampling (always inside the certified bound).
+    """
+
+    value: float
+    certified: bool
+    method: str
+    estimate: float
+
+    def to_dict(self) -> dict:
+        return {"value": self.value, "certified": self.certified, "method": self.method,
+                "estimate": self.estimate}
+
+
+_IV_MODULES = {"sin": iv.sin, "cos": iv.cos, "tan": iv.tan, "exp": iv.exp, "log": iv.log,
+               "sqrt": iv.sqrt, "mpf": iv.mpf, "pi": iv.pi, "Abs": abs}
+
+
+def interval_function(exprs: Sequence[sp.Expr], args: Sequence[sp.Symbol]
+                      ) -> Callable[..., list]:
+    """Compile expressions for evaluation on mpmath intervals (outward-rounded)."""
+    return sp.lambdify(list(args), list(exprs), modules=[_IV_MODULES, "mpmath"])
+
+
+def _atom_key(f: sp.Expr) -> str:
+    return sp.srepr(f)
+
+
+def trig_affine_decomposition(M: sp.Matrix, q: Sequence[sp.Symbol]
+                              ) -> tuple[list[sp.Expr], sp.ImmutableMatrix,
+                                         list[sp.ImmutableMatrix]] | None:
+    """Write M(q) = M0 + sum_k phi_k(q) A_k with trig atoms phi_k, if M has that form.
+
+    Returns (atoms, M0, [A_k]) with exact SymPy coefficient matrices, or None when some entry
+    is not affine in sin/cos atoms of linear combinations of q (e.g. a prismatic q2**2 term).
+    """
+    qset = set(q)
+    atoms: dict[str, sp.Expr] = {}
+    for e in M:
+        for f in sp.expand(e).atoms(sp.sin, sp.cos):
+            if f.free_symbols & qset:
+                try:
+                    linear = sp.Poly(f.args[0], *q).is_linear
+                except sp.PolynomialError:
+                    return None
+                if not linear:
+                    return None
+                atoms[_atom_key(f)] = f
+    atom_list = sorted(atoms.values(), key=sp.default_sort_key)
+    dummies = sp.symbols(f"phi0:{len(atom_list)}") if atom_list else ()
+    rep = dict(zip(atom_list, dummies, strict=True))
+    n = M.shape[0]
+    M0 = sp.zeros(n, n)
+    A = [sp.zeros(n, n) for _ in atom_list]
+    for i in range(n):
+        for j in range(n):
+            e = sp.expand(M[i, j]).xreplace(rep)
+            if e.free_symbols & qset:
+                return None
+            if not dummies:
+                M0[i, j] = e
+                continue
+            try:
+                poly = sp.Poly(e, *dummies)
+            except sp.PolynomialError:
+                return None
+            for monom, coeff in poly.terms():
+                if sum(monom) > 1:
+                    return None
+                if sum(monom) == 0:
+                    M0[i, j] = coeff
+                else:
+                    A[monom.index(1)][i, j] = coeff
+    return atom_list, sp.ImmutableMatrix(M0), [sp.ImmutableMatrix(a) for a in A]
+
+
+def _atom_range(atom: sp.Expr, q: Sequence[sp.Symbol], ranges: np.ndarray) -> tuple[float, float]:
+    f = interval_function([atom], q)
+    box = [iv.mpf([lo, hi]) for lo, hi in ranges]
+    val = f(*box)[0]
+    return float(val.a), float(val.b)
+
+
+def vertex_matrices(M: sp.Matrix, q: Sequence[sp.Symbol], ranges: np.ndarray,
+                    max_atoms: int = 16, exact: bool = False):
+    """Matrices whose convex hull contains M(q) for every q in the box ``ranges``.
+
+    Returns (atoms, vertices) or None when M is not affine in at most ``max_atoms``
+    trigonometric atoms. ``vertices`` is a float array of shape (2**K, n, n), or with
+    ``exact=True`` a list of SymPy Rational matrices (atom ranges rounded outward to the
+    enclosing floats, taken exactly).
+    """
+    dec = trig_affine_decomposition(M, q)
+    if dec is None:
+        return None
+    atoms, M0, A = dec
+    if len(atoms) > max_atoms:
+        return None
+    lo_hi = [_atom_range(a, q, ranges) for a in atoms]
+    corners = list(itertools.product(*lo_hi)) if atoms else [()]
+    if exact:
+        verts = []
+        for corner in corners:
+            Mv = sp.Matrix(M0)
+            for c, Ak in zip(corner, A, strict=True):
+                Mv += sp.Rational(c) * Ak
+            verts.append(sp.ImmutableMatrix(Mv))
+        return atoms, verts
+    M0f = np.array(M0.tolist(), dtype=float)
+    if not atoms:
+        return atoms, M0f[None]
+    Af = np.array([np.array(a.tolist(), dtype=float) for a in A])
+    stack = M0f[None] + np.einsum("vk,kij->vij", np.array(corners), Af)
+    return atoms, stack
+
+
+def _widen(x: float, scale: float, down: bool) -> float:
+    d = _ROUND * max(1.0, abs(scale))
+    return x - d if down else x + d
+
+
+def eig_extremes_vertices(stack: np.ndarray) -> tuple[float, float]:
+    """(min lambda_min, max lambda_max) over a stack of symmetric matrices, widened."""
+    eig = np.linalg.eigvalsh(stack)
+    scale = float(np.max(np.abs(eig)))
+    return _widen(float(eig[:, 0].min()), scale, True), _widen(float(eig[:, -1].max()), scale,
+                                                                False)
+
+
+def _interval_matrix(vals: list, n: int) -> tuple[np.ndarray, np.ndarray]:
+    lo = np.array([float(v.a) if hasattr(v, "a") else float(v) for v in vals]).reshape(n, n)
+    hi = np.array([float(v.b) if hasattr(v, "b") else float(v) for v in vals]).reshape(n, n)
+    return lo, hi
+
+
+def _interval_box_bound(M: sp.Matrix, q: Sequence[sp.Symbol]):
+    """Per-box bound on (lambda_min, lambda_max) by a centred interval form."""
+    n = M.shape[0]
+    f_iv = interval_function(list(M), q)
+    f_pt = sp.lambdify(list(q), list(M), modules="numpy")
+
+    def evaluate(box: np.ndarray) -> tuple[float, float]:
+        lo, hi = _interval_matrix(f_iv(*[iv.mpf([a, b]) for a, b in box]), n)
+        Mc = np.array(f_pt(*box.mean(axis=1)), dtype=float).reshape(n, n)
+        r = float(np.linalg.norm(np.maximum(hi - Mc, Mc - lo), 2))
+        eig = np.linalg.eigvalsh(Mc)
+        scale = float(np.max(np.abs(eig)))
+        return _widen(eig[0] - r, scale, True), _widen(eig[-1] + r, scale, False)
+
+    return evaluate
+
+
+#: Above this many trigonometric atoms, a box is bounded by the centred form in the atoms
+#: instead of its 2**K vertices.
+MAX_VERTEX_ATOMS = 10
+
+
+def _vertex_box_bound(M: sp.Matrix, q: Sequence[sp.Symbol]):
+    """Per-box bound on (lambda_min, lambda_max) for M affine in trigonometric atoms.
+
+    With K <= :data:`MAX_VERTEX_ATOMS` atoms, from the 2**K vertices of the atoms' box.
+    With more, by the centred form in the atoms: with phi_k in [c_k - r_k, c_k + r_k],
+    M = M(c) + sum_k (phi_k - c_k) A_k, so by Weyl
+    lambda_min(M) >= lambda_min(M(c)) - sum_k r_k ||A_k||_2 (and likewise for lambda_max).
+    """
+    dec = trig_affine_decomposition(M, q)
+    if dec is None:
+        return None
+    atoms, M0, A = dec
+    M0f = np.array(M0.tolist(), dtype=float)
+    Af = np.array([np.array(a.tolist(), dtype=float) for a in A]) if A else None
+    norms = np.linalg.norm(Af, 2, axis=(1, 2)) if A else None
+    f_atoms = interval_function(atoms, q) if atoms else None
+
+    def evaluate(box: np.ndarray) -> tuple[float, float]:
+        if f_atoms is None:
+            return eig_extremes_vertices(M0f[None])
+        vals = f_atoms(*[iv.mpf([a, b]) for a, b in box])
+        lo_hi = np.array([(float(v.a), float(v.b)) for v in vals])
+        if len(atoms) <= MAX_VERTEX_ATOMS:
+            corners = np.array(list(itertools.product(*lo_hi)))
+            return eig_extremes_vertices(M0f[None] + np.einsum("vk,kij->vij", corners, Af))
+        centre, radius = lo_hi.mean(axis=1), (lo_hi[:, 1] - lo_hi[:, 0]) / 2
+        eig = np.linalg.eigvalsh(M0f + np.einsum("k,kij->ij", centre, Af))
+        spread = float(radius @ norms)
+        scale = float(np.max(np.abs(eig)))
+        return _widen(eig[0] - spread, scale, True), _widen(eig[-1] + spread, scale, False)
+
+    return evaluate, atoms
+
+
+def _halves(box: np.ndarray, used: Sequence[int]) -> tuple[np.ndarray, np.ndarray]:
+    """Split a box in two across its widest coordinate among ``used``."""
+    k = used[int(np.argmax([box[i, 1] - box[i, 0] for i in used]))]
+    mid = box[k].mean()
+    a, b = box.copy(), box.copy()
+    a[k, 1] = mid
+    b[k, 0] = mid
+    return a, b
+
+
+def eig_extremes_bnb(M: sp.Matrix, q: Sequence[sp.Symbol], ranges: np.ndarray,
+                     targets: tuple[float, float], evaluate: Callable, *,
+                     max_boxes: int = 600, rel_tol: float = 1e-3) -> tuple[float, float, int]:
+    """Branch and bound for a lower bound on lambda_min and an upper bound on lambda_max.
+
+    ``evaluate(box) -> (lower, upper)`` must be sound on every box. Only coordinates that M
+    depends on are split. ``targets`` are the sampled (lambda_min, lambda_max); refinement
+    stops once both bounds are within ``rel_tol`` of them or ``max_boxes`` boxes were
+    evaluated. Returns (lower, upper, boxes evaluated).
+    """
+    used = [i for i, s in enumerate(q) if s in M.free_symbols]
+    counter = itertools.count()
+    box0 = np.array(ranges, dtype=float)
+    lo0, hi0 = evaluate(box0)
+    heap_lo = [(lo0, next(counter), box0)]
+    heap_hi = [(-hi0, next(counter), box0)]
+    evals = 1
+    tmin, tmax = targets
+
+    def refine(heap: list, upper: bool) -> None:
+        nonlocal evals
+        _, _, box = heapq.heappop(heap)
+        for child in _halves(box, used):
+            clo, chi = evaluate(child)
+            evals += 1
+            heapq.heappush(heap, (-chi if upper else clo, next(counter), child))
+
+    while evals < max_boxes and used:
+        done_lo = heap_lo[0][0] >= tmin - rel_tol * abs(tmin)
+        done_hi = -heap_hi[0][0] <= tmax + rel_tol * abs(tmax)
+        if done_lo and done_hi:
+            break
+        if not done_lo:
+            refine(heap_lo, upper=False)
+        if not done_hi and evals < max_boxes:
+            refine(heap_hi, upper=True)
+    return heap_lo[0][0], -heap_hi[0][0], evals
+
+
+def interval_sup(exprs: Sequence[sp.Expr], args: Sequence[sp.Symbol], ranges: np.ndarray,
+                 combine: Callable[[np.ndarray], float], target: float, *,
+                 max_boxes: int = 400, rel_tol: float = 1e-3) -> tuple[float, int]:
+    """Upper bound of combine(|expr_k|) over a box, by interval branch and bound.
+
+    ``combine`` maps the vector of entrywise sup |expr_k| on a box to a scalar bound (e.g. the
+    Euclidean norm), and must be monotone in each entry.
+    """
+    used = [i for i, s in enumerate(args) if any(s in e.free_symbols for e in exprs)]
+    f_iv = interval_function(exprs, args)
+
+    def evaluate(box: np.ndarray) -> float:
+        vals = f_iv(*[iv.mpf([a, b]) for a, b in box])
+        mags = np.array([float(abs(v).b) if hasattr(v, "b") else abs(float(v)) for v in vals])
+        return _widen(combine(mags), combine(mags), False)
+
+    counter = itertools.count()
+    box0 = np.array(ranges, dtype=float)
+    heap = [(-evaluate(box0), next(counter), box0)]
+    evals = 1
+    while evals < max_boxes and used:
+        ub = -heap[0][0]
+        if ub <= target + rel_tol * abs(target):
+            break
+        _, _, box = heapq.heappop(heap)
+        for child in _halves(box, used):
+            heapq.heappush(heap, (-evaluate(child), next(counter), child))
+            evals += 1
+    return -heap[0][0], evals

@@ -1,0 +1,405 @@
+"""Properties (ii)-(iv) of Section 3, checked for a model in one call.
+
+(ii)  0 < m_* I <= M(q) <= m^* I over the joint ranges      (3.3)
+(iii) |C(q, x) y|_2 <= c^* |x|_2 |y|_2,  |g(q)|_2 <= g^*       (3.4)-(3.5)
+(iv)  Mdot = C + C^T                                          (used in (4.16))
+
+Every bound says whether it is certified (vertices or interval arithmetic,
+:mod:`elgain_opt.model.bounds`) or only estimated by sampling. A C that breaks (iv) is reported with
+the Christoffel C offered instead. The Lyapunov identity of Section 4 is checked too
+(:mod:`elgain_opt.model.lyapunov`).
+
+Models whose SymPy terms are not built (many-joint URDF chains, whose terms come from CasADi;
+see :func:`numeric_only`) are checked numerically instead: M's symmetry and Mdot = C + C^T at
+random states (Mdot by automatic differentiation of M), and m_*, m^*, c^*, g^* sampled in
+batches through CasADi. Those results are estimates (``certified=False``) and "numerically
+verified", never "proved"; the symbolic Lyapunov proof is skipped with a statement saying so.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass, replace
+from typing import TYPE_CHECKING, Any
+
+import numpy as np
+import sympy as sp
+
+from .backend import numeric_backend
+from .bounds import (
+    Bound,
+    _interval_box_bound,
+    _vertex_box_bound,
+    eig_extremes_bnb,
+    interval_sup,
+    vertex_matrices,
+)
+from .identities import prove_zero
+from .lyapunov import verify_lyapunov_identity
+
+if TYPE_CHECKING:  # pragma: no cover
+    from .euler_lagrange import EulerLagrangeModel
+    from .lyapunov import LyapunovCheck
+
+__all__ = ["Bound", "PropertyReport", "check", "inertia_bounds", "inertia_vertices"]
+
+#: Expressions larger than this (operation count) skip interval arithmetic, which would be
+#: slow, and report sampled estimates only.
+INTERVAL_MAX_OPS = 4000
+
+
+@dataclass(frozen=True)
+class PropertyReport:
+    """Result of :func:`check`.
+
+    Attributes
+    ----------
+    symmetric : bool
+        M = M^T (proved).
+    skew_symmetric : bool
+        Mdot = C + C^T (iv), proved symbolically.
+    skew_method : str
+        How (iv) was decided.
+    christoffel_C : sympy.ImmutableMatrix or None
+        The Christoffel C, offered when the model's C breaks (iv).
+    inertia_lower, inertia_upper : Bound
+        m_* and m^* of (3.3).
+    coriolis : Bound
+        c^* of (3.4).
+    gravity : Bound
+        g^* of (3.5).
+    lyapunov : LyapunovCheck or None
+        The identities of Section 4 (None when not requested).
+    """
+
+    name: str
+    n: int
+    symmetric: bool
+    skew_symmetric: bool
+    skew_method: str
+    christoffel_C: sp.ImmutableMatrix | None
+    inertia_lower: Bound
+    inertia_upper: Bound
+    coriolis: Bound
+    gravity: Bound
+    lyapunov: LyapunovCheck | None
+    #: True when the checks were numerical (sampled), not symbolic (see :func:`numeric_only`).
+    numeric: bool = False
+    #: Why the Lyapunov identity was not checked, when it was requested but skipped.
+    lyapunov_skipped: str = ""
+    #: How symmetry was decided.
+    symmetric_method: str = "proved (exact zero test)"
+
+    @property
+    def positive_definite(self) -> bool | None:
+        """True if m_* > 0 is certified; False if sampling found M not PD; None otherwise."""
+        if self.inertia_lower.value > 0 and self.inertia_lower.certified:
+            return True
+        if self.inertia_lower.estimate <= 0:
+            return False
+        return None
+
+    @property
+    def ok(self) -> bool:
+        """Every property holds (bounds certified, identities proved)."""
+        bounds_ok = all(b.certified for b in (self.inertia_lower, self.inertia_upper,
+                                              self.coriolis, self.gravity))
+        lyap_ok = self.lyapunov is None or self.lyapunov.holds
+        return (self.symmetric and self.skew_symmetric and bool(self.positive_definite)
+                and bounds_ok and lyap_ok)
+
+    def to_dict(self) -> dict[str, Any]:
+        """JSON-ready dict with the design.md keys of ``elgain check-model``."""
+        d: dict[str, Any] = {
+            "model": self.name,
+            "n": self.n,
+            "symmetric": self.symmetric,
+            "skew_symmetric": self.skew_symmetric,
+            "skew_method": self.skew_method,
+            "positive_definite": self.positive_definite,
+            "inertia_bounds": [self.inertia_lower.value, self.inertia_upper.value],
+            "coriolis_bound": self.coriolis.value,
+            "gravity_bound": self.gravity.value,
+            "lyapunov_identity": None if self.lyapunov is None else self.lyapunov.holds,
+            "verification": "numeric (sampled states; estimates, not proofs)" if self.numeric
+                            else "symbolic",
+            "symmetric_method": self.symmetric_method,
+            "bounds": {
+                "inertia_lower": self.inertia_lower.to_dict(),
+                "inertia_upper": self.inertia_upper.to_dict(),
+                "coriolis": self.coriolis.to_dict(),
+                "gravity": self.gravity.to_dict(),
+            },
+        }
+        if self.christoffel_C is not None:
+            d["christoffel_C"] = [[str(e) for e in row] for row in self.christoffel_C.tolist()]
+        if self.lyapunov is not None:
+            d["lyapunov"] = self.lyapunov.to_dict()
+        if self.lyapunov_skipped:
+            d["lyapunov_skipped"] = self.lyapunov_skipped
+        return d
+
+    def summary(self) -> str:
+        """Plain-text report for people."""
+        def tick(ok: bool | None) -> str:
+            return {True: "yes", False: "NO", None: "unknown"}[ok]
+
+        def bound(label: str, b: Bound, sym: str) -> str:
+            how = "certified" if b.certified else "ESTIMATED only"
+            return (f"  {label:<26}{sym} {b.value:.6g}   ({how}: {b.method}; "
+                    f"sampled extreme {b.estimate:.6g})")
+
+        lines = [
+            f"Model {self.name}: n = {self.n}"
+            + ("  (numeric checks at sampled states: estimates, not proofs)"
+               if self.numeric else ""),
+            f"  M symmetric               {tick(self.symmetric)}"
+            + (f"  ({self.symmetric_method})" if self.numeric else ""),
+            f"  Mdot = C + C^T  (iv)      {tick(self.skew_symmetric)}  ({self.skew_method})",
+            f"  M positive definite       {tick(self.positive_definite)}",
+            bound("m_*  (3.3)", self.inertia_lower, ">="),
+            bound("m^*  (3.3)", self.inertia_upper, "<="),
+            bound("c^*  (3.4)", self.coriolis, "<="),
+            bound("g^*  (3.5)", self.gravity, "<="),
+        ]
+        if self.christoffel_C is not None:
+            lines.append("  The given C breaks (iv). The Christoffel C of this M is:")
+            for row in self.christoffel_C.tolist():
+                lines.append("    [" + ", ".join(str(e) for e in row) + "]")
+        if self.lyapunov is not None:
+            lines.append(self.lyapunov.summary(indent="  "))
+        if self.lyapunov_skipped:
+            lines.append(f"  Lyapunov identity (4.17)  skipped: {self.lyapunov_skipped}")
+        return "\n".join(lines)
+
+
+def inertia_vertices(model: EulerLagrangeModel, *, exact: bool = False):
+    """Matrices whose convex hull contains M(q) for all q in the ranges, or None.
+
+    For the paper's model M is affine in cos q2, so the two matrices M(cos q2 = -1) and
+    M(cos q2 = 1) suffice. With ``exact=True`` the matrices are SymPy Rationals (for exact
+    re-checks of LMIs that are affine in M).
+    None too for :func:`numeric_only` models (their SymPy M is not built).
+    """
+    if numeric_only(model):
+        return None
+    if model.M.free_symbols - set(model.q):
+        return None
+    res = vertex_matrices(model.M, model.q, model.ranges_float, exact=exact)
+    return None if res is None else res[1]
+
+
+def _sampled_eigs(model: EulerLagrangeModel, samples: int, seed: int) -> tuple[float, float]:
+    pts = model.sample_states(samples, seed=seed, include_corners=True)
+    eig = np.linalg.eigvalsh(model._lambdified("M")(pts))
+    return float(eig[:, 0].min()), float(eig[:, -1].max())
+
+
+def inertia_bounds(model: EulerLagrangeModel, *, samples: int = 2000, seed: int = 0,
+                   max_boxes: int = 600) -> tuple[Bound, Bound]:
+    """Certified (where possible) m_* and m^* of (3.3) over the joint ranges.
+
+    When M is affine in trigonometric atoms, each box is bounded by the vertices of its atoms'
+    box (exact at once for the paper's arm, whose M is affine in cos q2 alone); otherwise by a
+    centred interval form. Boxes are split until the bounds meet the sampled extremes.
+    """
+    if numeric_only(model):
+        lo, hi, _ = _numeric_inertia_bounds(model, samples, seed)
+        return _structural(model, lo, hi)
+    est_lo, est_hi = _sampled_eigs(model, samples, seed)
+    vertex = _vertex_box_bound(model.M, model.q)
+    if vertex is not None:
+        evaluate, atoms = vertex
+        if not atoms:
+            lo, hi = evaluate(model.ranges_float)
+            method = "M is constant"
+            return Bound(lo, True, method, est_lo), Bound(hi, True, method, est_hi)
+        what = f"vertices of the box of ({', '.join(map(str, atoms))}), M being affine in them"
+    elif sp.count_ops(model.M) <= INTERVAL_MAX_OPS:
+        evaluate = _interval_box_bound(model.M, model.q)
+        what = "centred interval arithmetic"
+    else:
+        method = f"sampling {samples} points and the range corners (not a proof)"
+        return _structural(model, Bound(est_lo, False, method, est_lo),
+                           Bound(est_hi, False, method, est_hi))
+    floor = _floor_bound(model)
+    floor_tight = floor is not None and floor >= est_lo - 1e-3 * abs(est_lo)
+    lo, hi, boxes = eig_extremes_bnb(model.M, model.q, model.ranges_float,
+                                     (-np.inf if floor_tight else est_lo, est_hi),
+                                     evaluate, max_boxes=max_boxes)
+    method = f"{what}, branch and bound over {boxes} box{'es' if boxes > 1 else ''}"
+    return _structural(model, Bound(lo, True, method, est_lo), Bound(hi, True, method, est_hi))
+
+
+def _structural(model: EulerLagrangeModel, lower: Bound, upper: Bound) -> tuple[Bound, Bound]:
+    """Improve (or certify) m_*, m^* by the model's structural floor and ceiling, if any."""
+    floor = _floor_bound(model)
+    if floor is not None and floor > 0 and (not lower.certified or floor > lower.value):
+        lower = Bound(floor, True, "structural floor: M(q) >= a constant matrix (rotor and "
+                      "rotational link inertias; the rest of M is positive semidefinite)",
+                      lower.estimate)
+    ceiling = model.inertia_ceiling
+    if ceiling is not None and (not upper.certified or ceiling < upper.value):
+        upper = Bound(float(ceiling), True, "structural ceiling: lambda_max(M) <= tr(M) bounded "
+                      "by link masses, inertias and joint offsets (sound, conservative)",
+                      upper.estimate)
+    return lower, upper
+
+
+def _floor_bound(model: EulerLagrangeModel) -> float | None:
+    """lambda_min of the model's certified constant floor of M, widened for rounding."""
+    if model.inertia_floor is None:
+        return None
+    eig = np.linalg.eigvalsh(np.array(model.inertia_floor.tolist(), dtype=float))
+    return float(eig[0] - 1e-12 * max(1.0, float(np.abs(eig).max())))
+
+
+def _coriolis_slices(model: EulerLagrangeModel) -> list[sp.ImmutableMatrix]:
+    return [model.C.diff(v) for v in model.qd]
+
+
+def coriolis_bound(model: EulerLagrangeModel, *, samples: int = 400, seed: int = 0,
+                   directions: int = 64) -> Bound:
+    """c^* of (3.4): sup over q, unit x, unit y of |C(q, x) y|_2.
+
+    Writing C(q, x) = sum_k x_k C_k(q) (C is linear in qd), Cauchy-Schwarz gives
+    |C(q, x) y| <= |x| |y| (sum_k ||C_k(q)||_F^2)^(1/2); the certified value bounds that sum's
+    root by interval arithmetic. The estimate samples q and directions x (each giving
+    ||C(q, x)||_2 for the best y).
+    """
+    if numeric_only(model):
+        return _numeric_coriolis_bound(model, samples, seed, directions)
+    slices = _coriolis_slices(model)
+    entries = [e for Ck in slices for e in Ck]
+    rng = np.random.default_rng(seed)
+    pts = model.sample_states(samples, seed=seed, include_corners=True)
+    f = sp.lambdify(list(model.q), [sp.Matrix(Ck) for Ck in slices], modules="numpy")
+    xs = rng.standard_normal((directions, model.n))
+    xs = np.vstack([np.eye(model.n), xs / np.linalg.norm(xs, axis=1, keepdims=True)])
+    est = frob = 0.0
+    for p in pts:
+        Ck = np.array([np.asarray(m, dtype=float) for m in f(*p)])  # (n, n, n)
+        mats = np.einsum("dk,kij->dij", xs, Ck)
+        est = max(est, float(np.linalg.norm(mats, 2, axis=(1, 2)).max()))
+        frob = max(frob, float(np.sqrt(np.sum(Ck**2))))
+    if all(e == 0 for e in entries):
+        return Bound(0.0, True, "C is identically zero", 0.0)
+    if sum(sp.count_ops(e) for e in entries) <= INTERVAL_MAX_OPS:
+        ub, boxes = interval_sup(entries, model.q, model.ranges_float,
+                                 lambda m: float(np.sqrt(np.sum(m**2))), frob)
+        return Bound(ub, True, "interval bound on (sum_k ||dC/dqd_k||_F^2)^(1/2) over "
+                     f"{boxes} boxes", est)
+    return Bound(est, False, f"sampling {samples} points x {len(xs)} directions (not a proof)",
+                 est)
+
+
+def gravity_bound(model: EulerLagrangeModel, *, samples: int = 2000, seed: int = 0) -> Bound:
+    """g^* of (3.5): sup over the ranges of |g(q)|_2."""
+    if numeric_only(model):
+        pts = model.sample_states(samples, seed=seed, include_corners=True)
+        est = float(np.linalg.norm(model.numeric().g(pts), axis=1).max())
+        return Bound(est, False, f"sampling {len(pts)} states (estimate, not a proof)", est)
+    pts = model.sample_states(samples, seed=seed, include_corners=True)
+    vals = model._lambdified("g")(pts).reshape(len(pts), -1)
+    est = float(np.linalg.norm(vals, axis=1).max())
+    entries = list(model.g)
+    if all(e == 0 for e in entries):
+        return Bound(0.0, True, "g is identically zero", 0.0)
+    if sum(sp.count_ops(e) for e in entries) <= INTERVAL_MAX_OPS:
+        ub, boxes = interval_sup(entries, model.q, model.ranges_float,
+                                 lambda m: float(np.sqrt(np.sum(m**2))), est)
+        return Bound(ub, True, f"interval arithmetic over {boxes} boxes", est)
+    return Bound(est, False, f"sampling {samples} points (not a proof)", est)
+
+
+def skew_property(model: EulerLagrangeModel) -> tuple[bool, str]:
+    """Decide Mdot = C + C^T (property (iv)) symbolically."""
+    residual = model.Mdot - model.C - model.C.T
+    methods = set()
+    for e in residual:
+        verdict = prove_zero(e)
+        methods.add(verdict.method)
+        if not verdict:
+            where = f"Mdot - C - C^T has entry {verdict.residual}"
+            return False, f"{verdict.method}: {where}"
+    return True, "proved by " + ", ".join(sorted(methods))
+
+
+def check(model: EulerLagrangeModel, *, lyapunov: bool = True, samples: int = 2000,
+          seed: int = 0, symbolic: bool | None = None) -> PropertyReport:
+    """Check properties (ii)-(iv) of Section 3 and, optionally, the Lyapunov identity.
+
+    Parameters
+    ----------
+    model : EulerLagrangeModel
+    lyapunov : bool
+        Also verify (4.9) = (4.10), Vdot = (4.17) and the form of T (Theorem 2).
+    samples : int
+        Sample count for the estimates shown beside certified bounds.
+    seed : int
+        Seed of the sampling.
+    symbolic : bool, optional
+        Force the symbolic (True) or the numeric (False) checks; default: numeric exactly for
+        :func:`numeric_only` models (see :func:`elgain_opt.numeric.sampled.sampled_properties`).
+    """
+    if not (numeric_only(model) if symbolic is None else not symbolic):
+        return _check_symbolic(model, lyapunov=lyapunov, samples=samples, seed=seed)
+    report = numeric_backend().sampled_properties(model, samples=samples, seed=seed)
+    if lyapunov:
+        report = replace(report, lyapunov_skipped=(
+            f"the symbolic proof needs this {model.n}-joint model's SymPy terms, which are not "
+            "built (model.M would build them, slowly); (4.17) follows from Mdot = C + C^T, "
+            "which was checked numerically above"))
+    return report
+
+
+def numeric_only(model: EulerLagrangeModel) -> bool:
+    """True for models with CasADi terms whose SymPy terms are not built (lazy chains).
+
+    Reading ``model.M`` of such a model builds large SymPy expressions (about a minute for a
+    7-joint arm), so the property checks use the CasADi terms instead.
+    """
+    return model.chain is not None and not model.has_symbolic_terms
+
+
+def _numeric_inertia_bounds(model: EulerLagrangeModel, samples: int, seed: int
+                            ) -> tuple[Bound, Bound, np.ndarray]:
+    """Sampled m_*, m^* through CasADi (one batched call), and the sampled matrices."""
+    pts = model.sample_states(samples, seed=seed, include_corners=True)
+    Ms = model.numeric().M(pts)
+    eig = np.linalg.eigvalsh((Ms + Ms.transpose(0, 2, 1)) / 2)
+    est_lo, est_hi = float(eig[:, 0].min()), float(eig[:, -1].max())
+    where = f"sampling {len(pts)} states incl. the range corners (estimate, not a proof)"
+    return Bound(est_lo, False, where, est_lo), Bound(est_hi, False, where, est_hi), Ms
+
+
+def _numeric_coriolis_bound(model: EulerLagrangeModel, samples: int, seed: int,
+                            directions: int) -> Bound:
+    """Sampled c^*: ||C(q, x)||_2 over unit x, with C(q, x) = sum_k x_k C(q, e_k)."""
+    n = model.n
+    nm = model.numeric()
+    rng = np.random.default_rng(seed)
+    qc = model.sample_states(samples, seed=seed, include_corners=True)
+    Ck = np.stack([nm.C(qc, np.broadcast_to(e, (len(qc), n))) for e in np.eye(n)], axis=1)
+    xs = rng.standard_normal((directions, n))
+    xs = np.vstack([np.eye(n), xs / np.linalg.norm(xs, axis=1, keepdims=True)])
+    mats = np.einsum("dk,qkij->qdij", xs, Ck)
+    est = float(np.linalg.norm(mats, 2, axis=(2, 3)).max())
+    return Bound(est, False, f"sampling {len(qc)} states x {len(xs)} directions "
+                 "(estimate, not a proof)", est)
+
+
+def _check_symbolic(model: EulerLagrangeModel, *, lyapunov: bool, samples: int,
+                    seed: int) -> PropertyReport:
+    symmetric = all(prove_zero(model.M[i, j] - model.M[j, i])
+                    for i in range(model.n) for j in range(i + 1, model.n))
+    skew, method = skew_property(model)
+    lo, hi = inertia_bounds(model, samples=samples, seed=seed)
+    lyap = verify_lyapunov_identity(model) if lyapunov else None
+    return PropertyReport(
+        name=model.name, n=model.n, symmetric=symmetric, skew_symmetric=skew,
+        skew_method=method, christoffel_C=None if skew else model.christoffel_C,
+        inertia_lower=lo, inertia_upper=hi,
+        coriolis=coriolis_bound(model, seed=seed), gravity=gravity_bound(model, samples=samples,
+                                                                          seed=seed),
+        lyapunov=lyap,
+    )

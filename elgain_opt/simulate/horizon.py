@@ -1,0 +1,1023 @@
+"""Closed-loop simulation of the real nonlinear model on CasADi (Section 5's test bench).
+
+The plant (3.1), M(q) qdd + C(q, qd) qd + g(q) = tau + d, runs under a controller from
+:mod:`elgain_opt.simulate.controllers` sampled at period dt with zero-order hold (or, with
+``sampling="continuous"``, the law evaluated continuously). The whole horizon is ONE CasADi
+function, :func:`build_horizon`: a step function (controller sample, then the plant integrated
+by CasADi's fixed-step ``rk`` integrator over the period) folded over the N steps with
+``mapaccum``; gains, noise and model parameters are its symbolic inputs, so one function (and
+one compiled library) serves every gain value, is differentiable w.r.t. the gains (no
+branching on them), and maps in parallel over Monte Carlo samples.
+
+State and signals
+-----------------
+x = (eps, e, edot) is the TRUE state (4.5): e = q_d - q, edot = qd_d - qd from the plant's
+q and qd, and eps the real integral of e, integrated alongside the plant (eps' = e). The
+controller sees y = (q + n_q, qd + n_v) (noise drawn with numpy from the seed, per controller
+sample; Section 5 has velocity noise only) and keeps its own integrator
+eps^c_{k+1} = eps^c_k + dt (q_d(t_k) - q_meas,k), the forward-Euler rule of the numeric layer's
+``pid_step`` (tau_k uses eps^c_k). The torque tau_k is held over [t_k, t_k + dt).
+
+The exogenous input (4.3) is w = M(q) sdot + C(q, qd) s + g(q) - d with s = qd_d + K_P e +
+K_I eps (4.4), from the true state (sdot = qdd_d + K_P edot + K_I e needs no qdd). With
+h = K_I eps + K_P e + edot, (4.13) gives M hdot + C h = w - tau_applied exactly, i.e.
+
+    M hdot + C h = w_eff - alpha h,     w_eff := w - (tau_applied - alpha h),
+
+the closed loop (4.14) of the theory with input w_eff. Sampling and noise are thus inside
+w_eff, and the certificates' sound bounds evaluated at W = sup_t |w_eff(t)|_2 must hold in
+every run. The sup is taken over the sample instants, both one-sided limits at each sample
+(tau jumps there), and the ``substeps - 1`` interior points of every period.
+
+Integration
+-----------
+CasADi's ``rk`` integrator (classical RK4, ``simplify=True`` so it is an expandable, code-
+generatable function) takes ``substeps`` steps per controller period. The reference q_d, qd_d,
+qdd_d and the disturbance d are sampled with numpy at the half-substep instants (the only
+instants at which RK4 evaluates a right-hand side), passed in as the input ``r``, and
+reproduced inside each substep by the quadratic through those three samples -- exact at
+RK4's evaluation points, so the integration equals one with the signals evaluated inside,
+without sin/cos/fmod per stage. The paper's reference has jerk kinks every 2 s; with a period
+dividing 2 s every kink falls on a step boundary.
+
+Speed
+-----
+``compiled=True`` (the default where a C compiler exists) code-generates the horizon, compiles
+it once per content into the disk cache (:func:`elgain_opt.numeric.cache.compiled_library`) and
+loads it with :func:`casadi.external`; the paper's 16 s at 1 kHz then takes a few milliseconds.
+"""
+
+from __future__ import annotations
+
+import hashlib
+import math
+import threading
+from collections.abc import Mapping, Sequence
+from dataclasses import dataclass, field
+from typing import Any
+
+import casadi as ca
+import numpy as np
+
+from ..errors import Problems, ValidationError
+from ..model.euler_lagrange import EulerLagrangeModel
+from ..numeric.cache import find_compiler, memoized
+from ..numeric.functions import numeric_model
+from .controllers import Controller, ModelFreePID
+from .signals import Reference, Signal, expression_signal, make_reference
+
+__all__ = [
+    "SAMPLINGS",
+    "Horizon",
+    "SimulationResult",
+    "build_horizon",
+    "simulate",
+]
+
+#: Controller sampling modes: zero-order hold at dt, or the law evaluated continuously.
+SAMPLINGS = ("zoh", "continuous")
+#: Horizon output sets: every time series, or only the peaks and the final state.
+OUTPUT_SETS = ("series", "peaks")
+MAX_STEPS = 20_000_000
+_SERIES = ("q", "qd", "eps", "e", "edot", "tau")
+
+
+# --------------------------------------------------------------------------------------------
+# Validation helpers
+# --------------------------------------------------------------------------------------------
+def _positive(value: Any, field_name: str, what: str) -> float:
+    try:
+        x = float(value)
+    except (TypeError, ValueError):
+        raise ValidationError(field_name, what, value) from None
+    if not (math.isfinite(x) and x > 0):
+        raise ValidationError(field_name, what, value)
+    return x
+
+
+def _nonnegative(value: Any, field_name: str, what: str) -> float:
+    try:
+        x = float(value)
+    except (TypeError, ValueError):
+        raise ValidationError(field_name, what, value) from None
+    if not (math.isfinite(x) and x >= 0):
+        raise ValidationError(field_name, what, value)
+    return x
+
+
+def _grid(duration: Any, dt: Any) -> tuple[float, float, int]:
+    """(duration, dt, N) with N dt = duration; errors name the field."""
+    dtf = _positive(dt, "dt", "a positive controller period [s]")
+    dur = _positive(duration, "duration", "a positive duration [s]")
+    ratio = dur / dtf
+    steps = round(ratio)
+    if steps < 1 or abs(ratio - steps) > 1e-9 * max(1.0, ratio):
+        raise ValidationError("duration", f"a whole multiple of dt = {dtf:g} s",
+                              f"{dur:g} s ({ratio:.6g} periods)")
+    if steps > MAX_STEPS:
+        raise ValidationError("duration", f"at most {MAX_STEPS} controller periods",
+                              f"{steps} periods")
+    return steps * dtf, dtf, steps
+
+
+def _substeps(value: Any) -> int:
+    if isinstance(value, bool) or not isinstance(value, (int, np.integer)) or value < 1:
+        raise ValidationError("substeps", "a whole number >= 1 of RK4 steps per period", value)
+    return int(value)
+
+
+def _choice(value: Any, field_name: str, options: Sequence[str]) -> str:
+    if value not in options:
+        raise ValidationError(field_name, "one of " + ", ".join(repr(o) for o in options), value)
+    return str(value)
+
+
+# --------------------------------------------------------------------------------------------
+# The step function and the horizon
+# --------------------------------------------------------------------------------------------
+def _interp3(u: Any, s0: Any, s1: Any, s2: Any) -> Any:
+    """The quadratic through (0, s0), (1/2, s1), (1, s2) at u; exact at u = 0, 1/2, 1."""
+    return (2 * u - 1) * (u - 1) * s0 + 4 * u * (1 - u) * s1 + u * (2 * u - 1) * s2
+
+
+class _Parts:
+    """The SX building blocks of one horizon: the law on measurements, the quantities at a
+    point (X, w, w_eff), the plant integrator over a substep, one step, the final point."""
+
+    def __init__(self, model: EulerLagrangeModel, controller: Controller, dt: float,
+                 substeps: int, sampling: str, parametric: bool):
+        n = self.n = model.n
+        nm = numeric_model(model, parametric=parametric)
+        self.fn = nm.fn
+        self.npar = len(nm.p0) if parametric else 0
+        self.controller = controller
+        self.with_w = isinstance(controller, ModelFreePID)
+        self.blk, self.npts = 4 * n, 2 * substeps + 1
+        self.dt, self.substeps, self.h = dt, substeps, dt / substeps
+        self.continuous = sampling == "continuous"
+        self.parametric = parametric
+        self.nz = ca.SX.sym("noise", 2 * n)  # position noise, velocity noise (controller only)
+        self.gsym = {name: ca.SX.sym(name, size) for name, size in controller.gain_inputs(n)}
+        self.p = ca.SX.sym("p", self.npar)
+        self.extra = [self.p] if parametric else []
+
+    def signals(self, vec: Any) -> tuple[Any, Any, Any, Any]:
+        n = self.n
+        return vec[:n], vec[n:2 * n], vec[2 * n:3 * n], vec[3 * n:]
+
+    def law(self, q: Any, qd: Any, eps_c: Any, sig: tuple) -> Any:
+        """The controller's torque from the measurements y = (q + n_q, qd + n_v)."""
+        n = self.n
+        q_d, qd_d, qdd_d, _ = sig
+        return self.controller.torque(q + self.nz[:n], qd + self.nz[n:], eps_c, q_d, qd_d,
+                                      qdd_d, self.gsym)
+
+    def point(self, x: Any, sig: tuple, tau: Any) -> tuple[Any, Any, Any]:
+        """The true state X = (eps, e, edot), and w (4.3), w_eff at a point (None if no w)."""
+        n = self.n
+        q_d, qd_d, qdd_d, d = sig
+        q, qd, eps = x[:n], x[n:2 * n], x[2 * n:3 * n]
+        e, edot = q_d - q, qd_d - qd
+        X = ca.vertcat(eps, e, edot)
+        if not self.with_w:
+            return X, None, None
+        kp, ki, alpha = self.gsym["kp"], self.gsym["ki"], self.gsym["alpha"]
+        s = qd_d + kp * e + ki * eps  # (4.4)
+        sdot = qdd_d + kp * edot + ki * e
+        fn, extra = self.fn, self.extra
+        w = fn.M(q, *extra) @ sdot + fn.C(q, qd, *extra) @ s + fn.g(q, *extra) - d
+        h = ki * eps + kp * e + edot
+        return X, w, w - (tau - alpha * h)
+
+    def plant(self) -> ca.Function:
+        """The plant (and the true integral eps) over one substep: CasADi's RK4 integrator."""
+        n, blk = self.n, self.blk
+        nx = 4 * n if self.continuous else 3 * n
+        xi = ca.SX.sym("x", nx)
+        tl = ca.SX.sym("t")
+        tau_in = ca.SX.sym("tau", 0 if self.continuous else n)
+        samples = ca.SX.sym("samples", 3 * blk)
+        u = tl / self.h
+        sig = self.signals(_interp3(u, samples[:blk], samples[blk:2 * blk], samples[2 * blk:]))
+        q, qd = xi[:n], xi[n:2 * n]
+        tau = self.law(q, qd, xi[3 * n:], sig) if self.continuous else tau_in
+        rhs = [qd, self.fn.forward_dynamics(q, qd, tau, sig[3], *self.extra), sig[0] - q]
+        if self.continuous:  # the controller integrates the measured error continuously
+            rhs.append(sig[0] - (q + self.nz[:n]))
+        pint = ca.vertcat(tau_in, samples, self.nz, *self.gsym.values(), *self.extra)
+        dae = {"x": xi, "p": pint, "t": tl, "ode": ca.vertcat(*rhs)}
+        return ca.integrator("plant", "rk", dae, 0.0, self.h,
+                             {"number_of_finite_elements": 1, "simplify": True}).expand()
+
+    def inputs(self) -> tuple[list[Any], list[str]]:
+        names = ["noise", *self.gsym, *(["p"] if self.parametric else [])]
+        return [self.nz, *self.gsym.values(), *self.extra], names
+
+    def step(self) -> ca.Function:
+        """One controller period: S = (q, qd, eps, eps^c) -> S_next, series row, peaks row.
+
+        The series row holds q, qd, eps, e, edot, tau (and w, w_eff) at t_k just after the
+        sample; the peaks row the largest |X_i|, |tau_i| (and |w|_inf, |w|_2^2, |w_eff|_inf,
+        |w_eff|_2^2) over the points of the period other than its end t_{k+1}^-, whose left
+        limits the horizon reconstructs (zero-order hold), or over all of them (continuous
+        law).
+        """
+        n, blk = self.n, self.blk
+        S = ca.SX.sym("S", 4 * n)
+        r = ca.SX.sym("r", blk * self.npts)
+
+        def block(j: int) -> Any:
+            return r[j * blk:(j + 1) * blk]
+
+        q0, qd0, epsc0 = S[:n], S[n:2 * n], S[3 * n:]
+        sig0 = self.signals(block(0))
+        tau_k = self.law(q0, qd0, epsc0, sig0)
+        plant = self.plant()
+        if self.continuous:
+            x = S
+        else:
+            epsc_next = epsc0 + self.dt * (sig0[0] - (q0 + self.nz[:n]))
+            x = S[:3 * n]
+        gains_extra = [self.nz, *self.gsym.values(), *self.extra]
+        points = [(x, 0)]
+        for i in range(self.substeps):
+            pv = ca.vertcat(ca.SX(0, 1) if self.continuous else tau_k, block(2 * i),
+                            block(2 * i + 1), block(2 * i + 2), *gains_extra)
+            x = plant(x0=x, p=pv)["xf"]
+            points.append((x, 2 * i + 2))
+        S_next = x if self.continuous else ca.vertcat(x, epsc_next)
+        if not self.continuous:
+            points = points[:-1]  # t_{k+1}^-: reconstructed by the horizon from the series
+        xpk = taupk = wpk = None
+        series = None
+        for xj, j in points:
+            sig = self.signals(block(j))
+            tau_j = self.law(xj[:n], xj[n:2 * n], xj[3 * n:], sig) if j > 0 and \
+                self.continuous else tau_k
+            X, w, w_eff = self.point(xj, sig, tau_j)
+            xpk = ca.fabs(X) if xpk is None else ca.fmax(xpk, ca.fabs(X))
+            taupk = ca.fabs(tau_j) if taupk is None else ca.fmax(taupk, ca.fabs(tau_j))
+            row = [xj[:n], xj[n:2 * n], X, tau_j]
+            if self.with_w:
+                norms = _norms(w, w_eff)
+                wpk = norms if wpk is None else ca.fmax(wpk, norms)
+                row += [w, w_eff]
+            if j == 0:
+                series = ca.vertcat(*row)
+        pk = ca.vertcat(xpk, taupk, *([wpk] if self.with_w else []))
+        ins, names = self.inputs()
+        return ca.Function("step", [S, r, *ins], [S_next, series, pk],
+                           ["S", "r", *names], ["S_next", "series", "peaks"], {"cse": True})
+
+    def final_point(self) -> ca.Function:
+        """X, w, w_eff at t_N^- from the final state, the last sample's torque and signals."""
+        n = self.n
+        x = ca.SX.sym("xf", 3 * n)
+        sig = ca.SX.sym("sig", self.blk)
+        tau = ca.SX.sym("tau", n)
+        X, w, w_eff = self.point(x, self.signals(sig), tau)
+        outs = [X, *([_norms(w, w_eff)] if self.with_w else [])]
+        ins, _ = self.inputs()
+        return ca.Function("final_point", [x, sig, tau, *ins], outs, {"cse": True})
+
+
+def _norms(w: Any, w_eff: Any) -> Any:
+    """|w|_inf, |w|_2^2, |w_eff|_inf, |w_eff|_2^2: squares, because the derivative of the
+    2-norm at w = 0 (the paper's loop starts there) is 0/0 and would poison gradients; the
+    horizon takes the square root after the sup."""
+    return ca.vertcat(ca.mmax(ca.fabs(w)), ca.sumsqr(w), ca.mmax(ca.fabs(w_eff)),
+                      ca.sumsqr(w_eff))
+
+
+@dataclass(frozen=True, eq=False)
+class Horizon:
+    """A simulation horizon as one CasADi Function, with what is needed to call it.
+
+    Attributes
+    ----------
+    function : casadi.Function
+        Inputs (by name): ``x0`` (3n: q, qd, eps at t = 0; the controller's integrator starts
+        at the same eps), ``r`` (4n (2 substeps + 1) x N: q_d, qd_d, qdd_d, d at the half-
+        substep instants of each period; the transpose of :meth:`signal_samples`), ``noise``
+        (2n x N: position then velocity measurement noise per controller sample; the transpose
+        of :meth:`noise_samples`), the controller's
+        gains (:meth:`Controller.gain_inputs`, e.g. ``kp``, ``ki``, ``alpha``) and, if
+        parametric, ``p`` (the model's parameter vector).
+        Outputs: with ``outputs="series"``, ``q``, ``qd``, ``eps``, ``e``, ``edot``, ``tau``
+        (n x N, at t_k = k dt, k < N; tau is the torque held over [t_k, t_k + dt)) and, for
+        the model-free PID, ``w`` and ``w_eff`` (n x N, at t_k just after the sample); always
+        ``peaks`` (:attr:`peak_names`: sup over time of |eps_i|, |e_i|, |edot_i|, |tau_i|,
+        |tau_i(t_{k+1}) - tau_i(t_k)|, and for the PID sup |w|_inf, sup |w|_2, sup |w_eff|_inf,
+        sup |w_eff|_2) and ``xf`` (3n: q, qd, eps at t = N dt).
+    n, steps, dt, substeps, sampling, outputs, parametric, compiled
+        How it was built.
+    controller_kind : str
+        ``"pid"``, ``"pid-ctc"`` or ``"zero"``.
+    gain_names : tuple of str
+        Names of the gain inputs, in order.
+    parameter_names : tuple of str
+        Names of the entries of ``p`` (parametric horizons).
+    p0 : numpy.ndarray
+        The model's own parameter values (parametric horizons).
+    peak_names : tuple of str
+        Names of the entries of ``peaks``.
+    """
+
+    function: ca.Function
+    n: int
+    steps: int
+    dt: float
+    substeps: int
+    sampling: str
+    outputs: str
+    parametric: bool
+    compiled: bool
+    controller_kind: str
+    gain_names: tuple[str, ...]
+    parameter_names: tuple[str, ...]
+    p0: np.ndarray
+    peak_names: tuple[str, ...]
+    with_w: bool
+
+    _signal_cache: dict = field(default_factory=dict, repr=False, compare=False)
+    _local: threading.local = field(default_factory=threading.local, repr=False, compare=False)
+
+    @property
+    def duration(self) -> float:
+        return self.steps * self.dt
+
+    def times(self) -> np.ndarray:
+        """The controller sample instants t_k = k dt, k = 0..N-1."""
+        return np.arange(self.steps) * self.dt
+
+    def sample_times(self) -> np.ndarray:
+        """(N, 2 substeps + 1) instants t_k + j dt / (2 substeps) at which signals are sampled."""
+        frac = np.arange(2 * self.substeps + 1) / (2 * self.substeps)
+        return (np.arange(self.steps)[:, None] + frac[None, :]) * self.dt
+
+    def signal_samples(self, reference: Reference, disturbance: Signal) -> np.ndarray:
+        """The ``r`` input, time-major (N, 4n (2 substeps + 1)): q_d, qd_d, qdd_d, d sampled
+        exactly at :meth:`sample_times` (the CasADi function takes its transpose).
+
+        Cached per (reference, disturbance) on this horizon; the array is read-only.
+        """
+        key = (reference, disturbance)
+        hit = self._signal_cache.get(key)
+        if hit is not None:
+            return hit
+        flat = self.sample_times().ravel()
+        q_d, qd_d, qdd_d = reference.evaluate(flat)
+        d = disturbance.evaluate(flat)
+        stacked = np.concatenate([q_d, qd_d, qdd_d, d], axis=1)  # (N * npts, 4n)
+        out = np.ascontiguousarray(stacked.reshape(self.steps, -1))
+        out.setflags(write=False)
+        if len(self._signal_cache) >= 8:
+            self._signal_cache.pop(next(iter(self._signal_cache)))
+        self._signal_cache[key] = out
+        return out
+
+    def start_state(self, r: np.ndarray) -> np.ndarray:
+        """The default ``x0``: at rest on the reference, q = q_d(0), qd = qd_d(0), eps = 0.
+
+        The error state x(0) = (eps, e, edot)(0) is then zero, as property (i) of Section 3
+        assumes; for the paper's reference this is q = qd = 0.
+        """
+        row = np.asarray(r, dtype=float)[0]
+        n = self.n
+        return np.concatenate([row[:n], row[n:2 * n], np.zeros(n)])
+
+    def noise_samples(self, velocity_std: float = 0.0, position_std: float = 0.0,
+                      seed: int = 0) -> np.ndarray:
+        """The ``noise`` input, time-major (N, 2n): position then velocity noise, Gaussian,
+        zero mean, the given standard deviations, seeded (numpy ``default_rng(seed)``).
+
+        Velocity noise is drawn first, so adding position noise leaves it unchanged.
+        """
+        rng = np.random.default_rng(seed)
+        out = np.zeros((self.steps, 2 * self.n))
+        if velocity_std > 0:
+            out[:, self.n:] = velocity_std * rng.standard_normal((self.steps, self.n))
+        if position_std > 0:
+            out[:, :self.n] = position_std * rng.standard_normal((self.steps, self.n))
+        return out
+
+    def evaluate(self, **inputs: Any) -> dict[str, np.ndarray]:
+        """Evaluate numerically, without copies: time-major arrays in and out.
+
+        Inputs by name as for :attr:`function`, except that matrix inputs are given
+        time-major, (N, k) -- as :meth:`signal_samples` and :meth:`noise_samples` return them
+        -- and matrix outputs come back time-major, (N, n). ``x0``, ``noise`` and ``p``
+        default to zeros, zeros and ``p0``.
+        """
+        f = self.function
+        args = dict(inputs)
+        if "x0" not in args:
+            args["x0"] = self.start_state(args["r"]) if "r" in args else np.zeros(3 * self.n)
+        args.setdefault("noise", np.zeros((self.steps, 2 * self.n)))
+        if self.parametric:
+            args.setdefault("p", self.p0)
+        unknown = sorted(set(args) - set(f.name_in()))
+        if unknown:
+            raise ValidationError("inputs", "names among " + ", ".join(f.name_in()), unknown)
+        # one evaluation buffer per thread (it sizes the work memory once)
+        cached = getattr(self._local, "buffer", None)
+        if cached is None:
+            cached = self._local.buffer = f.buffer()
+        buf, run = cached
+        keep = []
+        for i, name in enumerate(f.name_in()):
+            if name not in args:
+                raise ValidationError(name, "a value for this input of the horizon", "nothing")
+            rows, cols = f.size1_in(i), f.size2_in(i)
+            arr = _time_major(args[name], rows, cols, name)
+            keep.append(arr)
+            buf.set_arg(i, memoryview(arr))
+        outs = {}
+        for i, name in enumerate(f.name_out()):
+            rows, cols = f.size1_out(i), f.size2_out(i)
+            arr = np.empty((cols, rows) if cols > 1 else (rows,))
+            buf.set_res(i, memoryview(arr))
+            outs[name] = arr
+        run()
+        if buf.ret() != 0:  # pragma: no cover - generated code does not fail on finite input
+            raise RuntimeError(f"evaluation of {f.name()} failed (code {buf.ret()})")
+        return outs
+
+
+def _time_major(value: Any, rows: int, cols: int, name: str) -> np.ndarray:
+    """A C-contiguous float array whose memory is the column-major (rows x cols) input."""
+    try:
+        arr = np.asarray(value, dtype=float)
+    except (TypeError, ValueError):
+        raise ValidationError(name, "numbers", value) from None
+    if cols == 1:
+        if arr.size == 1 and rows > 1 and name not in ("x0", "p"):
+            arr = np.full(rows, float(arr.reshape(-1)[0]))
+        if arr.size != rows:
+            raise ValidationError(name, f"{rows} numbers", f"{arr.size}")
+        arr = arr.reshape(rows)
+    elif arr.shape != (cols, rows):
+        raise ValidationError(name, f"a time-major ({cols}, {rows}) array", f"shape {arr.shape}")
+    if not np.all(np.isfinite(arr)):
+        raise ValidationError(name, "finite numbers", "NaN or inf")
+    return np.ascontiguousarray(arr)
+
+
+def build_horizon(model: EulerLagrangeModel, controller: Controller | str, duration: float,
+                  dt: float, *, substeps: int = 1, sampling: str = "zoh",
+                  parametric: bool = False, outputs: str = "series",
+                  compiled: bool | str = False, derivatives: bool = False) -> Horizon:
+    """The simulation over ``duration`` at controller period ``dt`` as one CasADi Function.
+
+    Parameters
+    ----------
+    model : EulerLagrangeModel
+        The real plant.
+    controller : Controller or str
+        Its strategy; only :meth:`Controller.structure` is baked in (the kind, and the nominal
+        model of computed torque), never the gains. ``"pid"`` and ``"zero"`` may be given by
+        name.
+    duration, dt : float
+        Horizon and controller period [s]; duration must be a whole multiple of dt.
+    substeps : int
+        RK4 steps of the plant per controller period (default 1). Peaks are taken at every
+        sample instant from both sides (the torque jumps there) and at the ``substeps - 1``
+        interior points of each period.
+    sampling : {"zoh", "continuous"}
+        Zero-order hold at dt (default), or the law evaluated continuously (the noise is then
+        held per period, and the controller integrates the measured error exactly).
+    parametric : bool
+        Take the model's physical parameters as input ``p`` (Monte Carlo).
+    outputs : {"series", "peaks"}
+        All time series (plots, trajectory objectives) or only ``peaks`` and ``xf`` (Monte
+        Carlo; nothing of size N leaves the function).
+    compiled : bool or "auto"
+        Code-generate and compile (disk cache) for speed; ``"auto"`` does so if a C compiler
+        is found. The uncompiled function is a plain CasADi MX graph (embeddable in NLPs).
+    derivatives : bool
+        With ``compiled``, also generate the forward and reverse derivatives so the compiled
+        function stays differentiable (gain tuning with IPOPT).
+
+    Returns
+    -------
+    Horizon
+        ``.function`` is the :class:`casadi.Function` (named inputs and outputs, documented in
+        :class:`Horizon`); the Horizon also builds its ``r`` and ``noise`` inputs.
+
+    Notes
+    -----
+    Built once per content in a process (memoized), compiled once per content on disk.
+    Differentiable w.r.t. every input: the law has no branch on the gains; the peaks use
+    ``fmax``/``fabs`` (non-smooth where two candidates tie, as any max).
+    """
+    if not isinstance(model, EulerLagrangeModel):
+        raise ValidationError("model", "an EulerLagrangeModel", type(model).__name__)
+    if isinstance(controller, str):
+        controller = _controller_by_name(controller)
+    if not isinstance(controller, Controller):
+        raise ValidationError("controller", "a Controller (ModelFreePID, ComputedTorquePID, "
+                              "ZeroTorque)", type(controller).__name__)
+    controller.check_model(model)
+    _, dtf, steps = _grid(duration, dt)
+    sub = _substeps(substeps)
+    sampling = _choice(sampling, "sampling", SAMPLINGS)
+    outputs = _choice(outputs, "outputs", OUTPUT_SETS)
+    if compiled == "auto":
+        compiled = find_compiler() is not None
+    compiled = bool(compiled)
+    if parametric and model.parametric is None:
+        raise ValidationError("parametric", "a model with physical parameters",
+                              f"model {model.name!r} has none")
+    key = ("horizon", model.fingerprint, model.parametric_fingerprint if parametric else "",
+           controller.structure(), steps, dtf, sub, sampling, bool(parametric), outputs,
+           compiled, bool(derivatives))
+    return memoized(key, lambda: _build(model, controller, steps, dtf, sub, sampling,
+                                        bool(parametric), outputs, compiled, bool(derivatives)))
+
+
+def _controller_by_name(name: str) -> Controller:
+    from .controllers import ZeroTorque
+
+    if name == "zero":
+        return ZeroTorque()
+    if name == "pid":  # structure only: the gains are inputs
+        from ..gains import PIDGains
+
+        return _StructurePID(PIDGains(1.0, 0.25, 1.0, 1.0))
+    raise ValidationError("controller", "a Controller object, or 'pid' or 'zero' by name",
+                          name, hint="pid-ctc needs its nominal model: pass ComputedTorquePID")
+
+
+class _StructurePID(ModelFreePID):
+    """A model-free PID used only for its structure (the horizon's gains are inputs)."""
+
+    def check_model(self, model: EulerLagrangeModel) -> None:
+        return None
+
+    def _check_n(self, n: int) -> None:
+        return None
+
+
+def _build(model: EulerLagrangeModel, controller: Controller, steps: int, dt: float,
+           substeps: int, sampling: str, parametric: bool, outputs: str, compiled: bool,
+           derivatives: bool) -> Horizon:
+    n = model.n
+    parts = _Parts(model, controller, dt, substeps, sampling, parametric)
+    step = parts.step()
+    with_w = parts.with_w
+    nm = numeric_model(model, parametric=parametric)
+    npts = 2 * substeps + 1
+    blk = 4 * n
+    x0 = ca.MX.sym("x0", 3 * n)
+    R = ca.MX.sym("r", blk * npts, steps)
+    NZ = ca.MX.sym("noise", 2 * n, steps)
+    gains = [ca.MX.sym(name, size) for name, size in controller.gain_inputs(n)]
+    gain_names = tuple(name for name, _ in controller.gain_inputs(n))
+    extra = [ca.MX.sym("p", len(nm.p0))] if parametric else []
+    S0 = ca.vertcat(x0, x0[2 * n:3 * n])
+    S_all, SER, PK = step.mapaccum("steps", steps)(S0, R, NZ, *gains, *extra)
+    xf = S_all[:3 * n, steps - 1]
+
+    def rowmax(A: Any) -> Any:
+        return ca.vertcat(*[ca.mmax(A[i, :]) for i in range(A.shape[0])])
+
+    # series rows: q, qd, eps, e, edot, tau [, w, w_eff]
+    tau = SER[5 * n:6 * n, :]
+    pk = rowmax(PK)
+    xpk = pk[:3 * n]
+    taupk = pk[3 * n:4 * n]
+    dtau = rowmax(ca.fabs(tau[:, 1:] - tau[:, :-1])) if steps > 1 else ca.MX.zeros(n, 1)
+    wp = pk[4 * n:] if with_w else None
+    if sampling == "zoh":
+        # the step leaves out its end t_{k+1}^-. There x and w equal their values at
+        # t_{k+1}^+ (continuous); only tau jumps, so w_eff(t_k^-) = w_eff(t_k^+) + tau_k -
+        # tau_{k-1}. The end of the last period, t_N^-, is evaluated from the final state.
+        fin = parts.final_point()(xf, R[(npts - 1) * blk:, steps - 1], tau[:, steps - 1],
+                                  NZ[:, steps - 1], *gains, *extra)
+        xpk = ca.fmax(xpk, ca.fabs(fin[0]))
+        if with_w:
+            wp = ca.fmax(wp, fin[1])
+            if steps > 1:
+                left = SER[7 * n:8 * n, 1:] + tau[:, 1:] - tau[:, :-1]
+                linf = ca.mmax(ca.fabs(left))
+                l2sq = ca.mmax(ca.sum1(left * left))
+                wp = ca.fmax(wp, ca.vertcat(0, 0, linf, l2sq))
+    wpk = [ca.vertcat(wp[0], ca.sqrt(wp[1]), wp[2], ca.sqrt(wp[3]))] if with_w else []
+    peaks = ca.vertcat(xpk, taupk, dtau, *wpk)
+    labels = [f"{name}[{i}]" for name in ("eps", "e", "edot", "tau", "dtau") for i in range(n)]
+    if with_w:
+        labels += ["w_inf", "w_2", "w_eff_inf", "w_eff_2"]
+    out_names = ["peaks", "xf"]
+    outs = [peaks, xf]
+    if outputs == "series":
+        names = [*_SERIES, *(("w", "w_eff") if with_w else ())]
+        outs += [SER[i * n:(i + 1) * n, :] for i in range(len(names))]
+        out_names += names
+    tag = "elgain_horizon_" + hashlib.sha256(repr((
+        model.fingerprint, model.parametric_fingerprint if parametric else "",
+        controller.structure(),
+        steps, dt, substeps, sampling, parametric, outputs)).encode()).hexdigest()[:16]
+    in_names = ["x0", "r", "noise", *gain_names, *(["p"] if parametric else [])]
+    fun = ca.Function(tag, [x0, R, NZ, *gains, *extra], outs, in_names, out_names)
+    if compiled:
+        fun = _compile(fun, tag, derivatives)
+    return Horizon(function=fun, n=n, steps=steps, dt=dt, substeps=substeps, sampling=sampling,
+                   outputs=outputs, parametric=parametric, compiled=compiled,
+                   controller_kind=controller.kind, gain_names=gain_names,
+                   parameter_names=nm.parameter_names if parametric else (),
+                   p0=nm.p0.copy() if parametric else np.zeros(0),
+                   peak_names=tuple(labels), with_w=with_w)
+
+
+def _compile(fun: ca.Function, tag: str, derivatives: bool) -> ca.Function:
+    """Code-generate ``fun`` (and its first derivatives), compile once per content, load."""
+    from ..numeric.cache import compiled_library
+
+    cg = ca.CodeGenerator(f"{tag}.c", {"with_header": False, "verbose": False})
+    cg.add(fun)
+    if derivatives:
+        cg.add(fun.forward(1))
+        cg.add(fun.reverse(1))
+    lib = compiled_library({f"{tag}.c": cg.dump()}, name=tag, flags=("-std=c99", "-O2"))
+    return ca.external(tag, str(lib))
+
+
+# --------------------------------------------------------------------------------------------
+# simulate and its result
+# --------------------------------------------------------------------------------------------
+@dataclass(frozen=True, eq=False)
+class SimulationResult:
+    """Time series, peaks and sound-bound checks of one closed-loop run.
+
+    Attributes
+    ----------
+    t : numpy.ndarray
+        Controller sample instants t_k (N,).
+    q, qd, q_d, qd_d : numpy.ndarray
+        True joint positions/velocities and the reference at t_k, (N, n).
+    eps, e, edot : numpy.ndarray
+        The true state x = (eps, e, edot) of (4.5) at t_k, (N, n).
+    tau : numpy.ndarray
+        Applied torque held over [t_k, t_k + dt), (N, n).
+    w, w_eff : numpy.ndarray or None
+        w of (4.3) and w_eff = w - (tau - alpha h) at t_k just after the sample, (N, n);
+        None for controllers other than the model-free PID.
+    metrics : dict
+        ``x_inf``, ``eps_inf``, ``e_inf``, ``edot_inf``, ``tau_inf``, ``dtau_inf``, ``w_inf``,
+        ``w_eff_inf`` (sup over time of the largest component, the paper's ||.||_inf, over the
+        sample instants, both one-sided limits and interior points), ``w_sup2`` and
+        ``w_eff_sup2`` (sup_t |w(t)|_2, |w_eff(t)|_2: the W of the sound bounds).
+    per_joint : dict
+        The same sups per joint for eps, e, edot, tau, dtau.
+    x_bound : list of dict
+        Each sound bound of the certificate evaluated at W = ``w_eff_sup2``: its name, the
+        bounds on ||eps||_inf, ||e||_inf, ||edot||_inf and ||x||_inf, and ``held`` (the
+        simulated peaks do not exceed them). Empty for controllers without a certificate.
+    paper_bound : dict or None
+        The paper's (4.22) at this run, sqrt(n/alpha0) sqrt(1/(alpha1 lambda_min(T)))
+        ||w_eff||_inf: it bounds gamma of Theorem 2, NOT ||x||_inf (kept apart, for comparison).
+    settings : dict
+        What was simulated (model, controller, reference, disturbance, noise, grid).
+    """
+
+    t: np.ndarray
+    q: np.ndarray
+    qd: np.ndarray
+    q_d: np.ndarray
+    qd_d: np.ndarray
+    eps: np.ndarray
+    e: np.ndarray
+    edot: np.ndarray
+    tau: np.ndarray
+    w: np.ndarray | None
+    w_eff: np.ndarray | None
+    metrics: dict[str, float | None]
+    per_joint: dict[str, list[float]]
+    x_bound: list[dict[str, Any]]
+    settings: dict[str, Any]
+    controller: Controller | None = field(default=None, repr=False)
+    paper_bound: dict[str, Any] | None = None
+
+    @property
+    def x_inf(self) -> float:
+        return float(self.metrics["x_inf"])  # type: ignore[arg-type]
+
+    @property
+    def bounds_held(self) -> bool | None:
+        """True if every sound bound held, None if there was none to check."""
+        if not self.x_bound:
+            return None
+        return all(b["held"] for b in self.x_bound)
+
+    def to_dict(self, series: bool = False) -> dict[str, Any]:
+        """JSON-ready: the metrics at top level (design.md keys), bounds, settings."""
+        out: dict[str, Any] = dict(self.metrics)
+        out["x_bound"] = self.x_bound
+        out["bounds_held"] = self.bounds_held
+        out["paper_bound"] = self.paper_bound
+        out["per_joint"] = self.per_joint
+        out["settings"] = self.settings
+        if series:
+            out["series"] = {k: getattr(self, k).tolist() for k in
+                             ("t", "q", "qd", "q_d", "qd_d", "eps", "e", "edot", "tau", "w",
+                              "w_eff") if getattr(self, k) is not None}
+        return out
+
+    def summary(self) -> str:
+        m = self.metrics
+        s = self.settings
+        lines = [f"simulation of {s['model']} over {s['duration']:g} s, controller period "
+                 f"{s['dt'] * 1e3:g} ms ({s['sampling']}, {s['substeps']} RK4 steps/period)",
+                 f"  controller:   {s['controller']}",
+                 f"  reference:    {s['reference']}",
+                 f"  disturbance:  {s['disturbance']}",
+                 f"  noise:        {s['noise']}",
+                 f"  ||x||_inf     = {m['x_inf']:.4f}   (eps {m['eps_inf']:.4f}, e "
+                 f"{m['e_inf']:.4f}, edot {m['edot_inf']:.4f})",
+                 f"  ||tau||_inf   = {m['tau_inf']:.4f} N m,  ||Delta tau||_inf = "
+                 f"{m['dtau_inf']:.4f} N m per period"]
+        if m.get("w_inf") is not None:
+            lines.append(f"  ||w||_inf     = {m['w_inf']:.4f},  ||w_eff||_inf = "
+                         f"{m['w_eff_inf']:.4f},  W = sup|w_eff|_2 = {m['w_eff_sup2']:.4f}")
+        for b in self.x_bound:
+            lines.append(
+                f"  sound bound ({b['method']}) at W: ||eps||_inf <= {max(b['eps']):.4g}, "
+                f"||e||_inf <= {max(b['e']):.4g}, ||edot||_inf <= {max(b['edot']):.4g}, "
+                f"||x||_inf <= {b['x']:.4g}: {'held' if b['held'] else 'VIOLATED'} (largest "
+                f"peak/bound {b['worst_ratio']:.3g}{'' if b['sound'] else '; NOT sound'})")
+        if self.controller is not None and not self.x_bound and m.get("w_inf") is None:
+            lines.append("  (no certificate applies to this controller)")
+        return "\n".join(lines)
+
+
+def _as_controller(controller: Any) -> Controller:
+    from ..gains import PIDGains
+
+    if isinstance(controller, Controller):
+        return controller
+    if isinstance(controller, PIDGains):
+        return ModelFreePID(controller)
+    raise ValidationError("controller", "a Controller (ModelFreePID, ComputedTorquePID, "
+                          "ZeroTorque) or PIDGains", type(controller).__name__)
+
+
+def _x0(x0: Any, n: int) -> np.ndarray:
+    if x0 is None:
+        return np.zeros(3 * n)
+    try:
+        arr = np.asarray(x0, dtype=float).reshape(-1)
+    except (TypeError, ValueError):
+        raise ValidationError("x0", f"{3 * n} numbers (q, qd, eps at t = 0)", x0) from None
+    if arr.size == 2 * n:
+        arr = np.concatenate([arr, np.zeros(n)])
+    if arr.size != 3 * n or not np.all(np.isfinite(arr)):
+        raise ValidationError("x0", f"{2 * n} or {3 * n} finite numbers (q, qd[, eps])",
+                              x0)
+    return arr
+
+
+def noise_description(velocity_std: float, position_std: float, seed: int) -> str:
+    parts = []
+    if velocity_std > 0:
+        parts.append(f"velocity n ~ N(0, {velocity_std:.6g}^2) (std {velocity_std:.6g}, "
+                     f"variance {velocity_std ** 2:.6g})")
+    if position_std > 0:
+        parts.append(f"position n ~ N(0, {position_std:.6g}^2)")
+    if not parts:
+        return "none"
+    return "; ".join(parts) + f", per controller sample, seed {seed}, seen by the controller only"
+
+
+def simulate(model: EulerLagrangeModel | str, controller: Any, reference: Any = "paper",
+             duration: float = 8.0, dt: float = 1e-3, *, disturbance: Any = None,
+             noise_std: float = 0.0, position_noise_std: float = 0.0, seed: int = 0,
+             noise: np.ndarray | None = None, x0: Any = None, sampling: str = "zoh",
+             substeps: int = 1, p: Any = None, compiled: bool | str = "auto",
+             bounds: bool = True) -> SimulationResult:
+    """Simulate the closed loop of ``model`` under ``controller`` (Section 5).
+
+    Parameters
+    ----------
+    model : EulerLagrangeModel or str
+        The real plant (a model or a name/path for :func:`elgain_opt.load_model`).
+    controller : Controller or PIDGains
+        :class:`~elgain_opt.simulate.controllers.ModelFreePID` (PIDGains are wrapped in it),
+        :class:`~elgain_opt.simulate.controllers.ComputedTorquePID` or
+        :class:`~elgain_opt.simulate.controllers.ZeroTorque`.
+    reference : "paper", list of str, or Reference
+        q_d(t): the paper's periodic trajectories or one expression in t per joint.
+    duration, dt : float
+        Horizon and controller period [s]; duration a whole multiple of dt.
+    disturbance : list of str, Signal or None
+        d(t) of (3.1), one expression in t per joint (default none).
+    noise_std, position_noise_std : float
+        Standard deviations of the velocity and position measurement noise (Gaussian, one draw
+        per controller sample and joint). The paper's n ~ N(0, 5e-3) is a variance:
+        ``noise_std = sqrt(5e-3)``.
+    seed : int
+        Seed of the noise (numpy ``default_rng``).
+    noise : array (N, 2n), optional
+        The noise itself (per period: position, then velocity noise), instead of drawing it.
+    x0 : array, optional
+        q, qd (and eps) at t = 0; default on the reference, q_d(0), qd_d(0), eps = 0, so that
+        the error state starts at zero (property (i)).
+    sampling : {"zoh", "continuous"}
+        Zero-order hold at dt, or the continuous law (4.1)-(4.2).
+    substeps : int
+        RK4 steps per period (default 1); peaks are taken at both one-sided limits of every
+        sample instant and at the ``substeps - 1`` interior points of each period.
+    p : array, optional
+        Physical parameter values (order ``model.parametric.symbols``): runs the parametric
+        form of the model with them.
+    compiled : bool or "auto"
+        Use the compiled horizon (default where a C compiler is found).
+    bounds : bool
+        For the model-free PID, evaluate the certificate's sound ||x||_inf bounds at this run's
+        W = sup_t |w_eff(t)|_2 and record whether they held.
+
+    Returns
+    -------
+    SimulationResult
+
+    Raises
+    ------
+    ValidationError
+        For bad input (dt <= 0, duration not a multiple of dt, wrong number of disturbance
+        expressions, NaN gains, ...), naming the field.
+    """
+    if isinstance(model, str):
+        from ..model.load import load_model
+
+        model = load_model(model)
+    if not isinstance(model, EulerLagrangeModel):
+        raise ValidationError("model", "an EulerLagrangeModel or a model name",
+                              type(model).__name__)
+    ctrl = _as_controller(controller)
+    ctrl.check_model(model)
+    n = model.n
+    duration, dt, steps = _grid(duration, dt)
+    problems = Problems()
+    ref = dist = None
+    try:
+        ref = make_reference(reference, n)
+    except ValidationError as exc:
+        problems.extend(exc)
+    try:
+        dist = expression_signal(disturbance, n)
+    except ValidationError as exc:
+        problems.extend(exc)
+    try:
+        vstd = _nonnegative(noise_std, "noise_std", "a finite standard deviation >= 0")
+    except ValidationError as exc:
+        problems.extend(exc)
+        vstd = 0.0
+    try:
+        pstd = _nonnegative(position_noise_std, "position_noise_std",
+                            "a finite standard deviation >= 0")
+    except ValidationError as exc:
+        problems.extend(exc)
+        pstd = 0.0
+    if isinstance(seed, bool) or not isinstance(seed, (int, np.integer)) or seed < 0:
+        problems.add("seed", "a whole number >= 0", seed)
+    problems.raise_if_any()
+    init = None if x0 is None else _x0(x0, n)
+    parametric = p is not None
+    hz = build_horizon(model, ctrl, duration, dt, substeps=substeps, sampling=sampling,
+                       parametric=parametric, outputs="series", compiled=compiled)
+    if noise is None:
+        noise_arr = hz.noise_samples(vstd, pstd, int(seed))
+        noise_text = noise_description(vstd, pstd, int(seed))
+    else:
+        noise_arr = np.asarray(noise, dtype=float)
+        if noise_arr.shape != (steps, 2 * n) or not np.all(np.isfinite(noise_arr)):
+            raise ValidationError("noise", f"a finite ({steps}, {2 * n}) array (one row per "
+                                  "period: position noise, then velocity noise)",
+                                  f"shape {noise_arr.shape}")
+        noise_text = "given sequence"
+    r = hz.signal_samples(ref, dist)
+    args: dict[str, Any] = {"x0": hz.start_state(r) if init is None else init, "r": r,
+                            "noise": noise_arr,
+                            **ctrl.gain_values(n)}
+    if parametric:
+        pv = np.asarray(p, dtype=float).reshape(-1)
+        if pv.shape != hz.p0.shape or not np.all(np.isfinite(pv)):
+            raise ValidationError("p", f"{hz.p0.size} finite parameter values "
+                                  f"({', '.join(hz.parameter_names)})", p)
+        args["p"] = pv
+    out = hz.evaluate(**args)
+    return _result(hz, out, r, ctrl, model, ref, dist, noise_text, duration, bounds,
+                   p=None if not parametric else args["p"])
+
+
+def _peak_metrics(hz: Horizon, peaks: np.ndarray) -> tuple[dict[str, Any], dict[str, list]]:
+    n = hz.n
+    pk = np.asarray(peaks, dtype=float).reshape(-1)
+    per = {name: pk[i * n:(i + 1) * n].tolist() for i, name in
+           enumerate(("eps", "e", "edot", "tau", "dtau"))}
+    m: dict[str, Any] = {f"{k}_inf": max(v) for k, v in per.items()}
+    m["x_inf"] = max(m["eps_inf"], m["e_inf"], m["edot_inf"])
+    if hz.with_w:
+        m.update(w_inf=pk[5 * n], w_sup2=pk[5 * n + 1], w_eff_inf=pk[5 * n + 2],
+                 w_eff_sup2=pk[5 * n + 3])
+    else:
+        m.update(w_inf=None, w_sup2=None, w_eff_inf=None, w_eff_sup2=None)
+    order = ["x_inf", "eps_inf", "e_inf", "edot_inf", "tau_inf", "dtau_inf", "w_inf",
+             "w_eff_inf", "w_sup2", "w_eff_sup2"]
+    return {k: (None if m[k] is None else float(m[k])) for k in order}, per
+
+
+def peak_certificate(gains: Any, model: EulerLagrangeModel, p: Any = None) -> Any:
+    """The certificate of ``gains`` on ``model`` with its sound ||x||_inf bounds (memoized).
+
+    :func:`elgain_opt.certify.certificate.certify` with the model's certified inertia bounds (3.3)
+    (with ``p``: those of the model with these parameter values), the level-set bound (a) and the
+    SDP bound (b); the Section 4 SDPs (a)-(c) are skipped (not needed for the peak bounds).
+    """
+    from ..certify.certificate import certify
+
+    key_p = None if p is None else tuple(float(v) for v in np.asarray(p).reshape(-1))
+
+    def build() -> Any:
+        plant = model
+        if key_p is not None:
+            names = [sym.name for sym in model.parametric.symbols]
+            plant = model.with_parameters(**dict(zip(names, key_p, strict=True)))
+        return certify(gains, plant, sdp=False)
+
+    return memoized(("peak_certificate", gains, model.fingerprint, key_p), build)
+
+
+def check_bounds(certificate: Any, W: float, per_joint: Mapping[str, Sequence[float]],
+                 x0: Sequence[float] | None = None) -> list[dict[str, Any]]:
+    """Each sound bound at W against simulated per-joint peaks; one dict per method.
+
+    Parameters
+    ----------
+    certificate : Certificate or PeakBounds
+        From :func:`peak_certificate` / :func:`elgain_opt.certify.certificate.certify` (anything
+        with ``x_bound(W, x0)`` returning the ``level_set`` and ``sdp`` entries).
+    W : float
+        sup_t |w_eff(t)|_2 of the run.
+    per_joint : mapping
+        Simulated sup_t |eps_i|, |e_i|, |edot_i| per joint (keys ``eps``, ``e``, ``edot``).
+    x0 : sequence of 3n floats, optional
+        The run's initial true state (eps, e, edot); the bounds then include V(x0).
+
+    Returns
+    -------
+    list of dict
+        ``method``, ``description``, ``W``, ``eps``/``e``/``edot`` (bounds per joint),
+        ``x_inf`` (bound on ||x||_inf), ``sound`` (exactly re-checked with certified inertia
+        bounds), ``held`` (every simulated peak within its bound), ``worst_ratio`` (largest
+        simulated peak / bound).
+    """
+    x0v = None if x0 is None or not np.any(np.asarray(x0) != 0) else list(x0)
+    xb = certificate.x_bound(float(W), x0v)
+    out = []
+    for method in ("level_set", "sdp"):
+        entry = xb.get(method)
+        if entry is None:
+            continue
+        ratios = [sim / bnd if bnd > 0 else math.inf
+                  for comp in ("eps", "e", "edot")
+                  for sim, bnd in zip(per_joint[comp], entry[comp], strict=True)]
+        worst = max(ratios)
+        out.append({"method": method, "description": entry["method"], "W": float(W),
+                    "eps": entry["eps"], "e": entry["e"], "edot": entry["edot"],
+                    "x": entry["x_inf"], "sound": bool(entry["sound"]),
+                    "held": bool(worst <= 1.0), "worst_ratio": float(worst)})
+    return out
+
+
+def _result(hz: Horizon, out: Mapping[str, np.ndarray], r: np.ndarray, ctrl: Controller,
+            model: EulerLagrangeModel, ref: Reference, dist: Signal, noise_text: str,
+            duration: float, bounds: bool, p: np.ndarray | None) -> SimulationResult:
+    n = hz.n
+    metrics, per = _peak_metrics(hz, out["peaks"])
+    x_bound: list[dict[str, Any]] = []
+    paper_bound = None
+    if bounds and isinstance(ctrl, ModelFreePID):
+        cert = peak_certificate(ctrl.gains, model, p)
+        x0_true = [*out["eps"][0], *out["e"][0], *out["edot"][0]]
+        x_bound = check_bounds(cert, metrics["w_eff_sup2"], per, x0_true)
+        paper_bound = {
+            "gamma_bound": cert.linf_gain * metrics["w_eff_inf"],
+            "linf_gain": cert.linf_gain, "paper_measure": cert.paper_measure,
+            "x_inf_below": metrics["x_inf"] <= cert.linf_gain * metrics["w_eff_inf"],
+            "note": "the paper's (4.22) with ||w_eff||_inf: bounds gamma of Theorem 2, not "
+                    "||x||_inf"}
+    series = {k: out[k] for k in _SERIES}
+    settings = {
+        "model": model.name, "controller": ctrl.describe(), "controller_kind": ctrl.kind,
+        "reference": ref.describe(), "disturbance": dist.describe(), "noise": noise_text,
+        "duration": duration, "dt": hz.dt, "steps": hz.steps, "sampling": hz.sampling,
+        "substeps": hz.substeps, "compiled": hz.compiled,
+        "parameters": None if p is None else dict(zip(hz.parameter_names, p.tolist(),
+                                                      strict=True)),
+    }
+    return SimulationResult(
+        t=hz.times(), q=series["q"], qd=series["qd"], q_d=r[:, :n].copy(),
+        qd_d=r[:, n:2 * n].copy(), eps=series["eps"], e=series["e"], edot=series["edot"],
+        tau=series["tau"], w=out["w"] if hz.with_w else None,
+        w_eff=out["w_eff"] if hz.with_w else None, metrics=metrics, per_joint=per,
+        x_bound=x_bound, settings=settings, controller=ctrl, paper_bound=paper_bound)

@@ -1,0 +1,466 @@
+"""Monte Carlo robustness: many closed-loop runs over sampled model parameters and noise seeds.
+
+Each run is exactly :func:`elgain_opt.simulate.horizon.simulate` of the parametric model with one
+sampled parameter vector p_i and one noise seed s_i (a test checks this). The runs are evaluated by
+the compiled horizon :func:`~elgain_opt.simulate.horizon.build_horizon` (``outputs="peaks"``:
+nothing of size N leaves C) mapped over chunks of runs with CasADi's ``map`` and ``"thread"``
+parallelism; chunks run one after another (progress on stderr) or on a ``concurrent.futures``-style
+executor (anything with ``submit(fn, *args) -> future`` and ``future.result()``; a Dask
+``distributed.Client`` is one).
+
+Sound bounds hold for every run: the certificate is computed once for inertia bounds m_lo, m_hi
+that contain every sampled plant's M(q) over the joint ranges (the extreme eigenvalues of the
+vertex matrices of each sample, when M is affine in trigonometric atoms, widened against
+rounding as :mod:`elgain_opt.model.bounds` does), and each run's bound is evaluated at its own
+W = sup_t |w_eff(t)|_2.
+
+The paper's model is printed with numbers only; :func:`paper_arm_physical` is its physical
+reading (a planar arm whose M, C equal the paper's and whose g matches to the printed digits),
+whose masses, lengths, centres of mass and link inertias can be varied.
+"""
+
+from __future__ import annotations
+
+import math
+import re
+import sys
+import threading
+import time
+from collections.abc import Callable, Mapping, Sequence
+from dataclasses import dataclass, field, fields, replace
+from typing import Any
+
+import numpy as np
+import sympy as sp
+
+from ..errors import Problems, ValidationError
+from ..model.euler_lagrange import EulerLagrangeModel
+from ..numeric.cache import memoized
+from .controllers import ModelFreePID
+from .signals import Reference, Signal, expression_signal, make_reference
+
+__all__ = [
+    "DEFAULT_VARIED",
+    "MonteCarloResult",
+    "monte_carlo",
+    "paper_arm_physical",
+    "population_inertia_bounds",
+    "sample_parameters",
+]
+
+#: Parameters varied by default: link masses, lengths, centre-of-mass distances and inertias
+#: (not rotor inertias, not gravity).
+DEFAULT_VARIED = r"^(m|l|c|I)\d+$"
+PAPER_ARM = dict(masses=[1.0, 2.0], lengths=[1.0, 1.2], com=[0.0, 0.6], inertias=[0.0, 0.24],
+                 rotor_inertias=[5.0, 5.0], gravity=9.81)
+
+
+def paper_arm_physical() -> EulerLagrangeModel:
+    """The paper's 2-DOF arm as a planar arm with physical parameters (for Monte Carlo).
+
+    Link 2 a uniform rod (2 kg, 1.2 m, centre of mass 0.6 m, 0.24 kg m^2), link 1 of 1 m with its
+    centre of mass on the joint axis, rotor inertia 5 kg m^2 per joint, g = 9.81 m/s^2 (the
+    reading in :func:`elgain_opt.model.robots.paper_2dof`'s docstring; M and C are the paper's
+    exactly, g differs by m2 lc2 g = 11.772 against the printed 11.77).
+    """
+    from ..model.robots import planar_arm
+
+    return planar_arm(**PAPER_ARM, name="paper_2dof_physical")
+
+
+def sample_parameters(model: EulerLagrangeModel, runs: int, *, spread: float | Mapping = 0.2,
+                      vary: str | Sequence[str] = DEFAULT_VARIED, seed: int = 0
+                      ) -> tuple[np.ndarray, tuple[str, ...]]:
+    """Parameter vectors p_i, uniform in [v (1 - s), v (1 + s)] for the varied parameters.
+
+    Parameters
+    ----------
+    model : EulerLagrangeModel
+        Must have physical parameters (``model.parametric``).
+    runs : int
+        Number of samples.
+    spread : float or mapping name -> float
+        Relative half-width s (0 <= s < 1); a mapping gives it per parameter.
+    vary : str or sequence of str
+        A regular expression on parameter names, or the names themselves.
+    seed : int
+        Seed of the draw.
+
+    Returns
+    -------
+    (runs, len(p)) array in the order of ``model.parametric.symbols``, and the varied names.
+    """
+    if model.parametric is None:
+        raise ValidationError("model", "a model with physical parameters to vary",
+                              f"{model.name!r} has none",
+                              hint="for the paper's arm use paper_arm_physical()")
+    names = [s.name for s in model.parametric.symbols]
+    p0 = np.array([float(v) for v in model.parametric.values])
+    if isinstance(vary, str):
+        pattern = re.compile(vary)
+        varied = [nm for nm in names if pattern.search(nm)]
+    else:
+        varied = list(vary)
+        unknown = sorted(set(varied) - set(names))
+        if unknown:
+            raise ValidationError("vary", f"parameter names among {names}", unknown)
+    problems = Problems()
+    spreads = {}
+    for nm in varied:
+        s = spread.get(nm, 0.0) if isinstance(spread, Mapping) else spread
+        try:
+            sf = float(s)
+        except (TypeError, ValueError):
+            sf = math.nan
+        if not (0 <= sf < 1):
+            problems.add(f"spread[{nm}]" if isinstance(spread, Mapping) else "spread",
+                         "a relative half-width 0 <= s < 1", s)
+        spreads[nm] = sf
+    problems.raise_if_any()
+    rng = np.random.default_rng([seed, 1])
+    P = np.repeat(p0[None, :], runs, axis=0)
+    for nm in varied:
+        j = names.index(nm)
+        P[:, j] = p0[j] * (1 + spreads[nm] * rng.uniform(-1.0, 1.0, runs))
+    return P, tuple(varied)
+
+
+def population_inertia_bounds(model: EulerLagrangeModel, P: np.ndarray
+                              ) -> tuple[float, float, bool, str]:
+    """m_lo, m_hi with m_lo I <= M(q; p_i) <= m_hi I for every row p_i and q in the ranges.
+
+    Returns ``(m_lo, m_hi, certified, method)``. When M is affine in trigonometric atoms of q
+    with parameter-dependent coefficients, M(q; p) lies in the convex hull of the vertex
+    matrices M0(p) + sum_k phi_k A_k(p) at the corners of the atoms' ranges, so the extreme
+    eigenvalues of those vertices bound it (:mod:`elgain_opt.model.bounds`); otherwise the extremes
+    over sampled states are returned with ``certified=False``.
+    """
+    from ..model.bounds import eig_extremes_vertices, interval_function, trig_affine_decomposition
+
+    pf = model.parametric
+    syms = list(pf.symbols)
+    dec = trig_affine_decomposition(sp.Matrix(pf.M), model.q)
+    if dec is not None and len(dec[0]) <= 16:
+        atoms, M0, A = dec
+        from mpmath import iv
+
+        box = [iv.mpf([float(lo), float(hi)]) for lo, hi in model.ranges_float]
+        ranges = []
+        for atom in atoms:
+            val = interval_function([atom], model.q)(*box)[0]
+            ranges.append((float(val.a), float(val.b)))
+        f0 = sp.lambdify(syms, M0, modules="numpy")
+        fA = [sp.lambdify(syms, a, modules="numpy") for a in A]
+        import itertools
+
+        corners = np.array(list(itertools.product(*ranges))) if atoms else np.zeros((1, 0))
+        stacks = []
+        for p in P:
+            m0 = np.asarray(f0(*p), dtype=float)
+            ak = np.array([np.asarray(f(*p), dtype=float) for f in fA]).reshape(-1, *m0.shape)
+            stacks.append(m0[None] + np.einsum("vk,kij->vij", corners, ak))
+        lo, hi = eig_extremes_vertices(np.concatenate(stacks))
+        return lo, hi, True, (f"vertices of the atoms ({', '.join(map(str, atoms))}) for each "
+                              f"of {len(P)} parameter samples")
+    from ..numeric.functions import numeric_model
+
+    nm = numeric_model(model, parametric=True)
+    qs = model.sample_states(256, seed=0, include_corners=True)
+    lo, hi = math.inf, -math.inf
+    for p in P:
+        eig = np.linalg.eigvalsh(nm.M(qs, p=p))
+        lo, hi = min(lo, float(eig[:, 0].min())), max(hi, float(eig[:, -1].max()))
+    return lo, hi, False, "sampled states (not a proof)"
+
+
+@dataclass(frozen=True)
+class _Chunk:
+    """A picklable piece of a Monte Carlo study (runs on any executor)."""
+
+    model: EulerLagrangeModel
+    controller: ModelFreePID
+    reference: Reference
+    disturbance: Signal
+    duration: float
+    dt: float
+    substeps: int
+    noise_std: float
+    P: np.ndarray
+    seeds: tuple[int, ...]
+    threads: int
+
+    def __reduce__(self) -> tuple:
+        # a model object carries per-process caches (lambdified closures) that do not
+        # pickle; its dataclass fields are its whole content
+        values = [getattr(self, f.name) for f in fields(self)]
+        values[0] = replace(self.model)
+        return (_Chunk, tuple(values))
+
+
+def _run_chunk(job: _Chunk) -> np.ndarray:
+    """Peaks of every run of a chunk, (runs, peaks); see :class:`Horizon`'s ``peaks``."""
+    from .horizon import build_horizon
+
+    hz = build_horizon(job.model, job.controller, job.duration, job.dt, substeps=job.substeps,
+                       parametric=True, outputs="peaks", compiled="auto")
+    count = len(job.seeds)
+    f = hz.function
+    names = list(f.name_in())
+    shared = [i for i, nm in enumerate(names) if nm not in ("noise", "p")]
+    mapped = memoized(("mc_map", f.name(), hz.compiled, count, job.threads),
+                      lambda: f.map(f"{f.name()}_mc", "thread" if job.threads > 1 else "serial",
+                                    count, shared, []))
+    n, N = hz.n, hz.steps
+    noise = np.zeros((count, N, 2 * n))
+    for i, s in enumerate(job.seeds):
+        if job.noise_std > 0:
+            noise[i, :, n:] = job.noise_std * np.random.default_rng(s).standard_normal((N, n))
+    r = hz.signal_samples(job.reference, job.disturbance)
+    values = {"x0": hz.start_state(r), "r": r,
+              "noise": noise, "p": np.ascontiguousarray(job.P, dtype=float),
+              **job.controller.gain_values(n)}
+    local = memoized(("mc_buffers", id(mapped)), threading.local)
+    if getattr(local, "buffer", None) is None:  # sizing the work memory is costly: once per thread
+        local.buffer = mapped.buffer()
+    buf, run = local.buffer
+    keep = []
+    for i, nm in enumerate(names):
+        arr = np.ascontiguousarray(values[nm], dtype=float)
+        if arr.size != mapped.numel_in(i):
+            raise ValidationError(nm, f"{mapped.numel_in(i)} values", arr.size)
+        keep.append(arr)
+        buf.set_arg(i, memoryview(arr))
+    out = np.empty((count, f.numel_out(0)))
+    buf.set_res(0, memoryview(out))
+    xf = np.empty((count, f.numel_out(1)))
+    buf.set_res(1, memoryview(xf))
+    run()
+    return out
+
+
+@dataclass(frozen=True, eq=False)
+class MonteCarloResult:
+    """Distribution of peaks over the runs, and the sound-bound check of every run.
+
+    Attributes
+    ----------
+    runs : int
+    parameters : ndarray (runs, len(p))
+        The sampled parameter vectors (order ``parameter_names``).
+    varied : tuple of str
+        Names of the varied parameters.
+    seeds : ndarray (runs,)
+        Noise seed of each run.
+    peaks : dict of ndarray (runs,)
+        ``x_inf``, ``eps_inf``, ``e_inf``, ``edot_inf``, ``tau_inf``, ``dtau_inf``,
+        ``w_eff_sup2`` per run.
+    bounds : dict of ndarray
+        Per method (``level_set``, ``sdp``): the bound on ||x||_inf of each run and whether
+        every component of the run stayed within its bound (``held``).
+    inertia : dict
+        m_lo, m_hi over the population, whether certified, how.
+    elapsed : float
+        Wall time of the runs [s] (not the certificate).
+    settings : dict
+    """
+
+    runs: int
+    parameters: np.ndarray
+    parameter_names: tuple[str, ...]
+    varied: tuple[str, ...]
+    seeds: np.ndarray
+    peaks: dict[str, np.ndarray]
+    bounds: dict[str, dict[str, np.ndarray]]
+    inertia: dict[str, Any]
+    elapsed: float
+    settings: dict[str, Any] = field(default_factory=dict)
+
+    @property
+    def fraction_held(self) -> float | None:
+        """Fraction of runs in which every sound bound held (None without bounds)."""
+        if not self.bounds:
+            return None
+        ok = np.ones(self.runs, dtype=bool)
+        for b in self.bounds.values():
+            ok &= b["held"]
+        return float(ok.mean())
+
+    def distribution(self, key: str) -> dict[str, float]:
+        v = self.peaks[key]
+        return {"min": float(v.min()), "p05": float(np.percentile(v, 5)),
+                "median": float(np.median(v)), "mean": float(v.mean()),
+                "p95": float(np.percentile(v, 95)), "max": float(v.max())}
+
+    def to_dict(self) -> dict[str, Any]:
+        return {
+            "runs": self.runs, "varied": list(self.varied),
+            "distribution": {k: self.distribution(k) for k in self.peaks},
+            "bounds": {m: {"sound": bool(b["sound"]), "held_fraction": float(b["held"].mean()),
+                           "x_bound": {"min": float(b["x"].min()), "max": float(b["x"].max())},
+                           "worst_ratio": float(b["worst_ratio"].max())}
+                       for m, b in self.bounds.items()},
+            "fraction_all_bounds_held": self.fraction_held, "inertia": self.inertia,
+            "elapsed_s": self.elapsed, "settings": self.settings,
+        }
+
+    def summary(self) -> str:
+        lines = [f"Monte Carlo: {self.runs} runs, {', '.join(self.varied) or 'no parameter'} "
+                 f"+-{self.settings.get('spread')}, noise seeds varied ({self.elapsed:.2f} s)"]
+        for k in ("x_inf", "tau_inf", "dtau_inf"):
+            d = self.distribution(k)
+            lines.append(f"  {k:9s} min {d['min']:.4g}  median {d['median']:.4g}  p95 "
+                         f"{d['p95']:.4g}  max {d['max']:.4g}")
+        for m, b in self.bounds.items():
+            lines.append(f"  sound bound {m}: held in {int(b['held'].sum())}/{self.runs} runs "
+                         f"(largest peak/bound {b['worst_ratio'].max():.3g}"
+                         f"{'' if b['sound'] else ', NOT sound'})")
+        return "\n".join(lines)
+
+
+def _progress_printer(progress: bool | Callable[[int, int], None]) -> Callable[[int, int], None]:
+    if callable(progress):
+        return progress
+    start = time.perf_counter()
+
+    def show(done: int, total: int) -> None:
+        if progress:
+            print(f"monte carlo: {done}/{total} runs ({time.perf_counter() - start:.1f} s)",
+                  file=sys.stderr, flush=True)
+
+    return show
+
+
+def monte_carlo(model: EulerLagrangeModel, gains: Any, reference: Any = "paper",
+                duration: float = 8.0, dt: float = 1e-3, *, runs: int = 1000,
+                spread: float | Mapping = 0.2, vary: str | Sequence[str] = DEFAULT_VARIED,
+                disturbance: Any = None, noise_std: float = 0.0, seed: int = 0,
+                threads: int = 2, chunk: int | None = None, executor: Any = None,
+                progress: bool | Callable[[int, int], None] = True, substeps: int = 1,
+                bounds: bool = True, sdp: bool = True) -> MonteCarloResult:
+    """Run ``runs`` simulations over sampled parameters and noise seeds.
+
+    Parameters
+    ----------
+    model : EulerLagrangeModel
+        A model with physical parameters (e.g. :func:`paper_arm_physical`, ``planar_arm``).
+    gains : PIDGains or ModelFreePID
+        The model-free PID under test.
+    reference, duration, dt, disturbance, substeps
+        As for :func:`elgain_opt.simulate.horizon.simulate`.
+    runs : int
+        Number of runs.
+    spread, vary
+        Parameter sampling (:func:`sample_parameters`).
+    noise_std : float
+        Velocity-noise standard deviation; run i uses seed ``seeds[i]``.
+    seed : int
+        Seed of the parameter draw and of the per-run noise seeds.
+    threads : int
+        CasADi ``map`` threads per chunk.
+    chunk : int, optional
+        Runs per chunk (default 50, or runs / 8 on an executor).
+    executor : optional
+        ``concurrent.futures``-style executor (or Dask client); chunks are submitted to it.
+    progress : bool or callable(done, total)
+        Progress on stderr (default) or to a callback.
+    bounds, sdp : bool
+        Check the certificate's sound bounds (level set; and SDP if ``sdp``) in every run.
+    """
+    from ..gains import PIDGains
+    from .horizon import _grid, _substeps
+
+    if not isinstance(model, EulerLagrangeModel):
+        raise ValidationError("model", "an EulerLagrangeModel", type(model).__name__)
+    controller = ModelFreePID(gains) if isinstance(gains, PIDGains) else gains
+    if not isinstance(controller, ModelFreePID):
+        raise ValidationError("gains", "PIDGains or a ModelFreePID", type(gains).__name__)
+    controller.check_model(model)
+    if isinstance(runs, bool) or not isinstance(runs, (int, np.integer)) or runs < 1:
+        raise ValidationError("runs", "a whole number >= 1", runs)
+    if isinstance(threads, bool) or not isinstance(threads, (int, np.integer)) or threads < 1:
+        raise ValidationError("threads", "a whole number >= 1", threads)
+    duration, dt, _steps = _grid(duration, dt)
+    sub = _substeps(substeps)
+    ref = make_reference(reference, model.n)
+    dist = expression_signal(disturbance, model.n)
+    try:
+        vstd = float(noise_std)
+    except (TypeError, ValueError):
+        vstd = math.nan
+    if not (math.isfinite(vstd) and vstd >= 0):
+        raise ValidationError("noise_std", "a finite standard deviation >= 0", noise_std)
+    P, varied = sample_parameters(model, int(runs), spread=spread, vary=vary, seed=seed)
+    seeds = np.random.default_rng([seed, 2]).integers(0, 2**31 - 1, int(runs))
+    size = int(chunk) if chunk else (max(1, math.ceil(runs / 8)) if executor else 50)
+    if size < 1:
+        raise ValidationError("chunk", "a whole number >= 1", chunk)
+    jobs = [_Chunk(model, controller, ref, dist, duration, dt, sub, vstd, P[a:a + size],
+                   tuple(int(s) for s in seeds[a:a + size]),
+                   1 if executor is not None else int(threads))
+            for a in range(0, int(runs), size)]
+    report = _progress_printer(progress)
+    t0 = time.perf_counter()
+    results: list[np.ndarray] = []
+    done = 0
+    if executor is None:
+        for job in jobs:
+            results.append(_run_chunk(job))
+            done += len(job.seeds)
+            report(done, int(runs))
+    else:
+        futures = [executor.submit(_run_chunk, job) for job in jobs]
+        for job, fut in zip(jobs, futures, strict=True):
+            results.append(np.asarray(fut.result()))
+            done += len(job.seeds)
+            report(done, int(runs))
+    elapsed = time.perf_counter() - t0
+    pk = np.vstack(results)
+    n = model.n
+    per = {name: pk[:, i * n:(i + 1) * n] for i, name in
+           enumerate(("eps", "e", "edot", "tau", "dtau"))}
+    peaks = {f"{k}_inf": v.max(axis=1) for k, v in per.items()}
+    peaks["x_inf"] = np.maximum.reduce([peaks["eps_inf"], peaks["e_inf"], peaks["edot_inf"]])
+    peaks["w_eff_sup2"] = pk[:, 5 * n + 3]
+    peaks = {k: peaks[k] for k in ("x_inf", "eps_inf", "e_inf", "edot_inf", "tau_inf",
+                                   "dtau_inf", "w_eff_sup2")}
+    bound_tab: dict[str, dict[str, np.ndarray]] = {}
+    inertia: dict[str, Any] = {}
+    if bounds:
+        bound_tab, inertia = _check_all(controller, model, P, ref, per, peaks["w_eff_sup2"], sdp)
+    names = tuple(s.name for s in model.parametric.symbols)
+    settings = {"model": model.name, "controller": controller.describe(),
+                "reference": ref.describe(), "disturbance": dist.describe(),
+                "noise_std": vstd, "duration": duration, "dt": dt, "substeps": sub,
+                "spread": spread if not isinstance(spread, Mapping) else dict(spread),
+                "seed": seed, "threads": threads, "chunk": size,
+                "executor": None if executor is None else type(executor).__name__}
+    return MonteCarloResult(int(runs), P, names, varied, seeds, peaks, bound_tab, inertia,
+                            elapsed, settings)
+
+
+def _check_all(controller: ModelFreePID, model: EulerLagrangeModel, P: np.ndarray,
+               ref: Reference, per: Mapping[str, np.ndarray], W: np.ndarray, sdp: bool
+               ) -> tuple[dict[str, dict[str, np.ndarray]], dict[str, Any]]:
+    from ..certify.certificate import certify
+    from ..model.bounds import Bound
+    from .horizon import check_bounds
+
+    lo, hi, certified, how = population_inertia_bounds(model, P)
+    cert = certify(controller.gains, inertia_bounds=(Bound(lo, certified, how, lo),
+                                                     Bound(hi, certified, how, hi)),
+                   sdp=False, peak_sdp=sdp)
+    # every run starts at rest on the reference (Horizon.start_state): x(0) = 0
+    x0 = None
+    tab: dict[str, dict[str, list]] = {}
+    for i in range(len(W)):
+        pj = {comp: per[comp][i].tolist() for comp in ("eps", "e", "edot")}
+        for b in check_bounds(cert, float(W[i]), pj, x0):
+            t = tab.setdefault(b["method"], {"x": [], "held": [], "worst_ratio": [],
+                                              "sound": b["sound"]})
+            t["x"].append(b["x"])
+            t["held"].append(b["held"])
+            t["worst_ratio"].append(b["worst_ratio"])
+    out = {m: {"x": np.array(t["x"]), "held": np.array(t["held"], dtype=bool),
+               "worst_ratio": np.array(t["worst_ratio"]), "sound": t["sound"]}
+           for m, t in tab.items()}
+    return out, {"m_lo": lo, "m_hi": hi, "certified": certified, "method": how}
