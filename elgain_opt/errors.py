@@ -5,13 +5,13 @@ subclasses the builtin :class:`ValueError` (python-control's habit), names the f
 was expected and what was received, and, where it helps, what to do next. Several problems found
 in one input are collected and reported together (:class:`Problems`).
 
-The CLI maps these onto exit codes (design.md): ``ValidationError`` -> 2,
-``SpecificationInfeasible`` and ``CertificateFailed`` -> 3, anything else -> 1.
+The CLI maps these onto exit codes (docs/architecture.md, "Exit codes"): ``ValidationError``
+-> 2, ``SpecificationInfeasible`` and ``CertificateFailed`` -> 3, anything else -> 1.
 """
 
 from __future__ import annotations
 
-from collections.abc import Iterable
+from collections.abc import Callable, Iterable
 
 __all__ = [
     "CertificateFailed",
@@ -20,6 +20,7 @@ __all__ = [
     "SpecificationInfeasible",
     "UnsupportedExpression",
     "ValidationError",
+    "relabel",
 ]
 
 
@@ -110,6 +111,19 @@ class Problems:
             raise self._items[0]
         if self._items:
             raise ValidationErrors(self._items)
+
+
+def relabel(error: ValidationError, field: Callable[[str], str],
+            hint: Callable[[str], str] | None = None) -> ValidationError:
+    """The same problem(s) with every field renamed by ``field`` (and every hint by ``hint``).
+
+    For a boundary that names fields its own way: a file prefixes its path, the CLI renders
+    ``kp[1]`` as ``--kp (joint 2)``.
+    """
+    items = getattr(error, "problems", [error])
+    new = [type(e)(field(e.field), e.expected, e.received,
+                   hint(e.hint) if hint is not None and e.hint else e.hint) for e in items]
+    return new[0] if len(new) == 1 else ValidationErrors(new)
 
 
 class SpecificationInfeasible(ElgainError):

@@ -5,7 +5,7 @@
 * lambda_min(T) of Theorem 2, joint by joint (T is a permutation of n 3 x 3 blocks);
 * the paper's measure sqrt(1 / (alpha1 lambda_min(T))) (Table 1's last row) and the L_inf gain
   sqrt(n / alpha0) times it (4.22) -- both *the paper's*, bounding gamma of Theorem 2, which is
-  not ||x||_inf (design.md, "Notes on the paper");
+  not ||x||_inf (README, "How to read a certificate");
 * eta of (4.20) and Theorem 1's conditions (disturbance ISS);
 * SDP versions with cvxpy + Clarabel (:mod:`elgain_opt.certify.lmi`): (a) lambda_min(T) as
   max t s.t. T - t I >= 0; (b) the decay rate certified by the dissipation inequality (4.24)
@@ -29,7 +29,7 @@ from typing import Any
 import numpy as np
 
 from ..errors import CertificateFailed, ValidationError
-from ..gains import PIDGains
+from ..gains import PIDGains, as_gains
 from ..model.euler_lagrange import EulerLagrangeModel
 from .exact import (
     ExactBound,
@@ -106,8 +106,9 @@ class InertiaData:
 class Certificate:
     """What :func:`certify` proves about a set of gains.
 
-    The design.md fields are ``n``, ``lambda_min_T``, ``paper_measure``, ``linf_gain``, ``eta``,
-    ``iss``, ``lmi`` and ``exact_verified``. ``paper_measure`` and ``linf_gain`` are the
+    The documented fields (docs/architecture.md, ``elgain certify``) are ``n``,
+    ``lambda_min_T``, ``paper_measure``, ``linf_gain``, ``eta``, ``iss``, ``lmi`` and
+    ``exact_verified``. ``paper_measure`` and ``linf_gain`` are the
     paper's quantities (they bound gamma of Theorem 2, not ||x||_inf); the sound ||x||_inf
     bounds are in ``peak`` and :meth:`x_bound`.
 
@@ -233,7 +234,7 @@ class Certificate:
         return out
 
     def to_dict(self) -> dict[str, Any]:
-        """JSON-ready form with the design.md keys first."""
+        """JSON-ready form with the documented keys first (docs/architecture.md)."""
         lo, hi = self.lambda_min_T_interval
         return {
             "n": self.n,
@@ -266,15 +267,6 @@ class Certificate:
 
 
 # ---- inputs ---------------------------------------------------------------------------------
-
-def _gains(gains: Any) -> PIDGains:
-    if isinstance(gains, PIDGains):
-        return gains
-    if isinstance(gains, Mapping):
-        return PIDGains.from_dict(gains)
-    raise ValidationError("gains", "PIDGains or a mapping with kp, ki, alpha0, alpha1",
-                          type(gains).__name__)
-
 
 def _bound_value(b: Any, name: str) -> tuple[float, bool]:
     """(value, certified) from a Bound-like object or a number (a number counts as given)."""
@@ -342,8 +334,8 @@ def certify(gains: PIDGains | Mapping[str, Any], model: EulerLagrangeModel | str
 
     Parameters
     ----------
-    gains : PIDGains or mapping
-        The gains (a mapping goes through :meth:`PIDGains.from_dict`).
+    gains : PIDGains or any form :func:`elgain_opt.gains.as_gains` accepts
+        The gains (a mapping, design.json, a gains file, ...), validated there.
     model : EulerLagrangeModel or str, optional
         For the model-dependent parts: inertia bounds m_lo, m_hi (3.3) from
         :func:`elgain_opt.model.properties.inertia_bounds` and vertex matrices from
@@ -372,7 +364,7 @@ def certify(gains: PIDGains | Mapping[str, Any], model: EulerLagrangeModel | str
     >>> round(c.paper_measure, 4)
     0.1541
     """
-    g = _gains(gains)
+    g = as_gains(gains)
     if isinstance(model, str):
         from ..model.load import load_model
 

@@ -1,7 +1,7 @@
 """Sound bounds on ||x||_inf (not the paper's measure).
 
 Theorem 2 bounds gamma(t), which equals |x(t)|_inf only at instants where Vdot >= 0, so the
-paper's (4.22) is not a bound on ||x||_inf (design.md, "Notes on the paper"). Here are two
+paper's (4.22) is not a bound on ||x||_inf (README, "How to read a certificate"). Here are two
 bounds that are, for the closed loop (4.14) M hdot + C h = w - alpha h, zero initial state,
 m_lo I <= M(q) <= m_hi I (3.3) and |w(t)|_2 <= W for all t:
 
@@ -198,8 +198,8 @@ class MethodBounds:
 class PeakBounds:
     """Sound ||x||_inf bounds (a) and (b) for given gains and inertia bounds.
 
-    Use :meth:`x_bound` for a bound W on sup_t |w(t)|_2 (w of (4.3), or w_eff of design.md's
-    notes in a sampled or noisy loop).
+    Use :meth:`x_bound` for a bound W on sup_t |w(t)|_2 (w of (4.3), or w_eff = w - (tau - alpha h)
+    in a sampled or noisy loop, for which (4.13)-(4.14) hold exactly).
     """
 
     gains: PIDGains

@@ -5,8 +5,9 @@ which adds an ``argparse`` sub-parser whose ``run`` default returns a :class:`Ou
 are discovered, so adding a command never edits this file. Ordering in ``--help`` follows each
 module's ``ORDER``.
 
-Exit codes (design.md): 0 success; 2 bad input (one line on stderr, no traceback);
-3 a specification that cannot be met or a certificate that does not hold; 1 anything else.
+Exit codes (docs/architecture.md, "Exit codes"): 0 success; 2 bad input (one line on stderr
+naming the field, no traceback); 3 a specification that cannot be met or a certificate that does
+not hold; 1 anything else.
 """
 
 from __future__ import annotations
@@ -20,7 +21,7 @@ from collections.abc import Sequence
 
 from .._version import __version__
 from ..errors import CertificateFailed, SpecificationInfeasible, ValidationError
-from ._common import Output, UsageError, emit
+from ._common import Output, UsageError, cli_error, emit
 
 __all__ = ["Output", "build_parser", "main"]
 
@@ -56,6 +57,10 @@ def build_parser() -> argparse.ArgumentParser:
             modules.append(mod)
     for mod in sorted(modules, key=lambda m: (getattr(m, "ORDER", 100), m.__name__)):
         mod.register(sub)
+    for command in sub.choices.values():
+        # the command's option strings, so that errors name fields as its options (cli_error)
+        command.set_defaults(cli_options=frozenset(
+            s for action in command._actions for s in action.option_strings))
     return parser
 
 
@@ -63,6 +68,7 @@ def main(argv: Sequence[str] | None = None) -> int:
     """Entry point of the ``elgain`` console script; returns the exit code."""
     argv = list(sys.argv[1:] if argv is None else argv)
     debug = "--debug" in argv
+    args = None
     try:
         parser = build_parser()
         args = parser.parse_args(argv)
@@ -75,6 +81,9 @@ def main(argv: Sequence[str] | None = None) -> int:
         print(str(exc), file=sys.stderr)
         return 2
     except ValidationError as exc:
+        if args is not None:
+            exc = cli_error(exc, getattr(args, "cli_options", ()),
+                            getattr(args, "gain_source", None))
         print(f"elgain: error: {exc}", file=sys.stderr)
         return 2
     except (SpecificationInfeasible, CertificateFailed) as exc:

@@ -7,7 +7,9 @@ import math
 from typing import Any
 
 from ..errors import ValidationError
-from ._common import Output, add_json_flag, add_locked_joints_flag, float_list, model_from_args
+from ..gains import as_gains
+from ..parsing import number, numbers
+from ._common import Output, add_json_flag, add_locked_joints_flag, model_from_args
 
 ORDER = 20
 
@@ -51,19 +53,6 @@ def register(sub: argparse._SubParsersAction) -> None:
     p.set_defaults(run=run)
 
 
-def _number(text: str | None, field: str, *, positive: bool = True) -> float | None:
-    if text is None:
-        return None
-    try:
-        x = float(text)
-    except ValueError:
-        raise ValidationError(field, "a number", text) from None
-    if not math.isfinite(x) or (positive and x <= 0) or (not positive and x < 0):
-        raise ValidationError(field, "a finite positive number" if positive else
-                              "a finite number >= 0", text)
-    return x
-
-
 def _fmt(x: Any, digits: int = 6) -> str:
     if x is None:
         return "-"
@@ -73,19 +62,16 @@ def _fmt(x: Any, digits: int = 6) -> str:
 
 
 def run(args: argparse.Namespace) -> Output:
-    from ..certify.certificate import certify
-    from ..gains import PIDGains
+    from ..certify.certificate import certify  # the stage loads when the command runs
 
-    kp = float_list(args.kp, "--kp")
-    ki = float_list(args.ki, "--ki")
-    a0 = _number(args.alpha0, "--alpha0", positive=False)
-    a1 = _number(args.alpha1, "--alpha1", positive=False)
-    gains = PIDGains(kp, ki, a0, a1)  # validates signs, diagonality, (4.2), lengths
+    # the numbers here; signs, lengths and (4.2) as every stage checks them (as_gains)
+    gains = as_gains((numbers(args.kp, "--kp"), numbers(args.ki, "--ki"),
+                      number(args.alpha0, "--alpha0"), number(args.alpha1, "--alpha1")))
     inertia = None
     if args.inertia is not None:
-        inertia = float_list(args.inertia, "--inertia", n=2)
-    W = _number(args.w_bound, "--w-bound", positive=False)
-    x_max = _number(args.x_max, "--x-max")
+        inertia = numbers(args.inertia, "--inertia", n=2, check="positive")
+    W = None if args.w_bound is None else number(args.w_bound, "--w-bound", "nonnegative")
+    x_max = None if args.x_max is None else number(args.x_max, "--x-max", "positive")
     if x_max is not None and W is None:
         raise ValidationError("--x-max", "to be used together with --w-bound", args.x_max)
     if W is not None and args.model is None and inertia is None:

@@ -4,7 +4,7 @@ from __future__ import annotations
 
 import argparse
 
-from ..model.properties import check
+from ..parsing import whole
 from ._common import Output, add_json_flag, add_locked_joints_flag, model_from_args
 
 ORDER = 10
@@ -28,21 +28,20 @@ def register(sub: argparse._SubParsersAction) -> None:
                    help="built-in name (paper_2dof, paper_2dof_nominal), .toml or .urdf file")
     p.add_argument("--no-lyapunov", action="store_true",
                    help="skip the symbolic Lyapunov identity (faster for large models)")
-    p.add_argument("--samples", type=int, default=2000,
+    p.add_argument("--samples", default="2000", metavar="K",
                    help="sample count for the estimates printed beside bounds (default 2000)")
-    p.add_argument("--seed", type=int, default=0, help="sampling seed (default 0)")
+    p.add_argument("--seed", default="0", metavar="K", help="sampling seed (default 0)")
     add_locked_joints_flag(p)
     add_json_flag(p)
     p.set_defaults(run=run)
 
 
 def run(args: argparse.Namespace) -> Output:
-    from ..errors import ValidationError
+    from ..model.properties import check  # the stage (SymPy) loads when the command runs
 
-    if args.samples < 1:
-        raise ValidationError("--samples", "a positive integer", args.samples)
+    samples, seed = whole(args.samples, "--samples", 1), whole(args.seed, "--seed")
     model = model_from_args(args)
-    report = check(model, lyapunov=not args.no_lyapunov, samples=args.samples, seed=args.seed)
+    report = check(model, lyapunov=not args.no_lyapunov, samples=samples, seed=seed)
     failed = [name for name, ok in (
         ("M symmetric", report.symmetric),
         ("Mdot = C + C^T", report.skew_symmetric),

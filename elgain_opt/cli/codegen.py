@@ -3,21 +3,21 @@
 from __future__ import annotations
 
 import argparse
-import json
-from pathlib import Path
-from typing import Any
 
-from ..errors import ValidationError
-from ._common import Output, add_json_flag, add_locked_joints_flag, float_list, model_from_args
+from ..gains import as_gains
+from ..parsing import number, whole
+from ._common import Output, add_json_flag, add_locked_joints_flag, model_from_args
 
 ORDER = 60
 
 GAINS_HELP = (
-    "bake controller gains into the generated pid_step. Either four comma-separated numbers "
+    "bake controller gains into the generated pid_step, validated as 'elgain certify' "
+    "validates them (positive, K_P^2 > 2 K_I). Either comma-separated numbers: four, "
     "KP,KI,ALPHA0,ALPHA1 (the same K_P and K_I on every joint, alpha = alpha0 + alpha1), e.g. "
-    "--gains 15,15,2,32; or the path of a JSON file with keys kp, ki (a number or one per "
-    "joint) and alpha0, alpha1 (or alpha), such as the output of 'elgain design --json'. "
-    "Without --gains, kp, ki and alpha are arguments of the generated pid_step."
+    "--gains 15,15,2,32, or one K_P and K_I per joint, kp1,..,kpn,ki1,..,kin,ALPHA0,ALPHA1, "
+    "e.g. --gains 15,20,15,15,2,32; or a file: gains.json or gains.yaml written by 'elgain "
+    "design --out DIR', design.json, or the output of 'elgain design --json' or 'elgain "
+    "certify --json'. Without --gains, kp, ki and alpha are arguments of the generated pid_step."
 )
 
 
@@ -43,61 +43,31 @@ def register(sub: argparse._SubParsersAction) -> None:
                    help="built-in name (paper_2dof, paper_2dof_nominal), .toml or .urdf file")
     p.add_argument("--out", required=True, metavar="DIR",
                    help="output directory (created if missing)")
-    p.add_argument("--gains", metavar="KP,KI,ALPHA0,ALPHA1|FILE.json", help=GAINS_HELP)
-    p.add_argument("--dt", type=float, metavar="SECONDS",
+    p.add_argument("--gains", metavar="KP,KI,ALPHA0,ALPHA1|FILE", help=GAINS_HELP)
+    p.add_argument("--dt", metavar="SECONDS",
                    help="bake the controller period into pid_step; without it dt is an argument")
     p.add_argument("--parametric", action="store_true",
                    help="keep the physical parameters as an input vector p of every function")
     p.add_argument("--no-verify", action="store_true",
                    help="only write the sources (no compilation or check)")
-    p.add_argument("--states", type=int, default=8,
+    p.add_argument("--states", default="8", metavar="K",
                    help="random states per function in the check (default 8)")
-    p.add_argument("--seed", type=int, default=0, help="seed of the check's states (default 0)")
+    p.add_argument("--seed", default="0", metavar="K",
+                   help="seed of the check's states (default 0)")
     add_locked_joints_flag(p)
     add_json_flag(p)
-    p.set_defaults(run=run)
-
-
-def parse_gains(text: str | None) -> Any:
-    """``--gains``: four numbers KP,KI,ALPHA0,ALPHA1 or a JSON file; returns (kp, ki, alpha)."""
-    if text is None:
-        return None
-    path = Path(text)
-    if text.lower().endswith(".json") or path.is_file():
-        try:
-            data = json.loads(path.read_text())
-        except OSError as exc:
-            raise ValidationError("--gains", "a readable JSON gains file", text,
-                                  hint=exc.strerror or str(exc)) from None
-        except json.JSONDecodeError as exc:
-            raise ValidationError("--gains", "a JSON file", text, hint=str(exc)) from None
-        if not isinstance(data, dict) or "kp" not in data or "ki" not in data:
-            raise ValidationError("--gains", "a JSON object with kp, ki, alpha0, alpha1", text)
-        if "alpha" in data:
-            alpha = data["alpha"]
-        elif "alpha0" in data and "alpha1" in data:
-            try:
-                alpha = float(data["alpha0"]) + float(data["alpha1"])
-            except (TypeError, ValueError):
-                raise ValidationError("--gains", "numbers alpha0, alpha1",
-                                      [data["alpha0"], data["alpha1"]]) from None
-        else:
-            raise ValidationError("--gains", "alpha0 and alpha1 (or alpha) in the JSON file",
-                                  sorted(data))
-        return (data["kp"], data["ki"], alpha)
-    kp, ki, a0, a1 = float_list(text, "--gains", n=4)
-    return (kp, ki, a0 + a1)
+    p.set_defaults(run=run, gain_source="--gains")
 
 
 def run(args: argparse.Namespace) -> Output:
-    from ..numeric.c_code import codegen
+    from ..numeric.c_code import codegen  # the stage (CasADi) loads when the command runs
 
-    if args.states < 1:
-        raise ValidationError("--states", "a positive integer", args.states)
-    gains = parse_gains(args.gains)
+    states, seed = whole(args.states, "--states", 1), whole(args.seed, "--seed")
+    dt = None if args.dt is None else number(args.dt, "--dt", "positive")
     model = model_from_args(args)
-    result = codegen(model, args.out, gains=gains, dt=args.dt, parametric=args.parametric,
-                     verify=not args.no_verify, states=args.states, seed=args.seed)
+    gains = None if args.gains is None else as_gains(args.gains, n=model.n, field="--gains")
+    result = codegen(model, args.out, gains=gains, dt=dt, parametric=args.parametric,
+                     verify=not args.no_verify, states=states, seed=seed)
     data = result.to_dict()
     data["model"] = model.name
     data["n"] = model.n

@@ -4,12 +4,12 @@ from __future__ import annotations
 
 import argparse
 import json
-import math
 import sys
 import time
 from pathlib import Path
 
 from ..errors import ValidationError
+from ..parsing import number, whole
 from ._common import Output, add_json_flag, jsonable
 
 ORDER = 50
@@ -71,24 +71,14 @@ def _progress(quiet: bool):
 
 
 def run(args: argparse.Namespace) -> Output:
-    from ..design.gain_design import design
+    from ..design.gain_design import design  # the stages load when the command runs
     from ..design.spec import PerformanceSpec
 
-    try:
-        confidence = float(args.confidence)
-    except ValueError:
-        confidence = math.nan
+    confidence = number(args.confidence, "--confidence")
     if not 0.5 <= confidence < 1:
         raise ValidationError("--confidence", "a probability in [0.5, 1)", args.confidence)
-    seed = None
-    if args.validation_seed is not None:
-        try:
-            seed = int(args.validation_seed)
-        except ValueError:
-            raise ValidationError("--validation-seed", "a whole number >= 0",
-                                  args.validation_seed) from None
-        if seed < 0:
-            raise ValidationError("--validation-seed", "a whole number >= 0", seed)
+    seed = (None if args.validation_seed is None
+            else whole(args.validation_seed, "--validation-seed"))
     spec = PerformanceSpec.from_toml(args.spec)
     result = design(spec, objective=args.objective, progress=_progress(args.quiet),
                     confidence=confidence, validation_seed=seed, tracking_metric=args.metric)
@@ -102,7 +92,7 @@ def run(args: argparse.Namespace) -> Output:
 
 
 def _write(result, data: dict, out: Path) -> list[str]:
-    from ..outputs.export import write_gains
+    from ..outputs.export import write_gains  # yaml and matplotlib load only for --out
     from ..outputs.plots import run_figure
 
     files = [str(f) for f in write_gains(result, out)]

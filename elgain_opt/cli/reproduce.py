@@ -8,6 +8,7 @@ import sys
 from pathlib import Path
 
 from ..errors import ValidationError
+from ..parsing import whole
 from ._common import Output, add_json_flag, jsonable
 
 ORDER = 40
@@ -42,28 +43,18 @@ def register(sub: argparse._SubParsersAction) -> None:
     p.set_defaults(run=run)
 
 
-def _whole(text: str, field: str) -> int:
-    try:
-        v = int(text)
-    except ValueError:
-        raise ValidationError(field, "a whole number >= 0", text) from None
-    if v < 0:
-        raise ValidationError(field, "a whole number >= 0", text)
-    return v
-
-
 def run(args: argparse.Namespace) -> Output:
-    from ..simulate.reproduce import PaperScenario, reproduce_paper
+    from ..simulate.reproduce import PaperScenario, reproduce_paper  # loads when it runs
 
-    seeds = _whole(args.seeds, "--seeds")
-    scenario = PaperScenario(seed=_whole(args.seed, "--seed"))
+    seeds = whole(args.seeds, "--seeds")
+    scenario = PaperScenario(seed=whole(args.seed, "--seed"))
     rep = reproduce_paper(scenario, seeds=seeds,
                           progress=lambda msg: print(f"reproduce-paper: {msg}",
                                                      file=sys.stderr, flush=True))
     data = rep.to_dict()
     text = rep.summary()
     if args.out:
-        from ..outputs.plots import paper_figures
+        from ..outputs.plots import paper_figures  # matplotlib loads only for --out
 
         files = [str(f) for f in paper_figures(rep.runs, rep.conventional, args.out,
                                                rep.search.omega_c)]

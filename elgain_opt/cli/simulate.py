@@ -5,19 +5,12 @@ from __future__ import annotations
 import argparse
 import csv
 import json
-import math
 from pathlib import Path
 from typing import Any
 
 from ..errors import ValidationError
-from ._common import (
-    Output,
-    add_json_flag,
-    add_locked_joints_flag,
-    float_list,
-    jsonable,
-    model_from_args,
-)
+from ..parsing import number, numbers, whole
+from ._common import Output, add_json_flag, add_locked_joints_flag, jsonable, model_from_args
 
 ORDER = 30
 
@@ -84,49 +77,17 @@ def register(sub: argparse._SubParsersAction) -> None:
     p.set_defaults(run=run)
 
 
-def number(text: Any, field: str, *, positive: bool = False, nonnegative: bool = False) -> float:
-    """A number or an expression of numbers (``sqrt(5e-3)``), with a field-naming error."""
-    from ..model.modelfile import parse_expression
-
-    expr = parse_expression(str(text), field)
-    what = "a positive number" if positive else ("a number >= 0" if nonnegative else "a number")
-    if expr.free_symbols:
-        raise ValidationError(field, what, text)
-    try:
-        v = float(expr)
-    except (TypeError, ValueError):
-        raise ValidationError(field, what, text) from None
-    if not math.isfinite(v) or (positive and v <= 0) or (nonnegative and v < 0):
-        raise ValidationError(field, what, text)
-    return v
-
-
-def whole(text: Any, field: str, minimum: int) -> int:
-    try:
-        v = int(str(text))
-    except ValueError:
-        raise ValidationError(field, f"a whole number >= {minimum}", text) from None
-    if v < minimum:
-        raise ValidationError(field, f"a whole number >= {minimum}", text)
-    return v
-
-
 def vector(text: str | None, field: str, n: int) -> list[float]:
+    """A per-joint option: one number for every joint or n numbers."""
     if text is None:
         raise ValidationError(field, f"{n} comma-separated numbers (or one for every joint)",
                               "nothing", hint=f"give {field}")
-    vals = float_list(text, field)
-    if len(vals) == 1:
-        vals = vals * n
-    if len(vals) != n:
-        raise ValidationError(field, f"1 or {n} comma-separated numbers (one per joint)",
-                              f"{len(vals)} ({text})")
-    return vals
+    return numbers(text, field, n=n, broadcast=True)
 
 
 def controller_from_args(args: argparse.Namespace, model: Any) -> Any:
     """The controller the options describe (validated, naming the option at fault)."""
-    from ..model.load import load_model
+    from ..model.load import load_model  # the stages load when the command runs
     from ..simulate.controllers import ComputedTorquePID, ModelFreePID
 
     n = model.n
@@ -157,7 +118,7 @@ def controller_from_args(args: argparse.Namespace, model: Any) -> Any:
         if any(v is not None for v in (args.kd, args.kp, args.ki)):
             raise ValidationError("--omega-c", "either --omega-c or --kd/--kp/--ki, not both",
                                   args.omega_c)
-        return ComputedTorquePID.paper_rule(number(args.omega_c, "--omega-c", positive=True),
+        return ComputedTorquePID.paper_rule(number(args.omega_c, "--omega-c", "positive"),
                                             nominal)
     if args.kd is None and args.kp is None and args.ki is None:
         raise ValidationError("--omega-c", "a cut-off frequency [rad/s] or --kd/--kp/--ki",
@@ -168,7 +129,7 @@ def controller_from_args(args: argparse.Namespace, model: Any) -> Any:
 
 def write_outputs(result: Any, out: str) -> list[str]:
     """simulation.png, series.csv, simulation.json in ``out``."""
-    from ..outputs.plots import run_figure
+    from ..outputs.plots import run_figure  # matplotlib loads only when files are asked for
 
     d = Path(out)
     try:
@@ -195,18 +156,18 @@ def write_outputs(result: Any, out: str) -> list[str]:
 
 
 def run(args: argparse.Namespace) -> Output:
-    from ..simulate.horizon import simulate
+    from ..simulate.horizon import simulate  # the stage (CasADi) loads when the command runs
 
     model = model_from_args(args)
     controller = controller_from_args(args, model)
     reference = "paper" if args.reference == ["paper"] else list(args.reference)
     result = simulate(
-        model, controller, reference, number(args.duration, "--duration", positive=True),
-        number(args.dt, "--dt", positive=True), disturbance=args.disturbance,
-        noise_std=number(args.noise_std, "--noise-std", nonnegative=True),
+        model, controller, reference, number(args.duration, "--duration", "positive"),
+        number(args.dt, "--dt", "positive"), disturbance=args.disturbance,
+        noise_std=number(args.noise_std, "--noise-std", "nonnegative"),
         position_noise_std=number(args.position_noise_std, "--position-noise-std",
-                                  nonnegative=True),
-        seed=whole(args.seed, "--seed", 0), sampling=args.sampling,
+                                  "nonnegative"),
+        seed=whole(args.seed, "--seed"), sampling=args.sampling,
         substeps=whole(args.substeps, "--substeps", 1))
     data = result.to_dict()
     text = result.summary()

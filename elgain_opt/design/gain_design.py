@@ -1086,7 +1086,7 @@ class GainDesign:
         return self.gains.alpha
 
     def to_dict(self) -> dict[str, Any]:
-        """JSON-ready, design.md keys first."""
+        """JSON-ready, the keys of docs/architecture.md first."""
         std = self.gains.standard_pid()
         return {
             "kp": self.kp, "ki": self.ki, "alpha0": self.alpha0, "alpha1": self.alpha1,

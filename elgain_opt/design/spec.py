@@ -50,12 +50,11 @@ from importlib import resources
 from pathlib import Path
 from typing import Any
 
-import numpy as np
-
 from ..errors import Problems, ValidationError
 from ..model.euler_lagrange import EulerLagrangeModel
 from ..model.load import load_model
-from ..model.modelfile import parse_expression, read_toml
+from ..model.modelfile import read_toml
+from ..parsing import number
 
 __all__ = ["OBJECTIVES", "PerformanceSpec", "default_spec_path"]
 
@@ -321,26 +320,11 @@ def _unknown(table: Mapping[str, Any], prefix: str, allowed: set[str], problems:
 
 
 def _number(value: Any, field_name: str, problems: Problems) -> float | None:
-    if isinstance(value, bool):
-        problems.add(field_name, "a number", value)
+    try:
+        return number(value, field_name)
+    except ValidationError as exc:
+        problems.extend(exc)
         return None
-    if isinstance(value, (int, float)):
-        v = float(value)
-    elif isinstance(value, str):
-        try:
-            expr = parse_expression(value, field_name)
-            v = float(expr)
-        except (ValidationError, TypeError):
-            problems.add(field_name, "a number or an expression of numbers such as "
-                         "\"sqrt(5e-3)\"", value)
-            return None
-    else:
-        problems.add(field_name, "a number", value)
-        return None
-    if not np.isfinite(v):
-        problems.add(field_name, "a finite number", value)
-        return None
-    return v
 
 
 def _positive(table, key, default, problems, prefix) -> float | None:

@@ -1,4 +1,4 @@
-"""Model files (TOML, design.md): a robot described by its energies or Lagrangian.
+"""Model files (TOML): a robot described by its energies or Lagrangian (docs/architecture.md).
 
 ::
 
@@ -202,5 +202,5 @@ def read_toml(path: str | Path, what: str) -> dict[str, Any]:
 
 
 def load_model_file(path: str | Path) -> EulerLagrangeModel:
-    """Read a TOML model file (design.md format)."""
+    """Read a TOML model file (the format above; docs/architecture.md, "Model files")."""
     return model_from_toml(read_toml(path, "model file"), source=str(path))

@@ -108,7 +108,7 @@ class PropertyReport:
                 and bounds_ok and lyap_ok)
 
     def to_dict(self) -> dict[str, Any]:
-        """JSON-ready dict with the design.md keys of ``elgain check-model``."""
+        """JSON-ready dict: the keys of ``elgain check-model --json`` (docs/architecture.md)."""
         d: dict[str, Any] = {
             "model": self.name,
             "n": self.n,

@@ -47,9 +47,10 @@ import numpy as np
 import sympy as sp
 
 from ..errors import ValidationError
+from ..gains import PIDGains, as_gains
 from ..model.chain import reference_terms
 from .cache import CompilerError, compiled_library, find_compiler
-from .functions import NumericModel, gain_vectors, numeric_model
+from .functions import NumericModel, numeric_model
 
 if TYPE_CHECKING:  # pragma: no cover
     from ..model.euler_lagrange import EulerLagrangeModel
@@ -136,8 +137,10 @@ class CodegenResult:
     functions : list of GeneratedFunction
     build_command : str
         The compile line of the example (run in ``out_dir``).
-    gains, dt :
-        Baked-in controller gains (kp, ki, alpha) and period, or None when they are inputs.
+    gains : PIDGains or None
+        Baked-in controller gains, or None when kp, ki and alpha are inputs.
+    dt : float or None
+        Baked-in controller period, or None when it is an input.
     compiled, example_ran : bool
         Whether the sources compiled with :data:`CFLAGS` and the example ran (exit 0).
     example_output : str
@@ -156,7 +159,7 @@ class CodegenResult:
     files: list[str]
     functions: list[GeneratedFunction]
     build_command: str
-    gains: tuple[list[float], list[float], float] | None = None
+    gains: PIDGains | None = None
     dt: float | None = None
     parametric: bool = False
     compiled: bool = False
@@ -182,8 +185,7 @@ class CodegenResult:
             "max_error": self.max_error, "errors": dict(self.errors),
             "tolerance": self.tolerance, "verified": self.verified,
             "verified_against": self.verified_against, "states_checked": self.states_checked,
-            "gains": None if self.gains is None else
-            {"kp": self.gains[0], "ki": self.gains[1], "alpha": self.gains[2]},
+            "gains": None if self.gains is None else self.gains.to_dict(),
             "dt": self.dt, "parametric": self.parametric, "notes": list(self.notes),
         }
 
@@ -422,8 +424,8 @@ def generate_c(model: EulerLagrangeModel | NumericModel, out_dir: str | Path, *,
     out_dir : path
         Created if missing.
     gains : optional
-        Controller gains baked into ``pid_step`` (any form
-        :func:`elgain_opt.numeric.functions.gain_vectors` accepts); None makes kp, ki, alpha inputs.
+        Controller gains baked into ``pid_step`` (any form :func:`elgain_opt.gains.as_gains`
+        accepts, validated as certify validates them); None makes kp, ki, alpha inputs.
     dt : float, optional
         Controller period baked into ``pid_step``; None makes it an input.
     parametric : bool
@@ -448,8 +450,9 @@ def generate_c(model: EulerLagrangeModel | NumericModel, out_dir: str | Path, *,
     except OSError as exc:
         raise ValidationError("out", "a directory that can be created and written",
                               str(out_dir), hint=exc.strerror or str(exc)) from None
-    baked = None if gains is None else gain_vectors(gains, nm.n)
-    step = nm.controller_step(gains=baked, dt=dt)
+    pid = None if gains is None else as_gains(gains, nm.n)
+    baked = None if pid is None else (pid.kp, pid.ki, pid.alpha)
+    step = nm.controller_step(gains=pid, dt=dt)
     sources = {"pid_step": step, **nm.fn.as_dict()}
     order = ["M", "C", "g", "forward_dynamics", "inverse_dynamics", "closed_loop", "pid_step"]
     cg_name = f"{prefix}_casadi"
@@ -494,9 +497,7 @@ def generate_c(model: EulerLagrangeModel | NumericModel, out_dir: str | Path, *,
             raise ValidationError("out", "a writable directory", str(out / fname),
                                   hint=exc.strerror or str(exc)) from None
     return CodegenResult(out_dir=out, prefix=prefix, files=list(files), functions=funcs,
-                         build_command=build,
-                         gains=None if baked is None else
-                         (baked[0].tolist(), baked[1].tolist(), baked[2]),
+                         build_command=build, gains=pid,
                          dt=None if dt is None else float(dt), parametric=nm.parametric)
 
 
@@ -662,9 +663,10 @@ def verify_c(result: CodegenResult, model: EulerLagrangeModel | NumericModel, *,
     ref = _Reference(nm)
     rng = np.random.default_rng(seed)
     qs = nm.model.sample_states(states, seed=seed)
-    baked = result.gains
+    g = result.gains
+    baked = None if g is None else (g.kp, g.ki, g.alpha)
     errors: dict[str, float] = {}
-    step = nm.controller_step(gains=baked, dt=result.dt)
+    step = nm.controller_step(gains=g, dt=result.dt)
     casadi_fns = {"pid_step": step, **nm.fn.as_dict()}
     for f in result.functions:
         worst = 0.0

@@ -52,6 +52,7 @@ import numpy as np
 import sympy as sp
 
 from ..errors import ValidationError
+from ..gains import as_gains
 from .cache import memoized
 from .recursions import ChainDynamics
 from .sx import to_sx
@@ -59,7 +60,7 @@ from .sx import to_sx
 if TYPE_CHECKING:  # pragma: no cover
     from ..model.euler_lagrange import EulerLagrangeModel
 
-__all__ = ["DynamicsFunctions", "NumericModel", "gain_vectors", "ldl_solve", "numeric_model"]
+__all__ = ["DynamicsFunctions", "NumericModel", "ldl_solve", "numeric_model"]
 
 ArrayLike = Any
 _MAP_CACHE_SIZE = 32
@@ -142,60 +143,6 @@ def ldl_solve(M: ca.SX, b: ca.SX) -> ca.SX:
             v = v - L[k][i] * x[k]
         x[i] = v
     return ca.vertcat(*x)
-
-
-# --------------------------------------------------------------------------------------------
-# Gains
-# --------------------------------------------------------------------------------------------
-def gain_vectors(gains: Any, n: int) -> tuple[np.ndarray, np.ndarray, float]:
-    """(kp, ki, alpha) as two length-n vectors and a scalar, from any accepted gain form.
-
-    Parameters
-    ----------
-    gains : object or tuple
-        An object with attributes ``kp``, ``ki`` and either ``alpha`` or ``alpha0`` and
-        ``alpha1`` (alpha = alpha0 + alpha1, as for :class:`elgain_opt.PIDGains`); or a tuple
-        ``(kp, ki, alpha)``. kp and ki are the diagonals of K_P, K_I: a number (same on every
-        joint) or n numbers.
-    n : int
-        Number of joints.
-
-    Raises
-    ------
-    ValidationError
-        If a gain is missing, has the wrong length or is not finite.
-    """
-    if isinstance(gains, (tuple, list)):
-        if len(gains) != 3:
-            raise ValidationError("gains", "(kp, ki, alpha) or an object with kp, ki, alpha0, "
-                                  "alpha1", f"a sequence of {len(gains)} items")
-        kp, ki, alpha = gains
-    else:
-        try:
-            kp, ki = gains.kp, gains.ki
-        except AttributeError:
-            raise ValidationError("gains", "(kp, ki, alpha) or an object with kp, ki, alpha0, "
-                                  "alpha1", type(gains).__name__) from None
-        if hasattr(gains, "alpha"):
-            alpha = gains.alpha
-        elif hasattr(gains, "alpha0") and hasattr(gains, "alpha1"):
-            alpha = float(gains.alpha0) + float(gains.alpha1)
-        else:
-            raise ValidationError("gains", "an alpha or alpha0 and alpha1 attribute",
-                                  type(gains).__name__)
-    out = []
-    for name, val in (("kp", kp), ("ki", ki)):
-        arr = _finite_array(val, name)
-        if arr.ndim == 0:
-            arr = np.full(n, float(arr))
-        if arr.shape != (n,):
-            raise ValidationError(name, f"a number or {n} numbers (one per joint)",
-                                  f"shape {arr.shape}")
-        out.append(arr)
-    a = _finite_array(alpha, "alpha")
-    if a.size != 1:
-        raise ValidationError("alpha", "one number", f"shape {a.shape}")
-    return out[0], out[1], float(a.reshape(()))
 
 
 def _finite_array(value: Any, name: str) -> np.ndarray:
@@ -401,7 +348,8 @@ class NumericModel:
         Parameters
         ----------
         gains : optional
-            Baked in as constants if given (any form :func:`gain_vectors` accepts); otherwise
+            Baked in as constants if given (any form :func:`elgain_opt.gains.as_gains` accepts,
+            validated as :class:`~elgain_opt.gains.PIDGains` is); otherwise
             ``kp``, ``ki`` (n each) and ``alpha`` are inputs.
         dt : float, optional
             Controller period [s], baked in if given; otherwise ``dt`` is the last input.
@@ -418,8 +366,8 @@ class NumericModel:
                 raise ValidationError("dt", "a positive controller period [s]", dt)
         else:
             dtf = None
-        baked = None if gains is None else gain_vectors(gains, n)
-        key = (None if baked is None else (tuple(baked[0]), tuple(baked[1]), baked[2]), dtf)
+        baked = None if gains is None else as_gains(gains, n)
+        key = (None if baked is None else (tuple(baked.kp), tuple(baked.ki), baked.alpha), dtf)
         if key in self._steps:
             return self._steps[key]
         names = ["q", "qd", "q_d", "qd_d", "eps"]
@@ -430,7 +378,7 @@ class NumericModel:
             syms += [kp, ki, alpha]
             names += ["kp", "ki", "alpha"]
         else:
-            kp, ki, alpha = ca.DM(baked[0]), ca.DM(baked[1]), baked[2]
+            kp, ki, alpha = ca.DM(baked.kp), ca.DM(baked.ki), baked.alpha
         if dtf is None:
             dt_sym = ca.SX.sym("dt")
             syms.append(dt_sym)
@@ -475,7 +423,8 @@ class NumericModel:
                     d: ArrayLike | None = None, p: ArrayLike | None = None) -> np.ndarray:
         """xdot of the plant under the continuous PID (4.1)-(4.2); x = (q, qd, eps)."""
         n = self.n
-        kp, ki, alpha = gain_vectors(gains, n)
+        g = as_gains(gains, n)
+        kp, ki, alpha = g.kp, g.ki, g.alpha
         d = np.zeros(n) if d is None else d
         return self._eval("closed_loop", [("x", x, 3 * n), ("q_d", q_d, n), ("qd_d", qd_d, n),
                                           ("d", d, n), ("kp", kp, n), ("ki", ki, n),
@@ -485,7 +434,8 @@ class NumericModel:
                  eps: ArrayLike, gains: Any, dt: float) -> tuple[np.ndarray, np.ndarray]:
         """One period of the sampled PID: returns (tau, eps_next); see :meth:`controller_step`."""
         n = self.n
-        kp, ki, alpha = gain_vectors(gains, n)
+        g = as_gains(gains, n)
+        kp, ki, alpha = g.kp, g.ki, g.alpha
         f = self.controller_step(dt=dt)
         args = [("q", q, n), ("qd", qd, n), ("q_d", q_d, n), ("qd_d", qd_d, n),
                 ("eps", eps, n), ("kp", kp, n), ("ki", ki, n), ("alpha", alpha, 1)]

@@ -20,8 +20,9 @@ Layout (JSON and YAML alike)::
     paper_form: {kp: [...], ki: [...], alpha0: ..., alpha1: ..., alpha: ...}
     provenance: {model, objective, elgain_opt version, certificate, validation}
 
-:func:`read_gains` reads either file back into :class:`~elgain_opt.gains.PIDGains` (from the
-paper form, checked against the standard form).
+:func:`elgain_opt.gains.as_gains` reads either file back into
+:class:`~elgain_opt.gains.PIDGains` (from the paper form, checked against the standard form), as
+do ``elgain codegen --gains FILE`` and every stage that takes gains.
 """
 
 from __future__ import annotations
@@ -31,14 +32,13 @@ import math
 from pathlib import Path
 from typing import Any
 
-import numpy as np
 import yaml
 
 from .._version import __version__
 from ..errors import ValidationError
 from ..gains import PIDGains
 
-__all__ = ["gains_document", "read_gains", "write_gains"]
+__all__ = ["gains_document", "write_gains"]
 
 LAW = ("tau_i = p_i e_i + i_i eps_i + d_i edot_i, eps_i' = e_i, e = q_d - q, edot = qd_d - qd "
        "(parallel PID; eps the integral of the position error)")
@@ -103,32 +103,3 @@ def write_gains(design: Any, out_dir: str | Path) -> list[Path]:
         raise ValidationError("--out", "a writable directory", str(out),
                               hint=exc.strerror) from None
     return [pj, py]
-
-
-def read_gains(path: str | Path) -> PIDGains:
-    """Read a gains file (JSON or YAML) back into PIDGains; its two forms must agree."""
-    p = Path(path)
-    try:
-        text = p.read_text(encoding="utf-8")
-    except OSError as exc:
-        raise ValidationError("gains file", "a readable JSON or YAML file", str(p),
-                              hint=exc.strerror) from None
-    try:
-        doc = json.loads(text) if p.suffix == ".json" else yaml.safe_load(text)
-    except (json.JSONDecodeError, yaml.YAMLError) as exc:
-        raise ValidationError("gains file", "valid JSON or YAML", str(p), hint=str(exc)) from None
-    if not isinstance(doc, dict) or "paper_form" not in doc or "joints" not in doc:
-        raise ValidationError("gains file", "a document with 'paper_form' and 'joints'", str(p))
-    pf = doc["paper_form"]
-    gains = PIDGains.from_dict({k: pf[k] for k in ("kp", "ki", "alpha0", "alpha1", "alpha")
-                                if k in pf})
-    std = gains.standard_pid()
-    joints = list(doc["joints"].values())
-    if len(joints) != gains.n:
-        raise ValidationError("joints", f"{gains.n} joints like paper_form", len(joints))
-    for i, j in enumerate(joints):
-        for key, arr in (("p", std.p), ("i", std.i), ("d", std.d)):
-            if not np.isclose(float(j[key]), arr[i], rtol=1e-12, atol=0.0):
-                raise ValidationError(f"joints[{i}].{key}",
-                                      f"{arr[i]!r} (= the paper form's)", j[key])
-    return gains

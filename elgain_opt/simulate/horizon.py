@@ -60,9 +60,11 @@ import casadi as ca
 import numpy as np
 
 from ..errors import Problems, ValidationError
+from ..gains import as_gains
 from ..model.euler_lagrange import EulerLagrangeModel
 from ..numeric.cache import find_compiler, memoized
 from ..numeric.functions import numeric_model
+from ..parsing import number
 from .controllers import Controller, ModelFreePID
 from .signals import Reference, Signal, expression_signal, make_reference
 
@@ -85,30 +87,10 @@ _SERIES = ("q", "qd", "eps", "e", "edot", "tau")
 # --------------------------------------------------------------------------------------------
 # Validation helpers
 # --------------------------------------------------------------------------------------------
-def _positive(value: Any, field_name: str, what: str) -> float:
-    try:
-        x = float(value)
-    except (TypeError, ValueError):
-        raise ValidationError(field_name, what, value) from None
-    if not (math.isfinite(x) and x > 0):
-        raise ValidationError(field_name, what, value)
-    return x
-
-
-def _nonnegative(value: Any, field_name: str, what: str) -> float:
-    try:
-        x = float(value)
-    except (TypeError, ValueError):
-        raise ValidationError(field_name, what, value) from None
-    if not (math.isfinite(x) and x >= 0):
-        raise ValidationError(field_name, what, value)
-    return x
-
-
 def _grid(duration: Any, dt: Any) -> tuple[float, float, int]:
     """(duration, dt, N) with N dt = duration; errors name the field."""
-    dtf = _positive(dt, "dt", "a positive controller period [s]")
-    dur = _positive(duration, "duration", "a positive duration [s]")
+    dtf = number(dt, "dt", "positive", "controller period [s]")
+    dur = number(duration, "duration", "positive", "duration [s]")
     ratio = dur / dtf
     steps = round(ratio)
     if steps < 1 or abs(ratio - steps) > 1e-9 * max(1.0, ratio):
@@ -710,7 +692,7 @@ class SimulationResult:
         return all(b["held"] for b in self.x_bound)
 
     def to_dict(self, series: bool = False) -> dict[str, Any]:
-        """JSON-ready: the metrics at top level (design.md keys), bounds, settings."""
+        """JSON-ready: the metrics at top level, bounds, settings (docs/architecture.md keys)."""
         out: dict[str, Any] = dict(self.metrics)
         out["x_bound"] = self.x_bound
         out["bounds_held"] = self.bounds_held
@@ -751,14 +733,17 @@ class SimulationResult:
 
 
 def _as_controller(controller: Any) -> Controller:
-    from ..gains import PIDGains
-
+    """A Controller, or the model-free PID of gains in any form :func:`as_gains` accepts."""
     if isinstance(controller, Controller):
         return controller
-    if isinstance(controller, PIDGains):
-        return ModelFreePID(controller)
-    raise ValidationError("controller", "a Controller (ModelFreePID, ComputedTorquePID, "
-                          "ZeroTorque) or PIDGains", type(controller).__name__)
+    try:
+        return ModelFreePID(as_gains(controller, field="controller"))
+    except ValidationError as exc:
+        if exc.field != "controller":  # gains, but bad ones: the error names the gain
+            raise
+        raise ValidationError("controller", "a Controller (ModelFreePID, ComputedTorquePID, "
+                              "ZeroTorque) or gains", exc.received,
+                              hint=f"as gains it needs {exc.expected}") from None
 
 
 def _x0(x0: Any, n: int) -> np.ndarray:
@@ -800,8 +785,9 @@ def simulate(model: EulerLagrangeModel | str, controller: Any, reference: Any = 
     ----------
     model : EulerLagrangeModel or str
         The real plant (a model or a name/path for :func:`elgain_opt.load_model`).
-    controller : Controller or PIDGains
-        :class:`~elgain_opt.simulate.controllers.ModelFreePID` (PIDGains are wrapped in it),
+    controller : Controller, or gains
+        :class:`~elgain_opt.simulate.controllers.ModelFreePID` (gains in any form
+        :func:`elgain_opt.gains.as_gains` accepts are wrapped in it),
         :class:`~elgain_opt.simulate.controllers.ComputedTorquePID` or
         :class:`~elgain_opt.simulate.controllers.ZeroTorque`.
     reference : "paper", list of str, or Reference
@@ -867,13 +853,13 @@ def simulate(model: EulerLagrangeModel | str, controller: Any, reference: Any = 
     except ValidationError as exc:
         problems.extend(exc)
     try:
-        vstd = _nonnegative(noise_std, "noise_std", "a finite standard deviation >= 0")
+        vstd = number(noise_std, "noise_std", "nonnegative", "standard deviation")
     except ValidationError as exc:
         problems.extend(exc)
         vstd = 0.0
     try:
-        pstd = _nonnegative(position_noise_std, "position_noise_std",
-                            "a finite standard deviation >= 0")
+        pstd = number(position_noise_std, "position_noise_std", "nonnegative",
+                      "standard deviation")
     except ValidationError as exc:
         problems.extend(exc)
         pstd = 0.0

@@ -34,8 +34,10 @@ import numpy as np
 import sympy as sp
 
 from ..errors import Problems, ValidationError
+from ..gains import as_gains
 from ..model.euler_lagrange import EulerLagrangeModel
 from ..numeric.cache import memoized
+from ..parsing import number
 from .controllers import ModelFreePID
 from .signals import Reference, Signal, expression_signal, make_reference
 
@@ -343,7 +345,7 @@ def monte_carlo(model: EulerLagrangeModel, gains: Any, reference: Any = "paper",
     ----------
     model : EulerLagrangeModel
         A model with physical parameters (e.g. :func:`paper_arm_physical`, ``planar_arm``).
-    gains : PIDGains or ModelFreePID
+    gains : ModelFreePID, or gains in any form :func:`elgain_opt.gains.as_gains` accepts
         The model-free PID under test.
     reference, duration, dt, disturbance, substeps
         As for :func:`elgain_opt.simulate.horizon.simulate`.
@@ -366,14 +368,11 @@ def monte_carlo(model: EulerLagrangeModel, gains: Any, reference: Any = "paper",
     bounds, sdp : bool
         Check the certificate's sound bounds (level set; and SDP if ``sdp``) in every run.
     """
-    from ..gains import PIDGains
     from .horizon import _grid, _substeps
 
     if not isinstance(model, EulerLagrangeModel):
         raise ValidationError("model", "an EulerLagrangeModel", type(model).__name__)
-    controller = ModelFreePID(gains) if isinstance(gains, PIDGains) else gains
-    if not isinstance(controller, ModelFreePID):
-        raise ValidationError("gains", "PIDGains or a ModelFreePID", type(gains).__name__)
+    controller = gains if isinstance(gains, ModelFreePID) else ModelFreePID(as_gains(gains))
     controller.check_model(model)
     if isinstance(runs, bool) or not isinstance(runs, (int, np.integer)) or runs < 1:
         raise ValidationError("runs", "a whole number >= 1", runs)
@@ -383,12 +382,7 @@ def monte_carlo(model: EulerLagrangeModel, gains: Any, reference: Any = "paper",
     sub = _substeps(substeps)
     ref = make_reference(reference, model.n)
     dist = expression_signal(disturbance, model.n)
-    try:
-        vstd = float(noise_std)
-    except (TypeError, ValueError):
-        vstd = math.nan
-    if not (math.isfinite(vstd) and vstd >= 0):
-        raise ValidationError("noise_std", "a finite standard deviation >= 0", noise_std)
+    vstd = number(noise_std, "noise_std", "nonnegative", "standard deviation")
     P, varied = sample_parameters(model, int(runs), spread=spread, vary=vary, seed=seed)
     seeds = np.random.default_rng([seed, 2]).integers(0, 2**31 - 1, int(runs))
     size = int(chunk) if chunk else (max(1, math.ceil(runs / 8)) if executor else 50)

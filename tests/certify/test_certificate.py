@@ -160,7 +160,7 @@ def test_inaccurate_solver_status_is_never_a_certificate(monkeypatch):
 
 
 @pytest.mark.parametrize(("kwargs", "message"), [
-    (dict(gains=[1, 2]), r"gains: expected PIDGains or a mapping"),
+    (dict(gains=[1, 2]), r"gains: expected \(kp, ki, alpha0, alpha1\), received a sequence of 2"),
     (dict(model=robots.planar_arm([1.0], [1.0])), r"model: expected a model with 2 joints"),
     (dict(inertia_bounds=(1.0,)), r"inertia_bounds: expected a pair"),
     (dict(inertia_bounds=(2.0, 1.0)), r"inertia_bounds: expected finite 0 < m_lo <= m_hi"),
@@ -231,12 +231,12 @@ def test_cli_x_max_exit_3(capsys):
 
 
 @pytest.mark.parametrize(("argv", "message"), [
-    (["--kp", "15,-1", "--ki", "15,15"], "kp[1]: expected a positive number"),
-    (["--kp", "15,abc", "--ki", "15,15"], "--kp[1]: expected a number"),
+    (["--kp", "15,-1", "--ki", "15,15"], "--kp (joint 2): expected a positive number"),
+    (["--kp", "15,abc", "--ki", "15,15"], "--kp (joint 2): expected a number"),
     (["--kp", "1,15", "--ki", "1,15"], "K_P^2 > 2 K_I at joint 1"),
-    (["--kp", "15,15,15", "--ki", "15,15"], "ki: expected 3 entries"),
+    (["--kp", "15,15,15", "--ki", "15,15"], "--ki: expected 3 entries"),
     (["--kp", "15,15", "--ki", "15,15", "--alpha0", "nan"], "--alpha0: expected a finite"),
-    (["--kp", "15,15", "--ki", "15,15", "--alpha0", "0"], "alpha0: expected a positive number"),
+    (["--kp", "15,15", "--ki", "15,15", "--alpha0", "0"], "--alpha0: expected a positive number"),
     (["--kp", "15,15", "--ki", "15,15", "--w-bound", "3"], "--w-bound: expected --model or"),
     (["--kp", "15,15", "--ki", "15,15", "--inertia", "5"], "--inertia: expected 2"),
     (["--kp", "15,15", "--ki", "15,15", "--model", "no_such_model"], "model: expected"),

@@ -36,7 +36,7 @@ def test_text_output_for_people(capsys):
 
 @pytest.mark.parametrize("argv, match", [
     (["check-model", "nope"], "model: expected a built-in name"),
-    (["check-model", "paper_2dof", "--samples", "0"], "--samples: expected a positive integer"),
+    (["check-model", "paper_2dof", "--samples", "0"], "--samples: expected a whole number >= 1"),
     (["check-model"], "the following arguments are required: NAME_OR_FILE"),
 ])
 def test_bad_input_exit_2_one_line(capsys, argv, match):

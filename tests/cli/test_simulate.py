@@ -1,4 +1,4 @@
-"""``elgain simulate``: JSON keys of design.md, text, files, exit codes and one-line errors."""
+"""``elgain simulate``: its documented JSON keys, text, files, exit codes and one-line errors."""
 
 from __future__ import annotations
 
@@ -64,17 +64,17 @@ def test_pid_ctc_with_its_own_gains(capsys):
 @pytest.mark.parametrize("argv, message", [
     ([*PID, "--dt", "0"], "--dt: expected a positive number, received 0"),
     ([*PID, "--dt", "-0.001"], "--dt: expected a positive number, received -0.001"),
-    ([*PID, "--duration", "1.0005"], "duration: expected a whole multiple of dt = 0.001 s"),
-    ([*PID, "--disturbance", "sin(t)"], "disturbance: expected 2 expressions (one per joint), "
-                                        "received 1"),
+    ([*PID, "--duration", "1.0005"], "--duration: expected a whole multiple of dt = 0.001 s"),
+    ([*PID, "--disturbance", "sin(t)"], "--disturbance: expected 2 expressions (one per "
+                                        "joint), received 1"),
     (["simulate", "--kp", "nan", "--ki", "15", "--alpha0", "2", "--alpha1", "32"],
-     "kp[0]: expected a finite positive number, received nan"),
+     "--kp (joint 1): expected a finite number, received nan"),
     (["simulate", "--kp", "15", "--ki", "15", "--alpha0", "2"],
      "--alpha1: expected a positive number (alpha = alpha0 + alpha1), received nothing"),
     (["simulate", "--ki", "15", "--alpha0", "2", "--alpha1", "3"],
      "--kp: expected 2 comma-separated numbers"),
     (["simulate", "--kp", "1,2,3", "--ki", "15", "--alpha0", "2", "--alpha1", "3"],
-     "--kp: expected 1 or 2 comma-separated numbers (one per joint), received 3 (1,2,3)"),
+     "--kp: expected 1 or 2 comma-separated numbers, received 3: 1,2,3"),
     ([*PID, "--omega-c", "3"], "--omega-c: expected no value with --controller pid"),
     (["simulate", "--controller", "pid-ctc"], "--omega-c: expected a cut-off frequency"),
     (["simulate", "--controller", "pid-ctc", "--omega-c", "3", "--alpha1", "2"],

@@ -75,7 +75,7 @@ def test_default_torque_from_model_fills_unset_limit(tmp_path):
     (lambda t: t.replace("period = 0.001", "period = 0"),
      r"spec.period: expected a positive number, received 0"),
     (lambda t: t + "[spec.noise]\nvelocity_std = 'lots'\n",
-     r"spec.noise.velocity_std: expected a number or an expression of numbers"),
+     r"spec.noise.velocity_std: expected a number, received lots \(unknown name 'lots'"),
     (lambda t: t + "[spec.gains]\nkp = [10, 1]\n", r"spec.gains.kp: expected 0 < low < high"),
     (lambda t: t + "[spec.targets]\nx_inf = -1\n", r"spec.targets.x_inf: expected a positive"),
     (lambda t: t.replace("[spec]", "[spec\n"), r"spec file: expected valid TOML"),

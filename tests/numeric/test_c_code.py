@@ -11,6 +11,7 @@ import pytest
 
 from elgain_opt.cli import main
 from elgain_opt.errors import ValidationError
+from elgain_opt.gains import PIDGains
 from elgain_opt.model.robots import paper_2dof, planar_arm
 from elgain_opt.numeric.c_code import (
     CFLAGS,
@@ -81,11 +82,11 @@ def test_makefile_builds_the_example(paper_result, tmp_path):
 
 @needs_cc
 def test_baked_gains_and_period(tmp_path):
-    r = codegen(paper_2dof(), tmp_path, gains=(15, 15, 34), dt=0.001)
+    r = codegen(paper_2dof(), tmp_path, gains=(15, 15, 2, 32), dt=0.001)
     pid = next(f for f in r.functions if f.name == "pid_step")
     assert [a for a, _ in pid.inputs] == ["q", "qd", "q_d", "qd_d", "eps"]
     assert r.compiled and r.example_ran and r.verified
-    assert r.gains == ([15.0, 15.0], [15.0, 15.0], 34.0) and r.dt == 0.001
+    assert r.gains == PIDGains([15, 15], [15, 15], 2, 32) and r.dt == 0.001
     # the example's first step: q = (0.1, 0.2), qd = (-0.2, -0.4), q_d = 0.5, eps = 0
     first = r.example_output.splitlines()[2].split("=")[1].split()
     e = [0.4, 0.3]
@@ -213,22 +214,23 @@ def test_cli_gains_file(tmp_path, capsys):
                  "--json", "--states", "2"])
     data = json.loads(capsys.readouterr().out)
     assert code == 0
-    assert data["gains"] == {"kp": [15.0, 12.0], "ki": [15.0, 15.0], "alpha": 34.0}
+    assert data["gains"] == {"kp": [15.0, 12.0], "ki": [15.0, 15.0], "alpha0": 2.0,
+                             "alpha1": 32.0, "alpha": 34.0}
 
 
 @pytest.mark.parametrize(("argv", "message"), [
     (["codegen", "no_such_robot", "--out", "{tmp}/x"], r"model: expected a built-in name"),
     (["codegen", "paper_2dof", "--out", "{tmp}/file/sub"], r"out: expected a directory"),
     (["codegen", "paper_2dof", "--out", "{tmp}/x", "--gains", "15,15,2"],
-     r"--gains: expected 4 comma-separated numbers"),
+     r"--gains: expected 4 or 6 comma-separated numbers"),
     (["codegen", "paper_2dof", "--out", "{tmp}/x", "--gains", "15,a,2,3"],
-     r"--gains\[1\]: expected a number"),
+     r"--gains \(ki\): expected a number"),
     (["codegen", "paper_2dof", "--out", "{tmp}/x", "--gains", "{tmp}/missing.json"],
-     r"--gains: expected a readable JSON gains file"),
+     r"--gains: expected a readable gains file"),
     (["codegen", "paper_2dof", "--out", "{tmp}/x", "--gains", "15,15,2,3", "--dt", "-1"],
-     r"dt: expected a positive controller period"),
+     r"--dt: expected a positive number"),
     (["codegen", "paper_2dof", "--out", "{tmp}/x", "--gains", "nan,15,2,3"],
-     r"kp: expected finite numbers|kp: expected a finite"),
+     r"--gains \(kp, joint 1\): expected a finite positive number"),
     (["codegen", "paper_2dof", "--out", "{tmp}/x", "--parametric"],
      r"parametric: expected a model with physical parameters"),
 ])

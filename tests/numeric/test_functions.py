@@ -13,10 +13,11 @@ from hypothesis import strategies as st
 
 from elgain_opt import EulerLagrangeModel
 from elgain_opt.errors import ValidationError
+from elgain_opt.gains import PIDGains
 from elgain_opt.model.robots import paper_2dof, paper_2dof_nominal, planar_arm
 from elgain_opt.model.urdf import read_chain
 from elgain_opt.numeric.cache import clear_cache, find_compiler
-from elgain_opt.numeric.functions import NumericModel, gain_vectors, ldl_solve, numeric_model
+from elgain_opt.numeric.functions import NumericModel, ldl_solve, numeric_model
 
 EXAMPLES = Path(__file__).resolve().parents[2] / "examples"
 
@@ -173,16 +174,17 @@ def test_closed_loop_and_pid_step_follow_the_law():
     rng = np.random.default_rng(3)
     q, qd, eps, q_d, qd_d, d = (rng.normal(size=2) for _ in range(6))
     kp, ki, alpha = np.array([15.0, 12.0]), np.array([15.0, 9.0]), 34.0
+    gains = PIDGains(kp, ki, 2.0, 32.0)
     e, edot = q_d - q, qd_d - qd
     tau = alpha * (ki * eps + kp * e + edot)
-    xdot = nm.closed_loop(np.concatenate([q, qd, eps]), q_d, qd_d, (kp, ki, alpha), d=d)
+    xdot = nm.closed_loop(np.concatenate([q, qd, eps]), q_d, qd_d, gains, d=d)
     assert np.allclose(xdot[:2], qd)
     assert np.allclose(xdot[2:4], nm.forward_dynamics(q, qd, tau, d), rtol=1e-13)
     assert np.allclose(xdot[4:], e)
-    tau_k, eps_next = nm.pid_step(q, qd, q_d, qd_d, eps, (kp, ki, alpha), dt=0.001)
+    tau_k, eps_next = nm.pid_step(q, qd, q_d, qd_d, eps, gains, dt=0.001)
     assert np.allclose(tau_k, tau, rtol=1e-14)
     assert np.allclose(eps_next, eps + 0.001 * e, rtol=1e-14)
-    baked = nm.controller_step(gains=(kp, ki, alpha), dt=0.001)
+    baked = nm.controller_step(gains=(kp, ki, 2.0, 32.0), dt=0.001)
     assert baked.name_in() == ["q", "qd", "q_d", "qd_d", "eps"]
     out = baked(q=q, qd=qd, q_d=q_d, qd_d=qd_d, eps=eps)
     assert np.allclose(np.asarray(out["tau"]).ravel(), tau, rtol=1e-14)
@@ -190,14 +192,14 @@ def test_closed_loop_and_pid_step_follow_the_law():
     assert free.name_in() == ["q", "qd", "q_d", "qd_d", "eps", "kp", "ki", "alpha", "dt"]
 
 
-class _Gains:  # the PIDGains shape: kp, ki, alpha0, alpha1
-    kp, ki, alpha0, alpha1 = 15.0, [15.0, 10.0], 2.0, 32.0
-
-
-def test_gain_forms():
-    kp, ki, alpha = gain_vectors(_Gains(), 2)
-    assert kp.tolist() == [15.0, 15.0] and ki.tolist() == [15.0, 10.0] and alpha == 34.0
-    assert gain_vectors((1, 2, 3), 3)[1].tolist() == [2.0, 2.0, 2.0]
+def test_gains_are_read_and_checked_as_everywhere():
+    """The numeric stage takes gains through elgain_opt.gains.as_gains: any form, one check."""
+    nm = paper_2dof().numeric()
+    x, z = np.zeros(6), [0.0, 0.0]
+    ref = nm.closed_loop(x, [0.5, 0.1], z, PIDGains([15, 15], [15, 10], 2, 32))
+    for form in ({"kp": 15, "ki": [15, 10], "alpha0": 2, "alpha1": 32}, "15,15,15,10,2,32",
+                 (15, [15, 10], 2, 32)):
+        assert np.array_equal(nm.closed_loop(x, [0.5, 0.1], z, form), ref)
 
 
 def test_functions_have_named_io_and_compose_in_casadi_graphs():
@@ -244,9 +246,10 @@ def test_bad_input_names_the_argument(method, kwargs, message):
 
 
 @pytest.mark.parametrize(("gains", "message"), [
-    ((1, 2), r"^gains: expected \(kp, ki, alpha\)"),
-    (([1, 2, 3], 1, 1), r"^kp: expected a number or 2 numbers"),
-    ((1, 1, np.nan), r"^alpha: expected a finite number"),
+    ((15, 15, 34), r"^gains: expected \(kp, ki, alpha0, alpha1\)"),
+    (([15, 15, 15], [15] * 3, 2, 32), r"^gains: expected gains for 2 joints"),
+    ((15, 15, 2, np.nan), r"^alpha1: expected a finite positive number"),
+    ((1, 1, 2, 32), r"^kp\[0\], ki\[0\]: expected K_P\^2 > 2 K_I"),
     (object(), r"^gains: expected"),
 ])
 def test_bad_gains(gains, message):

@@ -10,7 +10,8 @@ import yaml
 
 from elgain_opt.design.gain_design import design
 from elgain_opt.errors import ValidationError
-from elgain_opt.outputs.export import gains_document, read_gains, write_gains
+from elgain_opt.gains import as_gains
+from elgain_opt.outputs.export import gains_document, write_gains
 
 
 @pytest.fixture(scope="module")
@@ -49,7 +50,9 @@ def test_standard_form_is_alpha_times_the_paper_form(files, result):
 
 @pytest.mark.parametrize("which", [0, 1], ids=["json", "yaml"])
 def test_read_back(files, result, which):
-    assert read_gains(files[which]) == result.gains
+    """as_gains (the one gains parser) reads both files back to the designed gains."""
+    assert as_gains(files[which]) == result.gains
+    assert as_gains(str(files[which]), n=2) == result.gains
 
 
 def test_read_rejects_inconsistent_forms(files, tmp_path):
@@ -57,23 +60,8 @@ def test_read_rejects_inconsistent_forms(files, tmp_path):
     doc["joints"]["q2"]["p"] *= 1.01
     bad = tmp_path / "bad.json"
     bad.write_text(json.dumps(doc))
-    with pytest.raises(ValidationError, match=r"joints\[1\]\.p"):
-        read_gains(bad)
-
-
-@pytest.mark.parametrize(("content", "match"), [
-    ("{not json", "valid JSON or YAML"),
-    ('{"joints": {}}', "paper_form"),
-    ('{"paper_form": {"kp": [2, 2], "ki": [1, 1], "alpha0": 1, "alpha1": 1}, '
-     '"joints": {"q1": {"p": 4, "i": 2, "d": 2}}}', "joints"),
-    ('{"paper_form": {"kp": [1], "ki": [1], "alpha0": 1, "alpha1": 1}, '
-     '"joints": {"q1": {"p": 2, "i": 2, "d": 2}}}', r"K_P\^2 > 2 K_I"),
-])
-def test_read_bad_files(tmp_path, content, match):
-    p = tmp_path / "g.json"
-    p.write_text(content)
-    with pytest.raises(ValidationError, match=match):
-        read_gains(p)
+    with pytest.raises(ValidationError, match=r"bad\.json: joints\.q2\.p: expected"):
+        as_gains(bad)
 
 
 def test_unwritable_directory_names_out(result, tmp_path):

@@ -304,14 +304,14 @@ def test_reference_is_sampled_exactly():
 BAD = [
     (dict(dt=0.0), r"^dt: expected a positive controller period"),
     (dict(dt=-1e-3), r"^dt: expected a positive controller period"),
-    (dict(dt=float("nan")), r"^dt: expected a positive"),
+    (dict(dt=float("nan")), r"^dt: expected a finite positive controller period"),
     (dict(duration=1.0005), r"^duration: expected a whole multiple of dt = 0.001 s"),
     (dict(duration=0.0), r"^duration: expected a positive duration"),
     (dict(disturbance=["sin(t)"]), r"^disturbance: expected 2 expressions \(one per joint\), "
                                    r"received 1"),
     (dict(disturbance=["sin(t)", "x*t"]), r"^disturbance\[1\]: expected an expression in t"),
     (dict(reference=["sin(t)"]), r"^reference: expected 2 joint trajectories"),
-    (dict(noise_std=-0.1), r"^noise_std: expected a finite standard deviation >= 0"),
+    (dict(noise_std=-0.1), r"^noise_std: expected a standard deviation >= 0"),
     (dict(seed=-1), r"^seed: expected a whole number >= 0"),
     (dict(substeps=0), r"^substeps: expected a whole number >= 1"),
     (dict(sampling="foh"), r"^sampling: expected one of 'zoh', 'continuous'"),

@@ -136,9 +136,9 @@ def test_dask_local_cluster_is_an_executor(study):
     (dict(spread=1.5), r"^spread: expected a relative half-width 0 <= s < 1"),
     (dict(spread={"m2": -0.1}), r"^spread\[m2\]: expected a relative half-width"),
     (dict(vary=["m9"]), r"^vary: expected parameter names among"),
-    (dict(noise_std=-1), r"^noise_std: expected a finite standard deviation"),
+    (dict(noise_std=-1), r"^noise_std: expected a standard deviation >= 0"),
     (dict(dt=0), r"^dt: expected a positive controller period"),
-    (dict(gains=(15, 15, 34)), r"^gains: expected PIDGains or a ModelFreePID"),
+    (dict(gains=(15, 15, 34)), r"^gains: expected \(kp, ki, alpha0, alpha1\)"),
     (dict(threads=0), r"^threads: expected a whole number >= 1"),
 ])
 def test_bad_input(kwargs, message):
