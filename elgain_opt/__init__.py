@@ -13,6 +13,8 @@ and installs the numeric stage behind the model stage's
 from __future__ import annotations
 
 import importlib
+from importlib import resources
+from pathlib import Path
 from typing import Any
 
 from ._version import __version__
@@ -76,6 +78,7 @@ _STAGES = ("certify", "simulate", "design")
 
 __all__ = [
     "CertificateFailed",
+    "example_path",
     "ElgainError",
     "SpecificationInfeasible",
     "UnsupportedExpression",
@@ -84,6 +87,25 @@ __all__ = [
     *sorted(_LAZY),
     *_STAGES,
 ]
+
+
+def example_path(name: str) -> Path:
+    """The path of an example file shipped inside the package, so it works from any directory.
+
+    ``"paper_2dof.toml"`` is the paper's specification (the repository's
+    ``examples/paper_2dof.toml``, the default of ``PerformanceSpec.from_toml()``);
+    ``"rp_arm.toml"`` a model file (a revolute-prismatic arm).
+
+    Raises
+    ------
+    ValidationError
+        Naming the shipped files when ``name`` is none of them.
+    """
+    data = Path(str(resources.files(__name__) / "data"))
+    shipped = sorted(p.name for p in data.iterdir() if p.suffix in (".toml", ".urdf"))
+    if name not in shipped:
+        raise ValidationError("name", f"one of the shipped examples {shipped}", name)
+    return data / name
 
 
 def __getattr__(name: str) -> Any:

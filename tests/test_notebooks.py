@@ -1,4 +1,5 @@
-"""Every notebook in notebooks/ runs top to bottom (nbclient), with outputs stripped in git."""
+"""Every notebook in notebooks/ runs top to bottom (nbclient) from a directory of its own (not
+notebooks/: they use only installed files), with outputs stripped in git."""
 
 from pathlib import Path
 
@@ -15,7 +16,7 @@ def test_notebook_runs(path, tmp_path, monkeypatch):
     monkeypatch.setenv("ELGAIN_NOTEBOOK_OUT", str(tmp_path))
     nb = nbformat.read(path, as_version=4)
     NotebookClient(nb, timeout=300, kernel_name="python3",
-                   resources={"metadata": {"path": str(path.parent)}}).execute()
+                   resources={"metadata": {"path": str(tmp_path)}}).execute()
     errors = [o for c in nb.cells if c.cell_type == "code" for o in c.get("outputs", [])
               if o.get("output_type") == "error"]
     assert not errors

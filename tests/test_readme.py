@@ -11,10 +11,11 @@ README = (ROOT / "README.md").read_text()
 
 
 def test_python_tour_runs(tmp_path, monkeypatch, capsys):
+    """From any directory (not the repository's root): the tour uses only installed files."""
     block = re.findall(r"```python\n(.*?)```", README, re.S)[0]
     script = tmp_path / "tour.py"
     script.write_text(block)
-    monkeypatch.chdir(ROOT)
+    monkeypatch.chdir(tmp_path)
     runpy.run_path(str(script), run_name="__main__")
     assert "0.1541" in capsys.readouterr().out
 

@@ -1,7 +1,8 @@
 """The ``elgain`` command line.
 
 Each command lives in its own module of this package and exposes ``register(subparsers)``,
-which adds an ``argparse`` sub-parser whose ``run`` default returns a :class:`Output`. Modules
+which adds an ``argparse`` sub-parser whose ``run`` default returns a :class:`Output`, and
+``EXAMPLE``, the one command line its ``--help`` ends with. Modules
 are discovered, so adding a command never edits this file. Ordering in ``--help`` follows each
 module's ``ORDER``.
 
@@ -13,9 +14,11 @@ not hold; 1 anything else.
 from __future__ import annotations
 
 import argparse
+import difflib
 import importlib
 import os
 import pkgutil
+import re
 import sys
 from collections.abc import Sequence
 
@@ -27,10 +30,40 @@ __all__ = ["Output", "build_parser", "main"]
 
 
 class _Parser(argparse.ArgumentParser):
-    """argparse whose usage errors become :class:`UsageError` (exit 2, one line)."""
+    """argparse whose usage errors become :class:`UsageError` (exit 2, one line), which takes
+    values that start with a minus sign ("-2*cos(t)", "-1,15") as values, and which suggests
+    the command meant by a mistyped one."""
+
+    def __init__(self, *args, **kwargs) -> None:
+        kwargs.setdefault("formatter_class", _Formatter)
+        super().__init__(*args, **kwargs)
+        # argparse takes "-2*cos(t)" for an unknown option unless it "looks like a negative
+        # number"; no option of ours is "-" followed by anything but "-" or "h", so a single
+        # dash followed by anything else is a value (an expression, a list, a number).
+        self._negative_number_matcher = re.compile(r"^-(?!-)(?!h$).")
 
     def error(self, message: str) -> None:  # type: ignore[override]
+        m = re.match(r"argument COMMAND: invalid choice: '([^']*)'", message)
+        if m:
+            commands = sorted(self._subcommands())
+            close = difflib.get_close_matches(m.group(1), commands, n=1, cutoff=0.5)
+            maybe = f" (did you mean '{close[0]}'?)" if close else ""
+            raise UsageError(f"{self.format_usage().strip()}\n{self.prog}: error: unknown "
+                             f"command '{m.group(1)}'{maybe}; commands: {', '.join(commands)}")
         raise UsageError(f"{self.prog}: {message}")
+
+    def _subcommands(self) -> list[str]:
+        return [c for a in self._actions if isinstance(a, argparse._SubParsersAction)
+                for c in a.choices]
+
+
+class _Formatter(argparse.HelpFormatter):
+    """Wraps descriptions as usual but prints an epilog that starts with "example:" as is."""
+
+    def _fill_text(self, text: str, width: int, indent: str) -> str:
+        if text.startswith("example:"):
+            return "\n".join(indent + line for line in text.splitlines())
+        return super()._fill_text(text, width, indent)
 
 
 def build_parser() -> argparse.ArgumentParser:
@@ -56,7 +89,11 @@ def build_parser() -> argparse.ArgumentParser:
         if hasattr(mod, "register"):
             modules.append(mod)
     for mod in sorted(modules, key=lambda m: (getattr(m, "ORDER", 100), m.__name__)):
+        before = set(sub.choices)
         mod.register(sub)
+        example = getattr(mod, "EXAMPLE", None)  # a test requires one of every command
+        for name in set(sub.choices) - before:  # each command's help ends with its example
+            sub.choices[name].epilog = None if example is None else f"example:\n  {example}"
     for command in sub.choices.values():
         # the command's option strings, so that errors name fields as its options (cli_error)
         command.set_defaults(cli_options=frozenset(

@@ -13,8 +13,10 @@ import json
 import math
 import re
 import sys
+import tempfile
 from collections.abc import Collection
 from dataclasses import dataclass, field
+from pathlib import Path
 from typing import Any
 
 import numpy as np
@@ -24,7 +26,7 @@ from ..parsing import numbers
 
 __all__ = ["GAIN_PARTS", "PER_JOINT", "Output", "UsageError", "add_json_flag",
            "add_locked_joints_flag", "cli_error", "emit", "jsonable", "locked_joints",
-           "model_from_args"]
+           "model_from_args", "output_directory"]
 
 #: Options with one entry per joint: their i-th entry is "(joint i+1)", others' "(value i+1)".
 PER_JOINT = frozenset({"--kp", "--ki", "--kd", "--armature", "--reference", "--disturbance"})
@@ -93,6 +95,21 @@ def emit(out: Output, *, as_json: bool) -> int:
 def add_json_flag(parser) -> None:
     parser.add_argument("--json", action="store_true",
                         help="print one JSON object on stdout and nothing else there")
+
+
+def output_directory(path: str | None, option: str = "--out") -> Path | None:
+    """``--out DIR`` created and proved writable *before* a command does its work (exit 2)."""
+    if path is None:
+        return None
+    out = Path(path)
+    try:
+        out.mkdir(parents=True, exist_ok=True)
+        with tempfile.TemporaryFile(dir=out):
+            pass
+    except OSError as exc:
+        raise ValidationError(option, "a directory that can be created and written", path,
+                              hint=exc.strerror or str(exc)) from None
+    return out
 
 
 def add_locked_joints_flag(parser) -> None:

@@ -7,6 +7,7 @@ import argparse
 from ._common import Output, add_json_flag
 
 ORDER = 90
+EXAMPLE = "elgain cache --clear"
 
 
 def register(sub: argparse._SubParsersAction) -> None:

@@ -12,6 +12,8 @@ from ..parsing import number, numbers
 from ._common import Output, add_json_flag, add_locked_joints_flag, model_from_args
 
 ORDER = 20
+EXAMPLE = ("elgain certify --kp 15,15 --ki 15,15 --alpha0 2 --alpha1 32 --model paper_2dof "
+           "--w-bound 20")
 
 
 def register(sub: argparse._SubParsersAction) -> None:

@@ -8,6 +8,7 @@ from ..parsing import whole
 from ._common import Output, add_json_flag, add_locked_joints_flag, model_from_args
 
 ORDER = 10
+EXAMPLE = "elgain check-model paper_2dof"
 
 
 def register(sub: argparse._SubParsersAction) -> None:

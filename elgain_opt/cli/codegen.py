@@ -9,6 +9,7 @@ from ..parsing import number, whole
 from ._common import Output, add_json_flag, add_locked_joints_flag, model_from_args
 
 ORDER = 60
+EXAMPLE = "elgain codegen paper_2dof --gains 15,15,2,32 --dt 0.001 --out c"
 
 GAINS_HELP = (
     "bake controller gains into the generated pid_step, validated as 'elgain certify' "

@@ -10,9 +10,10 @@ from pathlib import Path
 
 from ..errors import ValidationError
 from ..parsing import number, whole
-from ._common import Output, add_json_flag, jsonable
+from ._common import Output, add_json_flag, jsonable, output_directory
 
 ORDER = 50
+EXAMPLE = "elgain design --out d"
 
 _OBJECTIVES = ("paper", "bound", "tracking")
 
@@ -80,12 +81,13 @@ def run(args: argparse.Namespace) -> Output:
     seed = (None if args.validation_seed is None
             else whole(args.validation_seed, "--validation-seed"))
     spec = PerformanceSpec.from_toml(args.spec)
+    out = output_directory(args.out)  # before the work, not after it
     result = design(spec, objective=args.objective, progress=_progress(args.quiet),
                     confidence=confidence, validation_seed=seed, tracking_metric=args.metric)
     data = result.to_dict()
     text = result.summary()
-    if args.out:
-        files = _write(result, data, Path(args.out))
+    if out is not None:
+        files = _write(result, data, out)
         data["files"] = files
         text += "\nwrote " + ", ".join(files)
     return Output(data=data, text=text)

@@ -5,13 +5,13 @@ from __future__ import annotations
 import argparse
 import json
 import sys
-from pathlib import Path
 
 from ..errors import ValidationError
 from ..parsing import whole
-from ._common import Output, add_json_flag, jsonable
+from ._common import Output, add_json_flag, jsonable, output_directory
 
 ORDER = 40
+EXAMPLE = "elgain reproduce-paper --out paper"
 
 
 def register(sub: argparse._SubParsersAction) -> None:
@@ -48,17 +48,18 @@ def run(args: argparse.Namespace) -> Output:
 
     seeds = whole(args.seeds, "--seeds")
     scenario = PaperScenario(seed=whole(args.seed, "--seed"))
+    out = output_directory(args.out)
     rep = reproduce_paper(scenario, seeds=seeds,
                           progress=lambda msg: print(f"reproduce-paper: {msg}",
                                                      file=sys.stderr, flush=True))
     data = rep.to_dict()
     text = rep.summary()
-    if args.out:
+    if out is not None:
         from ..outputs.plots import paper_figures  # matplotlib loads only for --out
 
-        files = [str(f) for f in paper_figures(rep.runs, rep.conventional, args.out,
+        files = [str(f) for f in paper_figures(rep.runs, rep.conventional, out,
                                                rep.search.omega_c)]
-        path = Path(args.out) / "reproduction.json"
+        path = out / "reproduction.json"
         try:
             path.write_text(json.dumps(jsonable(data), indent=2))
         except OSError as exc:

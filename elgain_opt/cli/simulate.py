@@ -10,9 +10,18 @@ from typing import Any
 
 from ..errors import ValidationError
 from ..parsing import number, numbers, whole
-from ._common import Output, add_json_flag, add_locked_joints_flag, jsonable, model_from_args
+from ._common import (
+    Output,
+    add_json_flag,
+    add_locked_joints_flag,
+    jsonable,
+    model_from_args,
+    output_directory,
+)
 
 ORDER = 30
+EXAMPLE = ('elgain simulate --kp 15 --ki 15 --alpha0 2 --alpha1 32 --noise-std "sqrt(5e-3)" '
+           '--disturbance "0.5*sin(t)" "-0.5*sin(2*t)" --out run')
 
 
 def register(sub: argparse._SubParsersAction) -> None:
@@ -127,7 +136,7 @@ def controller_from_args(args: argparse.Namespace, model: Any) -> Any:
                              vector(args.ki, "--ki", n))
 
 
-def write_outputs(result: Any, out: str) -> list[str]:
+def write_outputs(result: Any, out: str | Path) -> list[str]:
     """simulation.png, series.csv, simulation.json in ``out``."""
     from ..outputs.plots import run_figure  # matplotlib loads only when files are asked for
 
@@ -151,13 +160,14 @@ def write_outputs(result: Any, out: str) -> list[str]:
             json.dump(jsonable(result.to_dict()), fh, indent=2)
         files.append(d / "simulation.json")
     except OSError as exc:
-        raise ValidationError("--out", "a writable directory", out, hint=str(exc)) from exc
+        raise ValidationError("--out", "a writable directory", str(out), hint=str(exc)) from exc
     return [str(f) for f in files]
 
 
 def run(args: argparse.Namespace) -> Output:
     from ..simulate.horizon import simulate  # the stage (CasADi) loads when the command runs
 
+    out = output_directory(args.out)
     model = model_from_args(args)
     controller = controller_from_args(args, model)
     reference = "paper" if args.reference == ["paper"] else list(args.reference)
@@ -171,8 +181,8 @@ def run(args: argparse.Namespace) -> Output:
         substeps=whole(args.substeps, "--substeps", 1))
     data = result.to_dict()
     text = result.summary()
-    if args.out:
-        files = write_outputs(result, args.out)
+    if out is not None:
+        files = write_outputs(result, out)
         data["files"] = files
         text += "\n  wrote: " + ", ".join(files)
     violated = [b["method"] for b in result.x_bound if not b["held"]]

@@ -226,7 +226,7 @@ def inertia_bounds(model: EulerLagrangeModel, *, samples: int = 2000, seed: int 
     lo, hi, boxes = eig_extremes_bnb(model.M, model.q, model.ranges_float,
                                      (-np.inf if floor_tight else est_lo, est_hi),
                                      evaluate, max_boxes=max_boxes)
-    method = f"{what}, branch and bound over {boxes} box{'es' if boxes > 1 else ''}"
+    method = f"{what}, branch and bound over {boxes} box{'es' if boxes != 1 else ''}"
     return _structural(model, Bound(lo, True, method, est_lo), Bound(hi, True, method, est_hi))
 
 
@@ -287,7 +287,7 @@ def coriolis_bound(model: EulerLagrangeModel, *, samples: int = 400, seed: int =
         ub, boxes = interval_sup(entries, model.q, model.ranges_float,
                                  lambda m: float(np.sqrt(np.sum(m**2))), frob)
         return Bound(ub, True, "interval bound on (sum_k ||dC/dqd_k||_F^2)^(1/2) over "
-                     f"{boxes} boxes", est)
+                     f"{boxes} box{'es' if boxes != 1 else ''}", est)
     return Bound(est, False, f"sampling {samples} points x {len(xs)} directions (not a proof)",
                  est)
 
@@ -307,7 +307,8 @@ def gravity_bound(model: EulerLagrangeModel, *, samples: int = 2000, seed: int =
     if sum(sp.count_ops(e) for e in entries) <= INTERVAL_MAX_OPS:
         ub, boxes = interval_sup(entries, model.q, model.ranges_float,
                                  lambda m: float(np.sqrt(np.sum(m**2))), est)
-        return Bound(ub, True, f"interval arithmetic over {boxes} boxes", est)
+        return Bound(ub, True, f"interval arithmetic over {boxes} box{'es' if boxes != 1 else ''}",
+                     est)
     return Bound(est, False, f"sampling {samples} points (not a proof)", est)
 
 

@@ -709,7 +709,8 @@ class SimulationResult:
         m = self.metrics
         s = self.settings
         lines = [f"simulation of {s['model']} over {s['duration']:g} s, controller period "
-                 f"{s['dt'] * 1e3:g} ms ({s['sampling']}, {s['substeps']} RK4 steps/period)",
+                 f"{s['dt'] * 1e3:g} ms ({s['sampling']}, {s['substeps']} RK4 "
+                 f"step{'s' if s['substeps'] != 1 else ''} per period)",
                  f"  controller:   {s['controller']}",
                  f"  reference:    {s['reference']}",
                  f"  disturbance:  {s['disturbance']}",

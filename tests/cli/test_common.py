@@ -84,3 +84,28 @@ def test_messages_name_fields_the_cli_way(tmp_path, capsys, argv, message):
     assert message in err, err
     assert "kp[" not in err and "locked_joints=" not in err
     assert len(err.strip().splitlines()) == 1
+
+
+SIMULATE = ["simulate", "--kp", "15", "--ki", "15", "--alpha0", "2", "--alpha1", "32"]
+
+
+@pytest.mark.parametrize("out", ["/proc/elgain-test/out", "{file}/sub"])
+@pytest.mark.parametrize(("argv", "module", "work"), [
+    (["design", "--quiet"], "elgain_opt.design.gain_design", "design"),
+    (["reproduce-paper"], "elgain_opt.simulate.reproduce", "reproduce_paper"),
+    (SIMULATE, "elgain_opt.simulate.horizon", "simulate"),
+], ids=["design", "reproduce-paper", "simulate"])
+def test_unwritable_out_fails_before_the_work(capsys, tmp_path, monkeypatch, out, argv, module,
+                                              work):
+    """--out is checked first (exit 2), not after seconds of work that are then lost."""
+    def no_work(*args, **kwargs):
+        raise AssertionError(f"{work} ran although --out cannot be written")
+
+    monkeypatch.setattr(f"{module}.{work}", no_work)
+    (tmp_path / "file").write_text("")
+    code = main([*argv, "--out", out.replace("{file}", str(tmp_path / "file"))])
+    stdout, err = capsys.readouterr()
+    assert code == 2 and stdout == ""
+    assert err.startswith("elgain: error: --out: expected a directory that can be created and "
+                          "written"), err
+    assert len(err.strip().splitlines()) == 1

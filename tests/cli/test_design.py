@@ -108,3 +108,4 @@ def test_design_runs_on_the_seven_joint_urdf_arm(capsys):
     assert len(data["kp"]) == 7 and data["certificate"]["exact_verified"] is True
     limits = data["validation"]["limits"]
     assert limits and all(v["met"] for v in limits)
+

@@ -93,3 +93,16 @@ def test_bad_input_exit_2_one_line(capsys, argv, message):
     lines = err.strip().splitlines()
     assert len(lines) == 1 and message in lines[0], err
     assert "Traceback" not in err
+
+
+def test_expressions_and_numbers_that_start_with_a_minus_sign(capsys):
+    """argparse took "-2*cos(t)" for an unknown option ("unrecognized arguments")."""
+    code, out, err = _run(capsys, [*PID, "--disturbance", "3*sin(t)", "-2*cos(t)",
+                                   "--reference", "-0.1*t", "-sin(t)", "--json"])
+    assert code == 0, err
+    settings = json.loads(out)["settings"]
+    assert settings["disturbance"] == "d1(t) = 3*sin(t), d2(t) = -2*cos(t)"
+    code, out, err = _run(capsys, ["simulate", "--kp", "-1,15", "--ki", "15", "--alpha0", "2",
+                                   "--alpha1", "32"])
+    assert code == 2 and "--kp (joint 1): expected a positive number, received -1.0" in err
+

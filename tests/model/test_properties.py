@@ -102,3 +102,13 @@ def test_sampling_only_bounds_say_so(monkeypatch):
     lo, _ = props.inertia_bounds(model)
     assert not lo.certified and "not a proof" in lo.method
     assert not props.check(model, lyapunov=False).ok
+
+
+def test_one_box_is_one_box():
+    """A pendulum's g^* is proved on the first box: the report says "1 box", not "1 boxes"."""
+    q, qd = sp.symbols("q1 q1_dot", real=True)
+    pend = EulerLagrangeModel.from_energies(qd**2, sp.Rational(981, 100) * (1 - sp.cos(q)),
+                                            [q], [qd], name="pendulum")
+    report = check(pend, lyapunov=False)
+    assert report.gravity.method == "interval arithmetic over 1 box"
+    assert "1 boxes" not in report.summary()

@@ -355,3 +355,12 @@ def test_default_start_is_at_rest_on_the_reference():
                    1e-3, compiled=False, bounds=False)
     assert res.q[0, 0] == pytest.approx(0.3) and res.qd[0, 0] == pytest.approx(0.1)
     assert np.abs(res.e).max() < 1e-12  # a ramp of a free mass is followed exactly
+
+
+def test_summary_counts_in_words():
+    one = simulate(JOINT, ModelFreePID.from_values(3.0, 2.0, 1.0, 3.0), ["0"], 0.01,
+                   compiled=False, bounds=False)
+    assert "(zoh, 1 RK4 step per period)" in one.summary()
+    two = simulate(JOINT, ModelFreePID.from_values(3.0, 2.0, 1.0, 3.0), ["0"], 0.01,
+                   substeps=2, compiled=False, bounds=False)
+    assert "(zoh, 2 RK4 steps per period)" in two.summary()
