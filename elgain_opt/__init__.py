@@ -32,12 +32,12 @@ class _NumericStage:
     """:class:`~elgain_opt.model.backend.NumericBackend` of the numeric stage, loaded on use."""
 
     def numeric_model(self, model: Any, parametric: bool = False) -> Any:
-        from .numeric.functions import numeric_model
+        from .numeric.functions import numeric_model  # CasADi loads on first numeric use
 
         return numeric_model(model, parametric=parametric)
 
     def sampled_properties(self, model: Any, *, samples: int, seed: int) -> Any:
-        from .numeric.sampled import sampled_properties
+        from .numeric.sampled import sampled_properties  # CasADi loads on first numeric use
 
         return sampled_properties(model, samples=samples, seed=seed)
 

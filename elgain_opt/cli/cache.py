@@ -27,7 +27,7 @@ def register(sub: argparse._SubParsersAction) -> None:
 
 
 def run(args: argparse.Namespace) -> Output:
-    from ..numeric.cache import cache_info, clear_cache
+    from ..numeric.cache import cache_info, clear_cache  # the stage loads when the command runs
 
     if args.clear:
         removed = clear_cache()

@@ -84,7 +84,7 @@ def load_urdf(path: str | Path, locked_joints: Sequence[str] | None = None,
 # --------------------------------------------------------------------------------------------
 def _parse(path: Path) -> Any:
     """yourdfpy's Robot for ``path``, with a clear error for what is not a URDF."""
-    import yourdfpy
+    import yourdfpy  # deferred: a large import (trimesh, ...) that only URDF files need
     from lxml import etree
 
     if not path.is_file():
