@@ -20,12 +20,13 @@ def write_spec(tmp_path, text: str, name: str = "spec.toml"):
     return str(p)
 
 
-def test_default_json_meets_every_limit(capsys):
+def test_default_json_meets_every_limit(capsys, json_contract):
     rc = main(["design", "--json"])
     out, err = capsys.readouterr()
     assert rc == 0
     data = json.loads(out)  # stdout is one JSON object and nothing else
     assert KEYS <= set(data)
+    json_contract("design", data)  # the keys of docs/architecture.md
     assert data["objective"] == "paper" and len(data["kp"]) == 2
     assert data["validation"]["all_limits_met"] is True
     assert data["certificate"]["exact_verified"] is True

@@ -32,9 +32,10 @@ def reproduction(tmp_path_factory):
     return code, json.loads(stdout.getvalue()), stderr.getvalue(), out
 
 
-def test_exit_code_and_design_keys(reproduction):
+def test_exit_code_and_design_keys(reproduction, json_contract):
     code, data, err, _ = reproduction
     assert code == 0, err
+    json_contract("reproduce-paper", data)  # the keys of docs/architecture.md
     assert len(data["table1"]) == 4
     for row in data["table1"]:
         assert set(row) >= {"alpha1", "x_inf", "x_inf_paper", "measure", "measure_paper"}
