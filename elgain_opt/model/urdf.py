@@ -84,8 +84,13 @@ def load_urdf(path: str | Path, locked_joints: Sequence[str] | None = None,
 # --------------------------------------------------------------------------------------------
 def _parse(path: Path) -> Any:
     """yourdfpy's Robot for ``path``, with a clear error for what is not a URDF."""
-    import yourdfpy  # deferred: a large import (trimesh, ...) that only URDF files need
-    from lxml import etree
+    try:  # deferred: yourdfpy (and trimesh) only for URDF files, an optional extra
+        import yourdfpy
+        from lxml import etree
+    except ImportError:
+        raise ValidationError("model", "a model this installation can read (URDF files need "
+                              "the 'urdf' extra)", str(path),
+                              hint="pip install 'elgain_opt[urdf]'") from None
 
     if not path.is_file():
         raise ValidationError("model", "an existing .urdf file", str(path))

@@ -327,3 +327,10 @@ def test_cli_locked_joints_and_tree_error(capsys, tmp_path):
     assert code == 2 and captured.out == ""
     assert captured.err.startswith("elgain: error: link 'palm': expected a serial chain")
     assert "Traceback" not in captured.err
+
+
+def test_without_the_urdf_extra_the_error_says_what_to_install(monkeypatch):
+    monkeypatch.setitem(__import__("sys").modules, "yourdfpy", None)  # import fails
+    with pytest.raises(ValidationError, match=r"^model: expected a model this installation can "
+                                              r"read .*pip install 'elgain_opt\[urdf\]'"):
+        load_model(ARM7)
