@@ -59,6 +59,7 @@ __all__ = [
     "combine_inertials",
     "reference_terms",
     "sympy_terms",
+    "trace_bound",
 ]
 
 #: Chains with at least this many joints get SymPy terms only on demand (lazily) and CasADi
@@ -211,6 +212,10 @@ class Body:
         definite).
     links : tuple of str
         The URDF links folded into this body.
+    frames : tuple of (str, sympy.ImmutableMatrix, sympy.ImmutableMatrix)
+        Every URDF link folded into this body, fixed links without mass included (a tool
+        frame), with its pose (rotation, origin) in the joint frame: where a fixed link's frame
+        ends up once folded, e.g. for a payload (:meth:`SerialChain.with_payload`).
     """
 
     name: str
@@ -218,6 +223,17 @@ class Body:
     com: sp.ImmutableMatrix
     inertia: sp.ImmutableMatrix
     links: tuple[str, ...] = ()
+    frames: tuple[tuple[str, sp.ImmutableMatrix, sp.ImmutableMatrix], ...] = ()
+
+    def frame(self, link: str) -> tuple[sp.ImmutableMatrix, sp.ImmutableMatrix] | None:
+        """(rotation, origin) of a folded link's frame in the joint frame (None if absent);
+        the body's own link is the joint frame itself."""
+        for name, R, p in self.frames:
+            if name == link:
+                return R, p
+        if link == self.name:
+            return sp.ImmutableMatrix(sp.eye(3)), sp.ImmutableMatrix(sp.zeros(3, 1))
+        return None
 
     @classmethod
     def create(cls, name: str, mass: float, com: Sequence[float], inertia: Any,
@@ -389,6 +405,47 @@ class SerialChain:
             joints.append(replace(j, armature=exact_number(fv)))
         return replace(self, joints=tuple(joints))
 
+    def link_names(self) -> tuple[str, ...]:
+        """Every link moved by a joint (fixed links folded into a body included)."""
+        out: list[str] = []
+        for b in self.bodies:
+            out += [b.name, *(name for name, _, _ in b.frames if name != b.name)]
+        return tuple(dict.fromkeys(out))
+
+    def payload_site(self, link: str, offset: Sequence[float] = (0.0, 0.0, 0.0),
+                     field: str = "payload_link") -> tuple[int, sp.ImmutableMatrix]:
+        """(body index, position in that body's joint frame) of the point ``offset`` of
+        ``link``'s frame, following fixed links to the body they were folded into."""
+        for i, b in enumerate(self.bodies):
+            pose = b.frame(link)
+            if pose is not None:
+                R, p = pose
+                off = _exact_vector(offset, 3, field.replace("link", "com"))
+                return i, sp.ImmutableMatrix(p + R * off)
+        raise ValidationError(field, "a link moved by the chain's joints (one of "
+                              + ", ".join(self.link_names()) + ")", link)
+
+    def with_payload(self, mass: float, link: str | None = None,
+                     offset: Sequence[float] = (0.0, 0.0, 0.0)) -> SerialChain:
+        """The chain carrying a point mass at ``offset`` in ``link``'s frame (exact).
+
+        ``link`` defaults to the chain's last link, fixed links included (a flange or tool
+        frame). The mass joins the body the link was folded into (:func:`combine_inertials`;
+        a point mass has no inertia of its own).
+        """
+        m = float(mass)
+        if not (math.isfinite(m) and m >= 0):
+            raise ValidationError("payload_mass", "a finite mass >= 0 [kg]", mass)
+        if m == 0:
+            return self
+        link = self.link_names()[-1] if link is None else link
+        i, pos = self.payload_site(link, offset)
+        b = self.bodies[i]
+        mass_, com, inertia = combine_inertials([(b.mass, b.com, b.inertia),
+                                                 (exact_number(m), pos, sp.zeros(3, 3))])
+        body = replace(b, mass=mass_, com=com, inertia=inertia)
+        return replace(self, bodies=(*self.bodies[:i], body, *self.bodies[i + 1:]))
+
     def inertia_floor(self) -> sp.ImmutableMatrix | None:
         """diag(armature), a certified constant lower bound of M(q) (None without armature).
 
@@ -408,22 +465,12 @@ class SerialChain:
         the constant joint offsets, the prismatic strokes (|q_k| <= max(|low|, |high|)) and
         |com_i|. Conservative (up to a factor n) but independent of q.
         """
-        trans = [float(np.linalg.norm(np.array(j.translation.tolist(), dtype=float)))
-                 for j in self.joints]
-        stroke = [0.0 if j.revolute else max(abs(float(j.range[0])), abs(float(j.range[1])))
-                  for j in self.joints]
-        total = sum(float(j.armature) for j in self.joints)
-        for i, b in enumerate(self.bodies):
-            m = float(b.mass)
-            com = float(np.linalg.norm(np.array(b.com.tolist(), dtype=float)))
-            lam = float(np.linalg.eigvalsh(np.array(b.inertia.tolist(), dtype=float))[-1])
-            for j in range(i + 1):
-                if self.joints[j].revolute:
-                    r = sum(trans[k] + stroke[k] for k in range(j + 1, i + 1)) + com
-                    total += m * r * r + lam
-                else:
-                    total += m
-        return total * (1 + 1e-12)
+        return trace_bound(self._numbers(float), self.strokes())
+
+    def strokes(self) -> tuple[float, ...]:
+        """max |q_i| over the range of each prismatic joint (0 for revolute joints)."""
+        return tuple(0.0 if j.revolute else max(abs(float(j.range[0])), abs(float(j.range[1])))
+                     for j in self.joints)
 
     # ---- numbers for the builders --------------------------------------------------------
     def _numbers(self, conv: Callable[[sp.Expr], Any]) -> list[dict[str, Any]]:
@@ -441,6 +488,28 @@ class SerialChain:
                 "armature": conv(j.armature),
             })
         return out
+
+
+def trace_bound(data: Sequence[dict[str, Any]], strokes: Sequence[float]) -> float:
+    """lambda_max(M(q)) <= tr(M) bounded over the joint ranges, from float chain data.
+
+    ``data`` as :meth:`SerialChain._numbers` gives it (float entries), ``strokes`` as
+    :meth:`SerialChain.strokes`; see :meth:`SerialChain.inertia_ceiling` for the argument.
+    Monte Carlo populations of chains (varied masses, payload) bound each member with it.
+    """
+    trans = [float(np.linalg.norm(np.asarray(d["trans"], dtype=float))) for d in data]
+    total = sum(float(d["armature"]) for d in data)
+    for i, d in enumerate(data):
+        m = float(d["mass"])
+        com = float(np.linalg.norm(np.asarray(d["com"], dtype=float)))
+        lam = float(np.linalg.eigvalsh(np.asarray(d["inertia"], dtype=float))[-1])
+        for j in range(i + 1):
+            if data[j]["revolute"]:
+                r = sum(trans[k] + strokes[k] for k in range(j + 1, i + 1)) + com
+                total += m * r * r + lam
+            else:
+                total += m
+    return total * (1 + 1e-12)
 
 
 # --------------------------------------------------------------------------------------------
@@ -631,7 +700,8 @@ def chain_model(chain: SerialChain, *, source: str = "", description: str = "",
     desc = description or chain.describe()
     common = {"name": chain.name, "torque_limits": chain.torque_limits, "source": source,
               "description": desc, "inertia_floor": chain.inertia_floor(),
-              "inertia_ceiling": chain.inertia_ceiling()}
+              "inertia_ceiling": chain.inertia_ceiling(),
+              "joint_kinds": tuple(j.kind for j in chain.joints)}
     if not lazy:
         M, C, g, V = sympy_terms(chain)
         return EulerLagrangeModel.from_matrices(M, C, g, q, qd, ranges=list(chain.ranges),

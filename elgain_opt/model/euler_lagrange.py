@@ -296,6 +296,10 @@ class EulerLagrangeModel:
     content_key : str or None
         What :attr:`fingerprint` hashes instead of the SymPy terms for such models (for
         example the chain's parameters).
+    joint_kinds : tuple of str or None
+        ``"revolute"``, ``"continuous"`` or ``"prismatic"`` per coordinate when the model
+        comes from a serial chain (an encoder's counts are per revolution or per metre);
+        None otherwise (every coordinate is then taken as an angle).
 
     Notes
     -----
@@ -319,6 +323,7 @@ class EulerLagrangeModel:
     content_key: str | None = field(default=None, repr=False)
     inertia_floor: sp.ImmutableMatrix | None = field(default=None, repr=False)
     inertia_ceiling: float | None = field(default=None, repr=False)
+    joint_kinds: tuple[str, ...] | None = field(default=None, repr=False)
 
     # ---- constructors ---------------------------------------------------------------------
     @classmethod

@@ -307,12 +307,15 @@ def read_chain(path: str | Path, locked_joints: Sequence[str] | None = None) -> 
                 if part is not None:
                     parts.append(part)
             mass, com, inertia = combine_inertials(parts)
+            frames = tuple((name, exact_rotation(R, f"link '{name}' (pose in its body)"),
+                            sp.ImmutableMatrix([exact_number(float(v)) for v in p]))
+                           for name, R, p, _ in members)
             bodies.append(Body(name=body_root, mass=mass, com=com,
                                inertia=check_inertia(inertia, f"link '{body_root}' (with the "
                                                      "links fixed to it)"),
                                links=tuple(m[0] for m in members if
                                            tree.links[m[0]].inertial is not None)
-                               or (body_root,)))
+                               or (body_root,), frames=frames))
         if not exits:
             break
         if len(exits) > 1:

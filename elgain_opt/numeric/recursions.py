@@ -29,12 +29,16 @@ class ChainDynamics:
     Parameters
     ----------
     chain : SerialChain
+    data : list of dict, optional
+        The chain's numbers in the form of :meth:`SerialChain._numbers` with any entries
+        replaced, e.g. by SX symbols (masses, centres of mass, inertias, joint offsets,
+        armature as parameters of a Monte Carlo plant); default the chain's own floats.
     """
 
-    def __init__(self, chain: SerialChain):
+    def __init__(self, chain: SerialChain, data: list[dict] | None = None):
         self.chain = chain
         self.n = chain.n
-        self._data = chain._numbers(float)
+        self._data = chain._numbers(float) if data is None else data
         self._g0 = float(chain.gravity)
 
     # ---- joint transforms ----------------------------------------------------------------

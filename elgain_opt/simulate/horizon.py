@@ -66,6 +66,8 @@ from ..numeric.cache import find_compiler, memoized
 from ..numeric.functions import numeric_model
 from ..parsing import number
 from .controllers import Controller, ModelFreePID
+from .effects import Effects, VelocitySource
+from .peaks import PeakLayout, Peaks
 from .signals import Reference, Signal, expression_signal, make_reference
 
 __all__ = [
@@ -123,39 +125,96 @@ def _interp3(u: Any, s0: Any, s1: Any, s2: Any) -> Any:
 
 
 class _Parts:
-    """The SX building blocks of one horizon: the law on measurements, the quantities at a
-    point (X, w, w_eff), the plant integrator over a substep, one step, the final point."""
+    """The SX building blocks of one horizon: the measurement and the law, the actuator
+    chain, the quantities at a point (X, w, w_eff), the plant integrator over a substep, one
+    step, the final point.
+
+    The step's state S is (q, qd, eps, eps^c) and, with the effects of
+    :mod:`elgain_opt.simulate.effects`, the torques in flight (delay: D n entries, oldest
+    first) and the previous measured position (backward-difference velocity: n entries).
+    With every effect off the expressions are exactly those of the ideal loop.
+    """
 
     def __init__(self, model: EulerLagrangeModel, controller: Controller, dt: float,
-                 substeps: int, sampling: str, parametric: bool):
+                 substeps: int, sampling: str, parametric: bool, effects: Effects,
+                 dynamics: Any = None):
         n = self.n = model.n
-        nm = numeric_model(model, parametric=parametric)
-        self.fn = nm.fn
-        self.npar = len(nm.p0) if parametric else 0
+        if dynamics is None:
+            nm = numeric_model(model, parametric=parametric)
+            dynamics = nm.fn
+            self.npar = len(nm.p0) if parametric else 0
+        else:  # a plant family's functions (simulate.plant): p is their last input
+            self.npar = dynamics.M.numel_in(1)
+        self.fn = dynamics
         self.controller = controller
         self.with_w = isinstance(controller, ModelFreePID)
         self.blk, self.npts = 4 * n, 2 * substeps + 1
         self.dt, self.substeps, self.h = dt, substeps, dt / substeps
         self.continuous = sampling == "continuous"
         self.parametric = parametric
+        self.effects = effects
+        act = effects.actuator
+        self.delay = act.delay_samples
+        self.difference = act.velocity is VelocitySource.DIFFERENCE
         self.nz = ca.SX.sym("noise", 2 * n)  # position noise, velocity noise (controller only)
         self.gsym = {name: ca.SX.sym(name, size) for name, size in controller.gain_inputs(n)}
         self.p = ca.SX.sym("p", self.npar)
         self.extra = [self.p] if parametric else []
+        self.fx = {name: ca.SX.sym(name, size) for name, size in effects.input_sizes(n)}
+        #: state size: q, qd, eps, eps^c, torques in flight, previous measured position
+        self.nstate = 4 * n + self.delay * n + (n if self.difference else 0)
 
     def signals(self, vec: Any) -> tuple[Any, Any, Any, Any]:
         n = self.n
         return vec[:n], vec[n:2 * n], vec[2 * n:3 * n], vec[3 * n:]
 
-    def law(self, q: Any, qd: Any, eps_c: Any, sig: tuple) -> Any:
-        """The controller's torque from the measurements y = (q + n_q, qd + n_v)."""
-        n = self.n
-        q_d, qd_d, qdd_d, _ = sig
-        return self.controller.torque(q + self.nz[:n], qd + self.nz[n:], eps_c, q_d, qd_d,
-                                      qdd_d, self.gsym)
+    # ---- sensors, law, actuator ------------------------------------------------------------
+    def quantize(self, q: Any) -> Any:
+        """The encoder's reading: a whole number of counts of resolution Delta."""
+        if "resolution" not in self.fx:
+            return q
+        res = self.fx["resolution"]
+        return res * ca.floor(q / res + 0.5)
 
+    def measure(self, q: Any, qd: Any, q_prev: Any) -> tuple[Any, Any]:
+        """The measurements the law sees: position (noisy, quantized) and velocity."""
+        n = self.n
+        q_m = self.quantize(q + self.nz[:n])
+        if self.difference:
+            return q_m, (q_m - q_prev) / self.dt
+        return q_m, qd + self.nz[n:]
+
+    def law(self, q: Any, qd: Any, eps_c: Any, sig: tuple, q_prev: Any = None
+            ) -> tuple[Any, Any]:
+        """The controller's (commanded) torque, and the measured position it used."""
+        q_d, qd_d, qdd_d, _ = sig
+        q_m, v_m = self.measure(q, qd, q_prev)
+        return self.controller.torque(q_m, v_m, eps_c, q_d, qd_d, qdd_d, self.gsym), q_m
+
+    def actuate(self, tau_c: Any, in_flight: Any) -> tuple[Any, Any]:
+        """The applied torque (delayed, clipped) and the torques left in flight."""
+        n = self.n
+        if self.delay:
+            tau_a, in_flight = in_flight[:n], ca.vertcat(in_flight[n:], tau_c)
+        else:
+            tau_a = tau_c
+        if "tau_max" in self.fx:
+            lim = self.fx["tau_max"]
+            tau_a = ca.fmin(ca.fmax(tau_a, -lim), lim)
+        return tau_a, in_flight
+
+    def disturbance(self, qd: Any, d: Any) -> Any:
+        """d - f(qd): the disturbance with the plant's friction (module effects)."""
+        if "viscous" not in self.fx:
+            return d
+        fx = self.fx
+        return d - (fx["viscous"] * qd + fx["coulomb"] * ca.tanh(qd / fx["v_s"]))
+
+    # ---- the quantities of Section 4 at a point --------------------------------------------
     def point(self, x: Any, sig: tuple, tau: Any) -> tuple[Any, Any, Any]:
-        """The true state X = (eps, e, edot), and w (4.3), w_eff at a point (None if no w)."""
+        """The true state X = (eps, e, edot), and w (4.3), w_eff at a point (None if no w);
+        ``tau`` is the applied torque. Friction is part of the disturbance, so w carries
+        +f(qd) and (4.13) holds exactly."""
         n = self.n
         q_d, qd_d, qdd_d, d = sig
         q, qd, eps = x[:n], x[n:2 * n], x[2 * n:3 * n]
@@ -167,7 +226,8 @@ class _Parts:
         s = qd_d + kp * e + ki * eps  # (4.4)
         sdot = qdd_d + kp * edot + ki * e
         fn, extra = self.fn, self.extra
-        w = fn.M(q, *extra) @ sdot + fn.C(q, qd, *extra) @ s + fn.g(q, *extra) - d
+        w = fn.M(q, *extra) @ sdot + fn.C(q, qd, *extra) @ s + fn.g(q, *extra) \
+            - self.disturbance(qd, d)
         h = ki * eps + kp * e + edot
         return X, w, w - (tau - alpha * h)
 
@@ -182,64 +242,81 @@ class _Parts:
         u = tl / self.h
         sig = self.signals(_interp3(u, samples[:blk], samples[blk:2 * blk], samples[2 * blk:]))
         q, qd = xi[:n], xi[n:2 * n]
-        tau = self.law(q, qd, xi[3 * n:], sig) if self.continuous else tau_in
-        rhs = [qd, self.fn.forward_dynamics(q, qd, tau, sig[3], *self.extra), sig[0] - q]
+        tau = self.law(q, qd, xi[3 * n:], sig)[0] if self.continuous else tau_in
+        rhs = [qd, self.fn.forward_dynamics(q, qd, tau, self.disturbance(qd, sig[3]),
+                                            *self.extra), sig[0] - q]
         if self.continuous:  # the controller integrates the measured error continuously
             rhs.append(sig[0] - (q + self.nz[:n]))
-        pint = ca.vertcat(tau_in, samples, self.nz, *self.gsym.values(), *self.extra)
+        pint = ca.vertcat(tau_in, samples, self.nz, *self.gsym.values(), *self.extra,
+                          *self.fx.values())
         dae = {"x": xi, "p": pint, "t": tl, "ode": ca.vertcat(*rhs)}
         return ca.integrator("plant", "rk", dae, 0.0, self.h,
                              {"number_of_finite_elements": 1, "simplify": True}).expand()
 
     def inputs(self) -> tuple[list[Any], list[str]]:
-        names = ["noise", *self.gsym, *(["p"] if self.parametric else [])]
-        return [self.nz, *self.gsym.values(), *self.extra], names
+        names = ["noise", *self.gsym, *(["p"] if self.parametric else []), *self.fx]
+        return [self.nz, *self.gsym.values(), *self.extra, *self.fx.values()], names
+
+    def rows(self) -> tuple[str, ...]:
+        """The series rows of a step, each n long (see :meth:`step`)."""
+        return (*_SERIES, *(("tau_applied",) if not self.effects.actuator.ideal else ()),
+                *(("w", "w_eff") if self.with_w else ()))
 
     def step(self) -> ca.Function:
-        """One controller period: S = (q, qd, eps, eps^c) -> S_next, series row, peaks row.
+        """One controller period: S -> S_next, series row, peaks row.
 
-        The series row holds q, qd, eps, e, edot, tau (and w, w_eff) at t_k just after the
-        sample; the peaks row the largest |X_i|, |tau_i| (and |w|_inf, |w|_2^2, |w_eff|_inf,
+        The series row holds :meth:`rows` at t_k just after the sample (``tau`` the commanded
+        torque, ``tau_applied`` what the drive applies when the actuator is not ideal); the
+        peaks row the largest |X_i|, |tau_i| (commanded) (and |w|_inf, |w|_2^2, |w_eff|_inf,
         |w_eff|_2^2) over the points of the period other than its end t_{k+1}^-, whose left
         limits the horizon reconstructs (zero-order hold), or over all of them (continuous
         law).
         """
         n, blk = self.n, self.blk
-        S = ca.SX.sym("S", 4 * n)
+        S = ca.SX.sym("S", self.nstate)
         r = ca.SX.sym("r", blk * self.npts)
 
         def block(j: int) -> Any:
             return r[j * blk:(j + 1) * blk]
 
-        q0, qd0, epsc0 = S[:n], S[n:2 * n], S[3 * n:]
+        q0, qd0, epsc0 = S[:n], S[n:2 * n], S[3 * n:4 * n]
+        in_flight = S[4 * n:4 * n + self.delay * n]
+        q_prev = S[4 * n + self.delay * n:] if self.difference else None
         sig0 = self.signals(block(0))
-        tau_k = self.law(q0, qd0, epsc0, sig0)
+        tau_k, q_m = self.law(q0, qd0, epsc0, sig0, q_prev)
+        tau_a, in_flight = self.actuate(tau_k, in_flight)
         plant = self.plant()
         if self.continuous:
             x = S
         else:
-            epsc_next = epsc0 + self.dt * (sig0[0] - (q0 + self.nz[:n]))
+            epsc_next = epsc0 + self.dt * (sig0[0] - q_m)
             x = S[:3 * n]
-        gains_extra = [self.nz, *self.gsym.values(), *self.extra]
+        gains_extra = [self.nz, *self.gsym.values(), *self.extra, *self.fx.values()]
         points = [(x, 0)]
         for i in range(self.substeps):
-            pv = ca.vertcat(ca.SX(0, 1) if self.continuous else tau_k, block(2 * i),
+            pv = ca.vertcat(ca.SX(0, 1) if self.continuous else tau_a, block(2 * i),
                             block(2 * i + 1), block(2 * i + 2), *gains_extra)
             x = plant(x0=x, p=pv)["xf"]
             points.append((x, 2 * i + 2))
-        S_next = x if self.continuous else ca.vertcat(x, epsc_next)
-        if not self.continuous:
+        if self.continuous:
+            S_next = x
+        else:
+            S_next = ca.vertcat(x, epsc_next, in_flight, *([q_m] if self.difference else []))
             points = points[:-1]  # t_{k+1}^-: reconstructed by the horizon from the series
         xpk = taupk = wpk = None
         series = None
         for xj, j in points:
             sig = self.signals(block(j))
-            tau_j = self.law(xj[:n], xj[n:2 * n], xj[3 * n:], sig) if j > 0 and \
-                self.continuous else tau_k
-            X, w, w_eff = self.point(xj, sig, tau_j)
+            if j > 0 and self.continuous:
+                tau_j = tau_aj = self.law(xj[:n], xj[n:2 * n], xj[3 * n:], sig)[0]
+            else:
+                tau_j, tau_aj = tau_k, tau_a
+            X, w, w_eff = self.point(xj, sig, tau_aj)
             xpk = ca.fabs(X) if xpk is None else ca.fmax(xpk, ca.fabs(X))
             taupk = ca.fabs(tau_j) if taupk is None else ca.fmax(taupk, ca.fabs(tau_j))
             row = [xj[:n], xj[n:2 * n], X, tau_j]
+            if not self.effects.actuator.ideal:
+                row.append(tau_aj)
             if self.with_w:
                 norms = _norms(w, w_eff)
                 wpk = norms if wpk is None else ca.fmax(wpk, norms)
@@ -251,8 +328,25 @@ class _Parts:
         return ca.Function("step", [S, r, *ins], [S_next, series, pk],
                            ["S", "r", *names], ["S_next", "series", "peaks"], {"cse": True})
 
+    def start(self, x0: Any, fx: Mapping[str, Any]) -> Any:
+        """The step's initial state from x0 = (q, qd, eps)(0) (MX): the controller's integrator
+        at eps(0), no torque in flight, and the previous measured position as if the robot
+        had moved at qd(0) over the last period (quantized, without noise)."""
+        n = self.n
+        parts = [x0, x0[2 * n:3 * n]]
+        if self.delay:
+            parts.append(ca.MX.zeros(self.delay * n, 1))
+        if self.difference:
+            prev = x0[:n] - self.dt * x0[n:2 * n]
+            if "resolution" in fx:
+                res = fx["resolution"]
+                prev = res * ca.floor(prev / res + 0.5)
+            parts.append(prev)
+        return ca.vertcat(*parts)
+
     def final_point(self) -> ca.Function:
-        """X, w, w_eff at t_N^- from the final state, the last sample's torque and signals."""
+        """X, w, w_eff at t_N^- from the final state, the last sample's applied torque and
+        signals."""
         n = self.n
         x = ca.SX.sym("xf", 3 * n)
         sig = ca.SX.sym("sig", self.blk)
@@ -303,6 +397,14 @@ class Horizon:
         The model's own parameter values (parametric horizons).
     peak_names : tuple of str
         Names of the entries of ``peaks``.
+    effects : Effects
+        The actuator chain and friction baked into the structure (their numbers are the
+        inputs ``tau_max``, ``resolution``, ``viscous``, ``coulomb``, ``v_s`` where used;
+        :meth:`effect_inputs`).
+    layout : PeakLayout
+        Where each kind of peak sits in ``peaks`` (:meth:`peaks_of` reads them by name).
+    series_names : tuple of str
+        The series outputs (``tau`` commanded, ``tau_applied`` when the actuator is not ideal).
     """
 
     function: ca.Function
@@ -320,6 +422,9 @@ class Horizon:
     p0: np.ndarray
     peak_names: tuple[str, ...]
     with_w: bool
+    effects: Effects = field(default_factory=Effects)
+    layout: PeakLayout | None = None
+    series_names: tuple[str, ...] = ()
 
     _signal_cache: dict = field(default_factory=dict, repr=False, compare=False)
     _local: threading.local = field(default_factory=threading.local, repr=False, compare=False)
@@ -382,6 +487,16 @@ class Horizon:
         if position_std > 0:
             out[:, :self.n] = position_std * rng.standard_normal((self.steps, self.n))
         return out
+
+    def effect_inputs(self, revolute: Sequence[bool] | None = None) -> dict[str, np.ndarray]:
+        """The effect inputs' values (``revolute``: per joint, for the encoder resolution;
+        default every joint revolute)."""
+        rev = (True,) * self.n if revolute is None else tuple(revolute)
+        return self.effects.inputs(self.n, rev)
+
+    def peaks_of(self, values: Any) -> Peaks:
+        """The ``peaks`` output (one run, or a stack of runs) read by name."""
+        return Peaks.from_vector(values, self.layout or PeakLayout(self.n, self.with_w))
 
     def evaluate(self, **inputs: Any) -> dict[str, np.ndarray]:
         """Evaluate numerically, without copies: time-major arrays in and out.
@@ -448,7 +563,8 @@ def _time_major(value: Any, rows: int, cols: int, name: str) -> np.ndarray:
 def build_horizon(model: EulerLagrangeModel, controller: Controller | str, duration: float,
                   dt: float, *, substeps: int = 1, sampling: str = "zoh",
                   parametric: bool = False, outputs: str = "series",
-                  compiled: bool | str = False, derivatives: bool = False) -> Horizon:
+                  compiled: bool | str = False, derivatives: bool = False,
+                  effects: Effects | None = None, plant: Any = None) -> Horizon:
     """The simulation over ``duration`` at controller period ``dt`` as one CasADi Function.
 
     Parameters
@@ -479,6 +595,13 @@ def build_horizon(model: EulerLagrangeModel, controller: Controller | str, durat
     derivatives : bool
         With ``compiled``, also generate the forward and reverse derivatives so the compiled
         function stays differentiable (gain tuning with IPOPT).
+    effects : Effects, optional
+        The actuator chain and friction (:mod:`elgain_opt.simulate.effects`); their structure
+        is baked in, their numbers are inputs. Default: the ideal loop (the horizon is then
+        exactly the one without effects). Actuator effects need ``sampling="zoh"``.
+    plant : Plant, optional
+        A plant family (:class:`elgain_opt.simulate.plant.Plant`) whose parameter vector is the
+        input ``p`` (implies ``parametric``): e.g. a URDF chain with varied masses and payload.
 
     Returns
     -------
@@ -507,14 +630,38 @@ def build_horizon(model: EulerLagrangeModel, controller: Controller | str, durat
     if compiled == "auto":
         compiled = find_compiler() is not None
     compiled = bool(compiled)
-    if parametric and model.parametric is None:
+    effects = _effects(effects, model.n, sampling)
+    if plant is not None:
+        if plant.model.n != model.n:
+            raise ValidationError("plant", f"a plant with {model.n} joints (the model's)",
+                                  f"{plant.model.n} joints")
+        parametric = True
+    elif parametric and model.parametric is None:
         raise ValidationError("parametric", "a model with physical parameters",
                               f"model {model.name!r} has none")
     key = ("horizon", model.fingerprint, model.parametric_fingerprint if parametric else "",
            controller.structure(), steps, dtf, sub, sampling, bool(parametric), outputs,
            compiled, bool(derivatives))
+    if not effects.ideal or plant is not None:
+        key += (effects.structure(), None if plant is None else plant.fingerprint)
     return memoized(key, lambda: _build(model, controller, steps, dtf, sub, sampling,
-                                        bool(parametric), outputs, compiled, bool(derivatives)))
+                                        bool(parametric), outputs, compiled, bool(derivatives),
+                                        effects, plant))
+
+
+def _effects(effects: Any, n: int, sampling: str) -> Effects:
+    """The effects for n joints, checked against the sampling mode."""
+    if effects is None:
+        return Effects()
+    if not isinstance(effects, Effects):
+        raise ValidationError("effects", "an Effects (actuator and friction)",
+                              type(effects).__name__)
+    effects = effects.for_joints(n)
+    if sampling == "continuous" and not effects.actuator.ideal:
+        raise ValidationError("sampling", "'zoh' with actuator effects (delay, saturation, "
+                              "quantization, difference velocity act on the sampled loop)",
+                              sampling)
+    return effects
 
 
 def _controller_by_name(name: str) -> Controller:
@@ -542,12 +689,17 @@ class _StructurePID(ModelFreePID):
 
 def _build(model: EulerLagrangeModel, controller: Controller, steps: int, dt: float,
            substeps: int, sampling: str, parametric: bool, outputs: str, compiled: bool,
-           derivatives: bool) -> Horizon:
+           derivatives: bool, effects: Effects, plant: Any) -> Horizon:
     n = model.n
-    parts = _Parts(model, controller, dt, substeps, sampling, parametric)
+    dynamics = None if plant is None else plant.functions()
+    parts = _Parts(model, controller, dt, substeps, sampling, parametric, effects, dynamics)
     step = parts.step()
     with_w = parts.with_w
-    nm = numeric_model(model, parametric=parametric)
+    if plant is None:
+        nm = numeric_model(model, parametric=parametric)
+        p_names, p0 = (nm.parameter_names, nm.p0) if parametric else ((), np.zeros(0))
+    else:
+        p_names, p0 = plant.parameter_names, plant.p0
     npts = 2 * substeps + 1
     blk = 4 * n
     x0 = ca.MX.sym("x0", 3 * n)
@@ -555,16 +707,22 @@ def _build(model: EulerLagrangeModel, controller: Controller, steps: int, dt: fl
     NZ = ca.MX.sym("noise", 2 * n, steps)
     gains = [ca.MX.sym(name, size) for name, size in controller.gain_inputs(n)]
     gain_names = tuple(name for name, _ in controller.gain_inputs(n))
-    extra = [ca.MX.sym("p", len(nm.p0))] if parametric else []
-    S0 = ca.vertcat(x0, x0[2 * n:3 * n])
-    S_all, SER, PK = step.mapaccum("steps", steps)(S0, R, NZ, *gains, *extra)
+    extra = [ca.MX.sym("p", len(p0))] if parametric else []
+    fx = {name: ca.MX.sym(name, size) for name, size in effects.input_sizes(n)}
+    S0 = parts.start(x0, fx)
+    S_all, SER, PK = step.mapaccum("steps", steps)(S0, R, NZ, *gains, *extra, *fx.values())
     xf = S_all[:3 * n, steps - 1]
+    rows = parts.rows()
+
+    def row(name: str) -> Any:
+        i = rows.index(name)
+        return SER[i * n:(i + 1) * n, :]
 
     def rowmax(A: Any) -> Any:
         return ca.vertcat(*[ca.mmax(A[i, :]) for i in range(A.shape[0])])
 
-    # series rows: q, qd, eps, e, edot, tau [, w, w_eff]
-    tau = SER[5 * n:6 * n, :]
+    tau = row("tau")  # commanded: the limits judge it
+    tau_a = row("tau_applied") if "tau_applied" in rows else tau  # what w_eff carries
     pk = rowmax(PK)
     xpk = pk[:3 * n]
     taupk = pk[3 * n:4 * n]
@@ -572,43 +730,45 @@ def _build(model: EulerLagrangeModel, controller: Controller, steps: int, dt: fl
     wp = pk[4 * n:] if with_w else None
     if sampling == "zoh":
         # the step leaves out its end t_{k+1}^-. There x and w equal their values at
-        # t_{k+1}^+ (continuous); only tau jumps, so w_eff(t_k^-) = w_eff(t_k^+) + tau_k -
-        # tau_{k-1}. The end of the last period, t_N^-, is evaluated from the final state.
-        fin = parts.final_point()(xf, R[(npts - 1) * blk:, steps - 1], tau[:, steps - 1],
-                                  NZ[:, steps - 1], *gains, *extra)
+        # t_{k+1}^+ (continuous); only the applied torque jumps, so w_eff(t_k^-) =
+        # w_eff(t_k^+) + tau_k - tau_{k-1}. The end of the last period, t_N^-, is evaluated
+        # from the final state.
+        fin = parts.final_point()(xf, R[(npts - 1) * blk:, steps - 1], tau_a[:, steps - 1],
+                                  NZ[:, steps - 1], *gains, *extra, *fx.values())
         xpk = ca.fmax(xpk, ca.fabs(fin[0]))
         if with_w:
             wp = ca.fmax(wp, fin[1])
             if steps > 1:
-                left = SER[7 * n:8 * n, 1:] + tau[:, 1:] - tau[:, :-1]
+                left = row("w_eff")[:, 1:] + tau_a[:, 1:] - tau_a[:, :-1]
                 linf = ca.mmax(ca.fabs(left))
                 l2sq = ca.mmax(ca.sum1(left * left))
                 wp = ca.fmax(wp, ca.vertcat(0, 0, linf, l2sq))
     wpk = [ca.vertcat(wp[0], ca.sqrt(wp[1]), wp[2], ca.sqrt(wp[3]))] if with_w else []
     peaks = ca.vertcat(xpk, taupk, dtau, *wpk)
-    labels = [f"{name}[{i}]" for name in ("eps", "e", "edot", "tau", "dtau") for i in range(n)]
-    if with_w:
-        labels += ["w_inf", "w_2", "w_eff_inf", "w_eff_2"]
+    layout = PeakLayout(n, with_w)
     out_names = ["peaks", "xf"]
     outs = [peaks, xf]
     if outputs == "series":
-        names = [*_SERIES, *(("w", "w_eff") if with_w else ())]
-        outs += [SER[i * n:(i + 1) * n, :] for i in range(len(names))]
-        out_names += names
-    tag = "elgain_horizon_" + hashlib.sha256(repr((
-        model.fingerprint, model.parametric_fingerprint if parametric else "",
-        controller.structure(),
-        steps, dt, substeps, sampling, parametric, outputs)).encode()).hexdigest()[:16]
-    in_names = ["x0", "r", "noise", *gain_names, *(["p"] if parametric else [])]
-    fun = ca.Function(tag, [x0, R, NZ, *gains, *extra], outs, in_names, out_names)
+        outs += [row(name) for name in rows]
+        out_names += list(rows)
+    structure: tuple = (model.fingerprint, model.parametric_fingerprint if parametric else "",
+                        controller.structure(), steps, dt, substeps, sampling, parametric,
+                        outputs)
+    if not effects.ideal or plant is not None:  # the ideal loop keeps its old tag (cache)
+        structure += (effects.structure(), None if plant is None else plant.fingerprint)
+    tag = "elgain_horizon_" + hashlib.sha256(repr(structure).encode()).hexdigest()[:16]
+    in_names = ["x0", "r", "noise", *gain_names, *(["p"] if parametric else []), *fx]
+    fun = ca.Function(tag, [x0, R, NZ, *gains, *extra, *fx.values()], outs, in_names,
+                      out_names)
     if compiled:
         fun = _compile(fun, tag, derivatives)
     return Horizon(function=fun, n=n, steps=steps, dt=dt, substeps=substeps, sampling=sampling,
                    outputs=outputs, parametric=parametric, compiled=compiled,
                    controller_kind=controller.kind, gain_names=gain_names,
-                   parameter_names=nm.parameter_names if parametric else (),
-                   p0=nm.p0.copy() if parametric else np.zeros(0),
-                   peak_names=tuple(labels), with_w=with_w)
+                   parameter_names=tuple(p_names) if parametric else (),
+                   p0=np.array(p0, dtype=float) if parametric else np.zeros(0),
+                   peak_names=layout.labels(), with_w=with_w, effects=effects,
+                   layout=layout, series_names=rows if outputs == "series" else ())
 
 
 def _compile(fun: ca.Function, tag: str, derivatives: bool) -> ca.Function:

@@ -27,26 +27,33 @@ import sys
 import threading
 import time
 from collections.abc import Callable, Mapping, Sequence
-from dataclasses import dataclass, field, fields, replace
+from dataclasses import dataclass, field
 from typing import Any
 
 import numpy as np
-import sympy as sp
 
 from ..errors import Problems, ValidationError
 from ..gains import as_gains
 from ..model.euler_lagrange import EulerLagrangeModel
 from ..numeric.cache import memoized
 from ..parsing import number
-from .controllers import ModelFreePID
+from .controllers import Controller, ModelFreePID
+from .effects import Effects
+from .peaks import PeakKind, PeakLayout, Peaks
+from .plant import InertiaBounds, Plant, PlantKind, population_inertia_bounds
 from .signals import Reference, Signal, expression_signal, make_reference
 
 __all__ = [
     "DEFAULT_VARIED",
     "MonteCarloResult",
+    "PopulationRuns",
+    "bound_certificate",
+    "check_population",
     "monte_carlo",
     "paper_arm_physical",
     "population_inertia_bounds",
+    "run_population",
+    "run_seeds",
     "sample_parameters",
 ]
 
@@ -127,60 +134,17 @@ def sample_parameters(model: EulerLagrangeModel, runs: int, *, spread: float | M
     return P, tuple(varied)
 
 
-def population_inertia_bounds(model: EulerLagrangeModel, P: np.ndarray
-                              ) -> tuple[float, float, bool, str]:
-    """m_lo, m_hi with m_lo I <= M(q; p_i) <= m_hi I for every row p_i and q in the ranges.
-
-    Returns ``(m_lo, m_hi, certified, method)``. When M is affine in trigonometric atoms of q
-    with parameter-dependent coefficients, M(q; p) lies in the convex hull of the vertex
-    matrices M0(p) + sum_k phi_k A_k(p) at the corners of the atoms' ranges, so the extreme
-    eigenvalues of those vertices bound it (:mod:`elgain_opt.model.bounds`); otherwise the extremes
-    over sampled states are returned with ``certified=False``.
-    """
-    from ..model.bounds import eig_extremes_vertices, interval_function, trig_affine_decomposition
-
-    pf = model.parametric
-    syms = list(pf.symbols)
-    dec = trig_affine_decomposition(sp.Matrix(pf.M), model.q)
-    if dec is not None and len(dec[0]) <= 16:
-        atoms, M0, A = dec
-        from mpmath import iv
-
-        box = [iv.mpf([float(lo), float(hi)]) for lo, hi in model.ranges_float]
-        ranges = []
-        for atom in atoms:
-            val = interval_function([atom], model.q)(*box)[0]
-            ranges.append((float(val.a), float(val.b)))
-        f0 = sp.lambdify(syms, M0, modules="numpy")
-        fA = [sp.lambdify(syms, a, modules="numpy") for a in A]
-        import itertools
-
-        corners = np.array(list(itertools.product(*ranges))) if atoms else np.zeros((1, 0))
-        stacks = []
-        for p in P:
-            m0 = np.asarray(f0(*p), dtype=float)
-            ak = np.array([np.asarray(f(*p), dtype=float) for f in fA]).reshape(-1, *m0.shape)
-            stacks.append(m0[None] + np.einsum("vk,kij->vij", corners, ak))
-        lo, hi = eig_extremes_vertices(np.concatenate(stacks))
-        return lo, hi, True, (f"vertices of the atoms ({', '.join(map(str, atoms))}) for each "
-                              f"of {len(P)} parameter samples")
-    from ..numeric.functions import numeric_model
-
-    nm = numeric_model(model, parametric=True)
-    qs = model.sample_states(256, seed=0, include_corners=True)
-    lo, hi = math.inf, -math.inf
-    for p in P:
-        eig = np.linalg.eigvalsh(nm.M(qs, p=p))
-        lo, hi = min(lo, float(eig[:, 0].min())), max(hi, float(eig[:, -1].max()))
-    return lo, hi, False, "sampled states (not a proof)"
-
-
 @dataclass(frozen=True)
 class _Chunk:
-    """A picklable piece of a Monte Carlo study (runs on any executor)."""
+    """A picklable piece of a population of runs (runs on any executor).
 
-    model: EulerLagrangeModel
-    controller: ModelFreePID
+    Run i of the chunk is :func:`elgain_opt.simulate.horizon.simulate` of ``plant`` at
+    parameters ``P[i]`` with noise seed ``seeds[i]`` (velocity noise drawn first, as
+    :meth:`~elgain_opt.simulate.horizon.Horizon.noise_samples` does).
+    """
+
+    plant: Plant
+    controller: Controller
     reference: Reference
     disturbance: Signal
     duration: float
@@ -190,37 +154,38 @@ class _Chunk:
     P: np.ndarray
     seeds: tuple[int, ...]
     threads: int
+    position_noise_std: float = 0.0
+    effects: Effects = field(default_factory=Effects)
 
-    def __reduce__(self) -> tuple:
-        # a model object carries per-process caches (lambdified closures) that do not
-        # pickle; its dataclass fields are its whole content
-        values = [getattr(self, f.name) for f in fields(self)]
-        values[0] = replace(self.model)
-        return (_Chunk, tuple(values))
+
+def _chunk_horizon(job: _Chunk) -> Any:
+    from .horizon import build_horizon
+
+    # symbolic families run the model's own parametric horizon (the plant adds nothing)
+    chain = job.plant if job.plant.kind is PlantKind.CHAIN else None
+    return build_horizon(job.plant.model, job.controller, job.duration, job.dt,
+                         substeps=job.substeps, parametric=job.plant.parametric,
+                         outputs="peaks", compiled="auto", effects=job.effects, plant=chain)
 
 
 def _run_chunk(job: _Chunk) -> np.ndarray:
     """Peaks of every run of a chunk, (runs, peaks); see :class:`Horizon`'s ``peaks``."""
-    from .horizon import build_horizon
-
-    hz = build_horizon(job.model, job.controller, job.duration, job.dt, substeps=job.substeps,
-                       parametric=True, outputs="peaks", compiled="auto")
+    hz = _chunk_horizon(job)
     count = len(job.seeds)
     f = hz.function
     names = list(f.name_in())
-    shared = [i for i, nm in enumerate(names) if nm not in ("noise", "p")]
+    per_run = {"noise", "p"}
+    shared = [i for i, nm in enumerate(names) if nm not in per_run]
     mapped = memoized(("mc_map", f.name(), hz.compiled, count, job.threads),
                       lambda: f.map(f"{f.name()}_mc", "thread" if job.threads > 1 else "serial",
                                     count, shared, []))
-    n, N = hz.n, hz.steps
-    noise = np.zeros((count, N, 2 * n))
-    for i, s in enumerate(job.seeds):
-        if job.noise_std > 0:
-            noise[i, :, n:] = job.noise_std * np.random.default_rng(s).standard_normal((N, n))
+    noise = np.stack([hz.noise_samples(job.noise_std, job.position_noise_std, s)
+                      for s in job.seeds])
     r = hz.signal_samples(job.reference, job.disturbance)
-    values = {"x0": hz.start_state(r), "r": r,
-              "noise": noise, "p": np.ascontiguousarray(job.P, dtype=float),
-              **job.controller.gain_values(n)}
+    values = {"x0": hz.start_state(r), "r": r, "noise": noise,
+              **job.controller.gain_values(hz.n), **hz.effect_inputs(job.plant.revolute)}
+    if job.plant.parametric:
+        values["p"] = np.ascontiguousarray(job.P, dtype=float)
     local = memoized(("mc_buffers", id(mapped)), threading.local)
     if getattr(local, "buffer", None) is None:  # sizing the work memory is costly: once per thread
         local.buffer = mapped.buffer()
@@ -238,6 +203,61 @@ def _run_chunk(job: _Chunk) -> np.ndarray:
     buf.set_res(1, memoryview(xf))
     run()
     return out
+
+
+@dataclass(frozen=True, eq=False)
+class PopulationRuns:
+    """The peaks of a population of runs (one row per run) and how long they took."""
+
+    peaks: Peaks
+    raw: np.ndarray
+    elapsed: float
+
+
+def run_population(plant: Plant, controller: Controller, reference: Reference,
+                   disturbance: Signal, duration: float, dt: float, *, P: np.ndarray,
+                   seeds: Sequence[int], noise_std: float = 0.0,
+                   position_noise_std: float = 0.0, effects: Effects | None = None,
+                   substeps: int = 1, threads: int = 2, chunk: int | None = None,
+                   executor: Any = None,
+                   progress: bool | Callable[[int, int], None] = True) -> PopulationRuns:
+    """Run ``len(seeds)`` closed loops: run i at parameters ``P[i]`` with noise seed
+    ``seeds[i]`` (arguments validated by the caller, e.g. :func:`monte_carlo`).
+
+    Chunks of runs are mapped over CasADi threads (``threads``) one after another, or submitted
+    to ``executor`` (``concurrent.futures`` style, e.g. a Dask ``distributed.Client``; one
+    thread per chunk there, the executor supplies the parallelism). The result does not depend
+    on the chunking or the executor.
+    """
+    runs = len(seeds)
+    P = np.asarray(P, dtype=float).reshape(runs, -1)
+    size = int(chunk) if chunk else (max(1, math.ceil(runs / 8)) if executor else 50)
+    if size < 1:
+        raise ValidationError("chunk", "a whole number >= 1", chunk)
+    fx = Effects() if effects is None else effects
+    jobs = [_Chunk(plant, controller, reference, disturbance, duration, dt, substeps,
+                   noise_std, P[a:a + size], tuple(int(s) for s in seeds[a:a + size]),
+                   1 if executor is not None else int(threads), position_noise_std, fx)
+            for a in range(0, runs, size)]
+    report = _progress_printer(progress)
+    t0 = time.perf_counter()
+    results: list[np.ndarray] = []
+    done = 0
+    if executor is None:
+        for job in jobs:
+            results.append(_run_chunk(job))
+            done += len(job.seeds)
+            report(done, runs)
+    else:
+        futures = [executor.submit(_run_chunk, job) for job in jobs]
+        for job, fut in zip(jobs, futures, strict=True):
+            results.append(np.asarray(fut.result()))
+            done += len(job.seeds)
+            report(done, runs)
+    elapsed = time.perf_counter() - t0
+    raw = np.vstack(results)
+    layout = PeakLayout(plant.model.n, isinstance(controller, ModelFreePID))
+    return PopulationRuns(Peaks.from_vector(raw, layout), raw, elapsed)
 
 
 @dataclass(frozen=True, eq=False)
@@ -332,13 +352,59 @@ def _progress_printer(progress: bool | Callable[[int, int], None]) -> Callable[[
     return show
 
 
+@dataclass(frozen=True)
+class _Study:
+    """The validated settings of a Monte Carlo study."""
+
+    model: EulerLagrangeModel
+    controller: ModelFreePID
+    reference: Reference
+    disturbance: Signal
+    duration: float
+    dt: float
+    substeps: int
+    noise_std: float
+    runs: int
+    threads: int
+    effects: Effects
+
+
+def _study(model: Any, gains: Any, reference: Any, duration: Any, dt: Any, runs: Any,
+           disturbance: Any, noise_std: Any, threads: Any, substeps: Any,
+           effects: Any) -> _Study:
+    """Validate the arguments of :func:`monte_carlo` (each error names its argument)."""
+    from .horizon import _effects, _grid, _substeps
+
+    if not isinstance(model, EulerLagrangeModel):
+        raise ValidationError("model", "an EulerLagrangeModel", type(model).__name__)
+    controller = gains if isinstance(gains, ModelFreePID) else ModelFreePID(as_gains(gains))
+    controller.check_model(model)
+    if isinstance(runs, bool) or not isinstance(runs, (int, np.integer)) or runs < 1:
+        raise ValidationError("runs", "a whole number >= 1", runs)
+    if isinstance(threads, bool) or not isinstance(threads, (int, np.integer)) or threads < 1:
+        raise ValidationError("threads", "a whole number >= 1", threads)
+    duration, dt, _steps = _grid(duration, dt)
+    sub = _substeps(substeps)
+    ref = make_reference(reference, model.n)
+    dist = expression_signal(disturbance, model.n)
+    vstd = number(noise_std, "noise_std", "nonnegative", "standard deviation")
+    return _Study(model, controller, ref, dist, duration, dt, sub, vstd, int(runs),
+                  int(threads), _effects(effects, model.n, "zoh"))
+
+
+def run_seeds(seed: int, runs: int) -> np.ndarray:
+    """The noise seed of each run of a study seeded ``seed``."""
+    return np.random.default_rng([seed, 2]).integers(0, 2**31 - 1, int(runs))
+
+
 def monte_carlo(model: EulerLagrangeModel, gains: Any, reference: Any = "paper",
                 duration: float = 8.0, dt: float = 1e-3, *, runs: int = 1000,
                 spread: float | Mapping = 0.2, vary: str | Sequence[str] = DEFAULT_VARIED,
                 disturbance: Any = None, noise_std: float = 0.0, seed: int = 0,
                 threads: int = 2, chunk: int | None = None, executor: Any = None,
                 progress: bool | Callable[[int, int], None] = True, substeps: int = 1,
-                bounds: bool = True, sdp: bool = True) -> MonteCarloResult:
+                bounds: bool = True, sdp: bool = True,
+                effects: Effects | None = None) -> MonteCarloResult:
     """Run ``runs`` simulations over sampled parameters and noise seeds.
 
     Parameters
@@ -367,94 +433,83 @@ def monte_carlo(model: EulerLagrangeModel, gains: Any, reference: Any = "paper",
         Progress on stderr (default) or to a callback.
     bounds, sdp : bool
         Check the certificate's sound bounds (level set; and SDP if ``sdp``) in every run.
+    effects : Effects, optional
+        Actuator chain and friction of every run (:mod:`elgain_opt.simulate.effects`).
     """
-    from .horizon import _grid, _substeps
-
-    if not isinstance(model, EulerLagrangeModel):
-        raise ValidationError("model", "an EulerLagrangeModel", type(model).__name__)
-    controller = gains if isinstance(gains, ModelFreePID) else ModelFreePID(as_gains(gains))
-    controller.check_model(model)
-    if isinstance(runs, bool) or not isinstance(runs, (int, np.integer)) or runs < 1:
-        raise ValidationError("runs", "a whole number >= 1", runs)
-    if isinstance(threads, bool) or not isinstance(threads, (int, np.integer)) or threads < 1:
-        raise ValidationError("threads", "a whole number >= 1", threads)
-    duration, dt, _steps = _grid(duration, dt)
-    sub = _substeps(substeps)
-    ref = make_reference(reference, model.n)
-    dist = expression_signal(disturbance, model.n)
-    vstd = number(noise_std, "noise_std", "nonnegative", "standard deviation")
-    P, varied = sample_parameters(model, int(runs), spread=spread, vary=vary, seed=seed)
-    seeds = np.random.default_rng([seed, 2]).integers(0, 2**31 - 1, int(runs))
-    size = int(chunk) if chunk else (max(1, math.ceil(runs / 8)) if executor else 50)
-    if size < 1:
-        raise ValidationError("chunk", "a whole number >= 1", chunk)
-    jobs = [_Chunk(model, controller, ref, dist, duration, dt, sub, vstd, P[a:a + size],
-                   tuple(int(s) for s in seeds[a:a + size]),
-                   1 if executor is not None else int(threads))
-            for a in range(0, int(runs), size)]
-    report = _progress_printer(progress)
-    t0 = time.perf_counter()
-    results: list[np.ndarray] = []
-    done = 0
-    if executor is None:
-        for job in jobs:
-            results.append(_run_chunk(job))
-            done += len(job.seeds)
-            report(done, int(runs))
-    else:
-        futures = [executor.submit(_run_chunk, job) for job in jobs]
-        for job, fut in zip(jobs, futures, strict=True):
-            results.append(np.asarray(fut.result()))
-            done += len(job.seeds)
-            report(done, int(runs))
-    elapsed = time.perf_counter() - t0
-    pk = np.vstack(results)
-    n = model.n
-    per = {name: pk[:, i * n:(i + 1) * n] for i, name in
-           enumerate(("eps", "e", "edot", "tau", "dtau"))}
-    peaks = {f"{k}_inf": v.max(axis=1) for k, v in per.items()}
-    peaks["x_inf"] = np.maximum.reduce([peaks["eps_inf"], peaks["e_inf"], peaks["edot_inf"]])
-    peaks["w_eff_sup2"] = pk[:, 5 * n + 3]
-    peaks = {k: peaks[k] for k in ("x_inf", "eps_inf", "e_inf", "edot_inf", "tau_inf",
-                                   "dtau_inf", "w_eff_sup2")}
+    st = _study(model, gains, reference, duration, dt, runs, disturbance, noise_std, threads,
+                substeps, effects)
+    P, varied = sample_parameters(model, st.runs, spread=spread, vary=vary, seed=seed)
+    seeds = run_seeds(seed, st.runs)
+    plant = Plant.of_model(model)
+    pop = run_population(plant, st.controller, st.reference, st.disturbance, st.duration,
+                         st.dt, P=P, seeds=seeds, noise_std=st.noise_std, effects=st.effects,
+                         substeps=st.substeps, threads=st.threads, chunk=chunk,
+                         executor=executor, progress=progress)
+    peaks = _peak_table(pop.peaks)
     bound_tab: dict[str, dict[str, np.ndarray]] = {}
     inertia: dict[str, Any] = {}
     if bounds:
-        bound_tab, inertia = _check_all(controller, model, P, ref, per, peaks["w_eff_sup2"], sdp)
+        bound_tab, inertia = _check_all(st.controller, plant.inertia_bounds(P), pop.peaks, sdp)
     names = tuple(s.name for s in model.parametric.symbols)
-    settings = {"model": model.name, "controller": controller.describe(),
-                "reference": ref.describe(), "disturbance": dist.describe(),
-                "noise_std": vstd, "duration": duration, "dt": dt, "substeps": sub,
+    settings = {"model": model.name, "controller": st.controller.describe(),
+                "reference": st.reference.describe(), "disturbance": st.disturbance.describe(),
+                "noise_std": st.noise_std, "duration": st.duration, "dt": st.dt,
+                "substeps": st.substeps,
                 "spread": spread if not isinstance(spread, Mapping) else dict(spread),
-                "seed": seed, "threads": threads, "chunk": size,
-                "executor": None if executor is None else type(executor).__name__}
-    return MonteCarloResult(int(runs), P, names, varied, seeds, peaks, bound_tab, inertia,
-                            elapsed, settings)
+                "seed": seed, "threads": st.threads,
+                "chunk": int(chunk) if chunk else (max(1, math.ceil(st.runs / 8)) if executor
+                                                   else 50),
+                "executor": None if executor is None else type(executor).__name__,
+                "effects": st.effects.to_dict()}
+    return MonteCarloResult(st.runs, P, names, varied, seeds, peaks, bound_tab, inertia,
+                            pop.elapsed, settings)
 
 
-def _check_all(controller: ModelFreePID, model: EulerLagrangeModel, P: np.ndarray,
-               ref: Reference, per: Mapping[str, np.ndarray], W: np.ndarray, sdp: bool
-               ) -> tuple[dict[str, dict[str, np.ndarray]], dict[str, Any]]:
+def _peak_table(pk: Peaks) -> dict[str, np.ndarray]:
+    """The per-run headline peaks of :class:`MonteCarloResult` (``peaks``)."""
+    return {"x_inf": pk.x_inf, "eps_inf": pk.eps.max(axis=1), "e_inf": pk.e.max(axis=1),
+            "edot_inf": pk.edot.max(axis=1), "tau_inf": pk.tau.max(axis=1),
+            "dtau_inf": pk.dtau.max(axis=1), "w_eff_sup2": pk.w_eff_2}
+
+
+def bound_certificate(controller: ModelFreePID, inertia: InertiaBounds, sdp: bool = True
+                      ) -> Any:
+    """The peak-bound certificate of ``controller``'s gains for inertia bounds covering a
+    population (:meth:`Plant.inertia_bounds`)."""
     from ..certify.certificate import certify
     from ..model.bounds import Bound
-    from .horizon import check_bounds
 
-    lo, hi, certified, how = population_inertia_bounds(model, P)
-    cert = certify(controller.gains, inertia_bounds=(Bound(lo, certified, how, lo),
+    lo, hi, certified, how = inertia
+    return certify(controller.gains, inertia_bounds=(Bound(lo, certified, how, lo),
                                                      Bound(hi, certified, how, hi)),
                    sdp=False, peak_sdp=sdp)
-    # every run starts at rest on the reference (Horizon.start_state): x(0) = 0
-    x0 = None
+
+
+def check_population(cert: Any, peaks: Peaks) -> dict[str, dict[str, Any]]:
+    """Each sound bound of ``cert`` against every run of a population, per method: the bound
+    on ||x||_inf (``x``), whether it held (``held``), the largest peak/bound (``worst_ratio``)
+    and whether it is ``sound``. Every run starts at rest on the reference: x(0) = 0."""
+    from .horizon import check_bounds
+
     tab: dict[str, dict[str, list]] = {}
+    W = np.atleast_1d(peaks.w_eff_2)
     for i in range(len(W)):
-        pj = {comp: per[comp][i].tolist() for comp in ("eps", "e", "edot")}
-        for b in check_bounds(cert, float(W[i]), pj, x0):
+        pj = {comp: peaks.joint(kind)[i].tolist() for comp, kind in
+              (("eps", PeakKind.EPS), ("e", PeakKind.E), ("edot", PeakKind.EDOT))}
+        for b in check_bounds(cert, float(W[i]), pj, None):
             t = tab.setdefault(b["method"], {"x": [], "held": [], "worst_ratio": [],
                                               "sound": b["sound"]})
             t["x"].append(b["x"])
             t["held"].append(b["held"])
             t["worst_ratio"].append(b["worst_ratio"])
-    out = {m: {"x": np.array(t["x"]), "held": np.array(t["held"], dtype=bool),
-               "worst_ratio": np.array(t["worst_ratio"]), "sound": t["sound"]}
-           for m, t in tab.items()}
-    return out, {"m_lo": lo, "m_hi": hi, "certified": certified, "method": how}
+    return {m: {"x": np.array(t["x"]), "held": np.array(t["held"], dtype=bool),
+                "worst_ratio": np.array(t["worst_ratio"]), "sound": t["sound"]}
+            for m, t in tab.items()}
+
+
+def _check_all(controller: ModelFreePID, inertia: InertiaBounds, peaks: Peaks, sdp: bool
+               ) -> tuple[dict[str, dict[str, np.ndarray]], dict[str, Any]]:
+    cert = bound_certificate(controller, inertia, sdp)
+    return check_population(cert, peaks), {"m_lo": inertia.lo, "m_hi": inertia.hi,
+                                           "certified": inertia.certified,
+                                           "method": inertia.method}
