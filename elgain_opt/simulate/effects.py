@@ -254,7 +254,8 @@ class Effects:
                     raise ValidationError(name, "keys among " + ", ".join(
                         f for f in kind.__dataclass_fields__ if f != "prefix"), unknown)
                 return kind(**value)
-            raise ValidationError(name, f"a {kind.__name__} or a mapping of its options",
+            article = "an" if kind.__name__[0] in "AEIOU" else "a"
+            raise ValidationError(name, f"{article} {kind.__name__} or a mapping of its options",
                                   type(value).__name__)
 
         return cls(make(actuator, Actuator, "actuator"), make(friction, Friction, "friction"))

@@ -259,14 +259,16 @@ class _Parts:
 
     def rows(self) -> tuple[str, ...]:
         """The series rows of a step, each n long (see :meth:`step`)."""
-        return (*_SERIES, *(("tau_applied",) if not self.effects.actuator.ideal else ()),
+        return (*_SERIES,
+                *(("tau_applied", "q_measured") if not self.effects.actuator.ideal else ()),
                 *(("w", "w_eff") if self.with_w else ()))
 
     def step(self) -> ca.Function:
         """One controller period: S -> S_next, series row, peaks row.
 
         The series row holds :meth:`rows` at t_k just after the sample (``tau`` the commanded
-        torque, ``tau_applied`` what the drive applies when the actuator is not ideal); the
+        torque; when the actuator is not ideal, ``tau_applied`` what the drive applies and
+        ``q_measured`` the position the law saw); the
         peaks row the largest |X_i|, |tau_i| (commanded) (and |w|_inf, |w|_2^2, |w_eff|_inf,
         |w_eff|_2^2) over the points of the period other than its end t_{k+1}^-, whose left
         limits the horizon reconstructs (zero-order hold), or over all of them (continuous
@@ -316,7 +318,7 @@ class _Parts:
             taupk = ca.fabs(tau_j) if taupk is None else ca.fmax(taupk, ca.fabs(tau_j))
             row = [xj[:n], xj[n:2 * n], X, tau_j]
             if not self.effects.actuator.ideal:
-                row.append(tau_aj)
+                row += [tau_aj, q_m]
             if self.with_w:
                 norms = _norms(w, w_eff)
                 wpk = norms if wpk is None else ca.fmax(wpk, norms)
@@ -398,13 +400,14 @@ class Horizon:
     peak_names : tuple of str
         Names of the entries of ``peaks``.
     effects : Effects
-        The actuator chain and friction baked into the structure (their numbers are the
-        inputs ``tau_max``, ``resolution``, ``viscous``, ``coulomb``, ``v_s`` where used;
-        :meth:`effect_inputs`).
+        The actuator chain and friction of the first build: only their structure is baked in;
+        their numbers are the inputs ``tau_max``, ``resolution``, ``viscous``, ``coulomb``,
+        ``v_s`` where used (:meth:`effect_inputs` gives them for any effects of the structure).
     layout : PeakLayout
         Where each kind of peak sits in ``peaks`` (:meth:`peaks_of` reads them by name).
     series_names : tuple of str
-        The series outputs (``tau`` commanded, ``tau_applied`` when the actuator is not ideal).
+        The series outputs (``tau`` commanded; ``tau_applied`` and ``q_measured`` when the
+        actuator is not ideal).
     """
 
     function: ca.Function
@@ -488,11 +491,17 @@ class Horizon:
             out[:, :self.n] = position_std * rng.standard_normal((self.steps, self.n))
         return out
 
-    def effect_inputs(self, revolute: Sequence[bool] | None = None) -> dict[str, np.ndarray]:
-        """The effect inputs' values (``revolute``: per joint, for the encoder resolution;
-        default every joint revolute)."""
+    def effect_inputs(self, effects: Effects, revolute: Sequence[bool] | None = None
+                      ) -> dict[str, np.ndarray]:
+        """The values of the effect inputs for ``effects`` (of this horizon's structure; the
+        horizon serves every value), ``revolute`` per joint for the encoder resolution
+        (default every joint revolute)."""
+        effects = effects.for_joints(self.n)
+        if effects.structure() != self.effects.structure():
+            raise ValidationError("effects", "effects of the horizon's structure "
+                                  f"({self.effects.describe()})", effects.describe())
         rev = (True,) * self.n if revolute is None else tuple(revolute)
-        return self.effects.inputs(self.n, rev)
+        return effects.inputs(self.n, rev)
 
     def peaks_of(self, values: Any) -> Peaks:
         """The ``peaks`` output (one run, or a stack of runs) read by name."""
@@ -800,7 +809,14 @@ class SimulationResult:
     eps, e, edot : numpy.ndarray
         The true state x = (eps, e, edot) of (4.5) at t_k, (N, n).
     tau : numpy.ndarray
-        Applied torque held over [t_k, t_k + dt), (N, n).
+        The controller's (commanded) torque held over [t_k, t_k + dt), (N, n); the applied
+        torque too when the actuator is ideal.
+    tau_applied : numpy.ndarray or None
+        The torque the drive applies (delayed, clipped) when the actuator is not ideal (see
+        :mod:`elgain_opt.simulate.effects`); None otherwise.
+    q_measured : numpy.ndarray or None
+        The position the law saw (noisy, quantized) at t_k, (N, n), when the actuator is not
+        ideal; None otherwise.
     w, w_eff : numpy.ndarray or None
         w of (4.3) and w_eff = w - (tau - alpha h) at t_k just after the sample, (N, n);
         None for controllers other than the model-free PID.
@@ -839,6 +855,8 @@ class SimulationResult:
     settings: dict[str, Any]
     controller: Controller | None = field(default=None, repr=False)
     paper_bound: dict[str, Any] | None = None
+    tau_applied: np.ndarray | None = None
+    q_measured: np.ndarray | None = None
 
     @property
     def x_inf(self) -> float:
@@ -861,8 +879,9 @@ class SimulationResult:
         out["settings"] = self.settings
         if series:
             out["series"] = {k: getattr(self, k).tolist() for k in
-                             ("t", "q", "qd", "q_d", "qd_d", "eps", "e", "edot", "tau", "w",
-                              "w_eff") if getattr(self, k) is not None}
+                             ("t", "q", "qd", "q_d", "qd_d", "eps", "e", "edot", "tau",
+                              "tau_applied", "q_measured", "w", "w_eff")
+                             if getattr(self, k) is not None}
         return out
 
     def summary(self) -> str:
@@ -939,7 +958,8 @@ def simulate(model: EulerLagrangeModel | str, controller: Any, reference: Any = 
              noise_std: float = 0.0, position_noise_std: float = 0.0, seed: int = 0,
              noise: np.ndarray | None = None, x0: Any = None, sampling: str = "zoh",
              substeps: int = 1, p: Any = None, compiled: bool | str = "auto",
-             bounds: bool = True) -> SimulationResult:
+             bounds: bool = True, actuator: Any = None, friction: Any = None,
+             plant: Any = None) -> SimulationResult:
     """Simulate the closed loop of ``model`` under ``controller`` (Section 5).
 
     Parameters
@@ -974,13 +994,22 @@ def simulate(model: EulerLagrangeModel | str, controller: Any, reference: Any = 
         RK4 steps per period (default 1); peaks are taken at both one-sided limits of every
         sample instant and at the ``substeps - 1`` interior points of each period.
     p : array, optional
-        Physical parameter values (order ``model.parametric.symbols``): runs the parametric
-        form of the model with them.
+        Physical parameter values (order ``model.parametric.symbols``, or ``plant``'s
+        ``parameter_names``): runs the parametric form of the model with them.
     compiled : bool or "auto"
         Use the compiled horizon (default where a C compiler is found).
     bounds : bool
         For the model-free PID, evaluate the certificate's sound ||x||_inf bounds at this run's
         W = sup_t |w_eff(t)|_2 and record whether they held.
+    actuator : Actuator or mapping, optional
+        Delay, saturation, encoder quantization and the velocity source
+        (:class:`elgain_opt.simulate.effects.Actuator`); default ideal.
+    friction : Friction or mapping, optional
+        Viscous and smooth Coulomb friction of the plant
+        (:class:`elgain_opt.simulate.effects.Friction`); default none.
+    plant : Plant, optional
+        A plant family (:class:`elgain_opt.simulate.plant.Plant`) to run at ``p`` (default
+        its nominal parameters) instead of the model's parametric form.
 
     Returns
     -------
@@ -990,8 +1019,43 @@ def simulate(model: EulerLagrangeModel | str, controller: Any, reference: Any = 
     ------
     ValidationError
         For bad input (dt <= 0, duration not a multiple of dt, wrong number of disturbance
-        expressions, NaN gains, ...), naming the field.
+        expressions, NaN gains, a negative delay, ...), naming the field.
     """
+    run = _run_inputs(model, controller, reference, duration, dt, disturbance, noise_std,
+                      position_noise_std, seed, x0, actuator, friction, plant, p)
+    hz = build_horizon(run.model, run.controller, run.duration, run.dt, substeps=substeps,
+                       sampling=sampling, parametric=run.p is not None, outputs="series",
+                       compiled=compiled, effects=run.effects, plant=run.plant)
+    noise_arr, noise_text = _noise_input(hz, run, noise)
+    r = hz.signal_samples(run.reference, run.disturbance)
+    args = _horizon_args(hz, run, r, noise_arr)
+    out = hz.evaluate(**args)
+    return _result(hz, out, r, run, noise_text, bounds)
+
+
+@dataclass(frozen=True)
+class _RunInputs:
+    """The validated inputs of one :func:`simulate` call."""
+
+    model: EulerLagrangeModel
+    controller: Controller
+    reference: Reference
+    disturbance: Signal
+    duration: float
+    dt: float
+    velocity_std: float
+    position_std: float
+    seed: int
+    x0: np.ndarray | None
+    effects: Effects
+    plant: Any
+    p: np.ndarray | None
+
+
+def _run_inputs(model: Any, controller: Any, reference: Any, duration: Any, dt: Any,
+                disturbance: Any, noise_std: Any, position_noise_std: Any, seed: Any, x0: Any,
+                actuator: Any, friction: Any, plant: Any, p: Any) -> _RunInputs:
+    """Validate what a run needs; every problem of the signals and noise is reported at once."""
     if isinstance(model, str):
         from ..model.load import load_model
 
@@ -1002,7 +1066,7 @@ def simulate(model: EulerLagrangeModel | str, controller: Any, reference: Any = 
     ctrl = _as_controller(controller)
     ctrl.check_model(model)
     n = model.n
-    duration, dt, steps = _grid(duration, dt)
+    duration, dt, _steps = _grid(duration, dt)
     problems = Problems()
     ref = dist = None
     try:
@@ -1013,85 +1077,113 @@ def simulate(model: EulerLagrangeModel | str, controller: Any, reference: Any = 
         dist = expression_signal(disturbance, n)
     except ValidationError as exc:
         problems.extend(exc)
-    try:
-        vstd = number(noise_std, "noise_std", "nonnegative", "standard deviation")
-    except ValidationError as exc:
-        problems.extend(exc)
-        vstd = 0.0
-    try:
-        pstd = number(position_noise_std, "position_noise_std", "nonnegative",
-                      "standard deviation")
-    except ValidationError as exc:
-        problems.extend(exc)
-        pstd = 0.0
+    stds = []
+    for value, name in ((noise_std, "noise_std"), (position_noise_std, "position_noise_std")):
+        try:
+            stds.append(number(value, name, "nonnegative", "standard deviation"))
+        except ValidationError as exc:
+            problems.extend(exc)
+            stds.append(0.0)
     if isinstance(seed, bool) or not isinstance(seed, (int, np.integer)) or seed < 0:
         problems.add("seed", "a whole number >= 0", seed)
+    effects = None
+    try:
+        effects = Effects.of(actuator, friction).for_joints(n)
+    except ValidationError as exc:
+        problems.extend(exc)
     problems.raise_if_any()
-    init = None if x0 is None else _x0(x0, n)
-    parametric = p is not None
-    hz = build_horizon(model, ctrl, duration, dt, substeps=substeps, sampling=sampling,
-                       parametric=parametric, outputs="series", compiled=compiled)
+    pv = None
+    if plant is not None or p is not None:
+        pv, plant = _parameters(model, plant, p)
+    return _RunInputs(model, ctrl, ref, dist, duration, dt, stds[0], stds[1], int(seed),
+                      None if x0 is None else _x0(x0, n), effects, plant, pv)
+
+
+def _parameters(model: EulerLagrangeModel, plant: Any, p: Any) -> tuple[np.ndarray, Any]:
+    """The parameter vector of a parametric run (and the plant family, if any)."""
+    if plant is None:
+        if model.parametric is None:
+            raise ValidationError("parametric", "a model with physical parameters",
+                                  f"model {model.name!r} has none")
+        names = tuple(s.name for s in model.parametric.symbols)
+        p0 = np.array([float(v) for v in model.parametric.values])
+    else:
+        names, p0 = plant.parameter_names, plant.p0
+    pv = p0 if p is None else np.asarray(p, dtype=float).reshape(-1)
+    if pv.shape != p0.shape or not np.all(np.isfinite(pv)):
+        raise ValidationError("p", f"{p0.size} finite parameter values ({', '.join(names)})",
+                              p)
+    return pv, plant
+
+
+def _noise_input(hz: Horizon, run: _RunInputs, noise: Any) -> tuple[np.ndarray, str]:
+    """The noise input (drawn from the seed, or given) and its description."""
     if noise is None:
-        noise_arr = hz.noise_samples(vstd, pstd, int(seed))
-        noise_text = noise_description(vstd, pstd, int(seed))
-    else:
-        noise_arr = np.asarray(noise, dtype=float)
-        if noise_arr.shape != (steps, 2 * n) or not np.all(np.isfinite(noise_arr)):
-            raise ValidationError("noise", f"a finite ({steps}, {2 * n}) array (one row per "
-                                  "period: position noise, then velocity noise)",
-                                  f"shape {noise_arr.shape}")
-        noise_text = "given sequence"
-    r = hz.signal_samples(ref, dist)
-    args: dict[str, Any] = {"x0": hz.start_state(r) if init is None else init, "r": r,
-                            "noise": noise_arr,
-                            **ctrl.gain_values(n)}
-    if parametric:
-        pv = np.asarray(p, dtype=float).reshape(-1)
-        if pv.shape != hz.p0.shape or not np.all(np.isfinite(pv)):
-            raise ValidationError("p", f"{hz.p0.size} finite parameter values "
-                                  f"({', '.join(hz.parameter_names)})", p)
-        args["p"] = pv
-    out = hz.evaluate(**args)
-    return _result(hz, out, r, ctrl, model, ref, dist, noise_text, duration, bounds,
-                   p=None if not parametric else args["p"])
+        return (hz.noise_samples(run.velocity_std, run.position_std, run.seed),
+                noise_description(run.velocity_std, run.position_std, run.seed))
+    arr = np.asarray(noise, dtype=float)
+    if arr.shape != (hz.steps, 2 * hz.n) or not np.all(np.isfinite(arr)):
+        raise ValidationError("noise", f"a finite ({hz.steps}, {2 * hz.n}) array (one row per "
+                              "period: position noise, then velocity noise)",
+                              f"shape {arr.shape}")
+    return arr, "given sequence"
 
 
-def _peak_metrics(hz: Horizon, peaks: np.ndarray) -> tuple[dict[str, Any], dict[str, list]]:
-    n = hz.n
-    pk = np.asarray(peaks, dtype=float).reshape(-1)
-    per = {name: pk[i * n:(i + 1) * n].tolist() for i, name in
-           enumerate(("eps", "e", "edot", "tau", "dtau"))}
-    m: dict[str, Any] = {f"{k}_inf": max(v) for k, v in per.items()}
-    m["x_inf"] = max(m["eps_inf"], m["e_inf"], m["edot_inf"])
-    if hz.with_w:
-        m.update(w_inf=pk[5 * n], w_sup2=pk[5 * n + 1], w_eff_inf=pk[5 * n + 2],
-                 w_eff_sup2=pk[5 * n + 3])
-    else:
-        m.update(w_inf=None, w_sup2=None, w_eff_inf=None, w_eff_sup2=None)
-    order = ["x_inf", "eps_inf", "e_inf", "edot_inf", "tau_inf", "dtau_inf", "w_inf",
-             "w_eff_inf", "w_sup2", "w_eff_sup2"]
-    return {k: (None if m[k] is None else float(m[k])) for k in order}, per
+def _horizon_args(hz: Horizon, run: _RunInputs, r: np.ndarray, noise: np.ndarray
+                  ) -> dict[str, Any]:
+    """The named inputs of the horizon for one run."""
+    revolute = run.plant.revolute if run.plant is not None else _revolute(run.model)
+    args: dict[str, Any] = {"x0": hz.start_state(r) if run.x0 is None else run.x0, "r": r,
+                            "noise": noise, **run.controller.gain_values(hz.n),
+                            **hz.effect_inputs(run.effects, revolute)}
+    if run.p is not None:
+        args["p"] = run.p
+    return args
 
 
-def peak_certificate(gains: Any, model: EulerLagrangeModel, p: Any = None) -> Any:
+def _revolute(model: EulerLagrangeModel) -> tuple[bool, ...]:
+    kinds = model.joint_kinds
+    return tuple(k != "prismatic" for k in kinds) if kinds else (True,) * model.n
+
+
+def peak_certificate(gains: Any, model: EulerLagrangeModel, p: Any = None,
+                     plant: Any = None) -> Any:
     """The certificate of ``gains`` on ``model`` with its sound ||x||_inf bounds (memoized).
 
     :func:`elgain_opt.certify.certificate.certify` with the model's certified inertia bounds (3.3)
-    (with ``p``: those of the model with these parameter values), the level-set bound (a) and the
-    SDP bound (b); the Section 4 SDPs (a)-(c) are skipped (not needed for the peak bounds).
+    (with ``p``: those of the model with these parameter values; with a ``plant`` family:
+    :meth:`~elgain_opt.simulate.plant.Plant.inertia_bounds` of that row), the level-set bound
+    (a) and the SDP bound (b); the Section 4 SDPs (a)-(c) are skipped (not needed for the peak
+    bounds).
     """
     from ..certify.certificate import certify
 
     key_p = None if p is None else tuple(float(v) for v in np.asarray(p).reshape(-1))
+    if plant is not None:
+        return memoized(("peak_certificate", gains, plant.fingerprint, key_p),
+                        lambda: bounds_certificate(gains, plant.inertia_bounds(
+                            np.array([key_p if key_p is not None else plant.p0]))))
 
     def build() -> Any:
-        plant = model
+        plant_model = model
         if key_p is not None:
             names = [sym.name for sym in model.parametric.symbols]
-            plant = model.with_parameters(**dict(zip(names, key_p, strict=True)))
-        return certify(gains, plant, sdp=False)
+            plant_model = model.with_parameters(**dict(zip(names, key_p, strict=True)))
+        return certify(gains, plant_model, sdp=False)
 
     return memoized(("peak_certificate", gains, model.fingerprint, key_p), build)
+
+
+def bounds_certificate(gains: Any, inertia: Sequence[Any], sdp: bool = True) -> Any:
+    """The peak-bound certificate of ``gains`` for given inertia bounds
+    ``(m_lo, m_hi, certified, method)`` (e.g. covering a population of plants)."""
+    from ..certify.certificate import certify
+    from ..model.bounds import Bound
+
+    lo, hi, certified, how = inertia
+    return certify(gains, inertia_bounds=(Bound(lo, certified, how, lo),
+                                          Bound(hi, certified, how, hi)),
+                   sdp=False, peak_sdp=sdp)
 
 
 def check_bounds(certificate: Any, W: float, per_joint: Mapping[str, Sequence[float]],
@@ -1136,15 +1228,16 @@ def check_bounds(certificate: Any, W: float, per_joint: Mapping[str, Sequence[fl
     return out
 
 
-def _result(hz: Horizon, out: Mapping[str, np.ndarray], r: np.ndarray, ctrl: Controller,
-            model: EulerLagrangeModel, ref: Reference, dist: Signal, noise_text: str,
-            duration: float, bounds: bool, p: np.ndarray | None) -> SimulationResult:
+def _result(hz: Horizon, out: Mapping[str, np.ndarray], r: np.ndarray, run: _RunInputs,
+            noise_text: str, bounds: bool) -> SimulationResult:
     n = hz.n
-    metrics, per = _peak_metrics(hz, out["peaks"])
+    ctrl, model = run.controller, run.model
+    peaks = hz.peaks_of(out["peaks"])
+    metrics, per = peaks.metrics(), peaks.per_joint()
     x_bound: list[dict[str, Any]] = []
     paper_bound = None
     if bounds and isinstance(ctrl, ModelFreePID):
-        cert = peak_certificate(ctrl.gains, model, p)
+        cert = peak_certificate(ctrl.gains, model, run.p, run.plant)
         x0_true = [*out["eps"][0], *out["e"][0], *out["edot"][0]]
         x_bound = check_bounds(cert, metrics["w_eff_sup2"], per, x0_true)
         paper_bound = {
@@ -1153,18 +1246,19 @@ def _result(hz: Horizon, out: Mapping[str, np.ndarray], r: np.ndarray, ctrl: Con
             "x_inf_below": metrics["x_inf"] <= cert.linf_gain * metrics["w_eff_inf"],
             "note": "the paper's (4.22) with ||w_eff||_inf: bounds gamma of Theorem 2, not "
                     "||x||_inf"}
-    series = {k: out[k] for k in _SERIES}
     settings = {
         "model": model.name, "controller": ctrl.describe(), "controller_kind": ctrl.kind,
-        "reference": ref.describe(), "disturbance": dist.describe(), "noise": noise_text,
-        "duration": duration, "dt": hz.dt, "steps": hz.steps, "sampling": hz.sampling,
-        "substeps": hz.substeps, "compiled": hz.compiled,
-        "parameters": None if p is None else dict(zip(hz.parameter_names, p.tolist(),
-                                                      strict=True)),
+        "reference": run.reference.describe(), "disturbance": run.disturbance.describe(),
+        "noise": noise_text, "duration": run.duration, "dt": hz.dt, "steps": hz.steps,
+        "sampling": hz.sampling, "substeps": hz.substeps, "compiled": hz.compiled,
+        "parameters": None if run.p is None else dict(zip(hz.parameter_names, run.p.tolist(),
+                                                          strict=True)),
+        "effects": run.effects.to_dict(),
     }
     return SimulationResult(
-        t=hz.times(), q=series["q"], qd=series["qd"], q_d=r[:, :n].copy(),
-        qd_d=r[:, n:2 * n].copy(), eps=series["eps"], e=series["e"], edot=series["edot"],
-        tau=series["tau"], w=out["w"] if hz.with_w else None,
+        t=hz.times(), q=out["q"], qd=out["qd"], q_d=r[:, :n].copy(),
+        qd_d=r[:, n:2 * n].copy(), eps=out["eps"], e=out["e"], edot=out["edot"],
+        tau=out["tau"], w=out["w"] if hz.with_w else None,
         w_eff=out["w_eff"] if hz.with_w else None, metrics=metrics, per_joint=per,
-        x_bound=x_bound, settings=settings, controller=ctrl, paper_bound=paper_bound)
+        x_bound=x_bound, settings=settings, controller=ctrl, paper_bound=paper_bound,
+        tau_applied=out.get("tau_applied"), q_measured=out.get("q_measured"))

@@ -183,7 +183,8 @@ def _run_chunk(job: _Chunk) -> np.ndarray:
                       for s in job.seeds])
     r = hz.signal_samples(job.reference, job.disturbance)
     values = {"x0": hz.start_state(r), "r": r, "noise": noise,
-              **job.controller.gain_values(hz.n), **hz.effect_inputs(job.plant.revolute)}
+              **job.controller.gain_values(hz.n),
+              **hz.effect_inputs(job.effects, job.plant.revolute)}
     if job.plant.parametric:
         values["p"] = np.ascontiguousarray(job.P, dtype=float)
     local = memoized(("mc_buffers", id(mapped)), threading.local)
@@ -476,13 +477,9 @@ def bound_certificate(controller: ModelFreePID, inertia: InertiaBounds, sdp: boo
                       ) -> Any:
     """The peak-bound certificate of ``controller``'s gains for inertia bounds covering a
     population (:meth:`Plant.inertia_bounds`)."""
-    from ..certify.certificate import certify
-    from ..model.bounds import Bound
+    from .horizon import bounds_certificate
 
-    lo, hi, certified, how = inertia
-    return certify(controller.gains, inertia_bounds=(Bound(lo, certified, how, lo),
-                                                     Bound(hi, certified, how, hi)),
-                   sdp=False, peak_sdp=sdp)
+    return bounds_certificate(controller.gains, inertia, sdp)
 
 
 def check_population(cert: Any, peaks: Peaks) -> dict[str, dict[str, Any]]:
