@@ -21,7 +21,8 @@ from matplotlib.figure import Figure
 
 from ..errors import ValidationError
 
-__all__ = ["paper_figure_objects", "paper_figures", "run_figure", "run_figure_object", "save"]
+__all__ = ["paper_figure_objects", "paper_figures", "robustness_figures", "run_figure",
+           "run_figure_object", "save"]
 
 _LETTERS = "abcdefghijklmnopqrstuvwxyz"
 _JOINT_COLORS = ("tab:blue", "tab:orange", "tab:green", "tab:red", "tab:purple", "tab:brown",
@@ -178,3 +179,50 @@ def run_figure_object(res: Any, title: str | None = None) -> Figure:
     s = res.settings
     fig.suptitle(title or f"{s['model']}: {s['controller']}", fontsize=9)
     return fig
+
+
+def robustness_figures(result: Any, out_dir: str | Path) -> list[Path]:
+    """Histograms of a robustness study (:class:`elgain_opt.design.scenarios.RobustnessResult`):
+    ||x||_inf over the runs, and per joint the peak torque and the peak torque rate with the
+    spec's limits drawn in (red). Writes ``hist_x_inf.png``, ``hist_torque.png``,
+    ``hist_torque_rate.png`` into ``out_dir``."""
+    spec = result.scenario_set.spec
+    pk = result.peaks
+    out = Path(out_dir)
+    runs = result.runs
+    bins = max(10, min(60, int(np.sqrt(runs)) * 2))
+    files = []
+    fig = _figure(1, 1, 3.4)
+    ax = fig.axes[0] if fig.axes else fig.add_subplot(1, 1, 1)
+    x = np.asarray(pk.x_inf, dtype=float)
+    ax.hist(x[np.isfinite(x)], bins=bins, color="tab:blue", alpha=0.8)
+    ax.set_xlabel(r"$\|x\|_\infty$ over the run")
+    ax.set_ylabel("runs")
+    ax.set_title(f"{spec.name}: {runs} runs of {result.scenario_set.duration:g} s")
+    for target in (spec.targets.get("x_inf"),):
+        if target is not None:
+            ax.axvline(target, color="tab:red", lw=1.5, label="target")
+            ax.legend(fontsize=8)
+    files.append(save(fig, out / "hist_x_inf.png"))
+    for attr, label, limits, name in (
+            ("tau", r"peak $|\tau_i|$ [N m]", spec.torque_limit, "hist_torque.png"),
+            ("dtau", r"peak $|\Delta\tau_i|$ [N m per period]", spec.torque_rate_limit,
+             "hist_torque_rate.png")):
+        values = getattr(pk, attr)
+        n = values.shape[1]
+        cols = min(n, 4)
+        rows = (n + cols - 1) // cols
+        fig = Figure(figsize=(3.4 * cols, 2.6 * rows), layout="constrained")
+        FigureCanvasAgg(fig)
+        for j in range(n):
+            ax = fig.add_subplot(rows, cols, j + 1)
+            v = values[:, j]
+            ax.hist(v[np.isfinite(v)], bins=bins, color=_JOINT_COLORS[j % len(_JOINT_COLORS)],
+                    alpha=0.8)
+            if np.isfinite(limits[j]):
+                ax.axvline(limits[j], color="tab:red", lw=1.5, label="limit")
+                ax.legend(fontsize=7)
+            ax.set_title(f"joint {j + 1}", fontsize=9)
+            ax.set_xlabel(label, fontsize=8)
+        files.append(save(fig, out / name))
+    return files
