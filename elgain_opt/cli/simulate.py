@@ -42,8 +42,12 @@ def register(sub: argparse._SubParsersAction) -> None:
             "x = (eps, e, edot) and its parts, ||tau||_inf, ||Delta tau||_inf (change per "
             "period), ||w||_inf of (4.3) and ||w_eff||_inf, and for the model-free PID the "
             "certificate's sound ||x||_inf bounds at W = sup|w_eff|_2 with whether each held "
-            "(exit code 3 if one did not). --out DIR writes a figure, the time series (CSV) and "
-            "the result (JSON)."
+            "(exit code 3 if one did not). Real-robot effects: --delay-samples, --saturation at "
+            "--torque-limit, --quantization (encoder counts), --velocity difference, --viscous "
+            "and --coulomb friction (the bounds stay sound: w_eff carries them). --out DIR "
+            "writes a figure, the time series (CSV) and the result (JSON). Example: elgain "
+            "simulate --kp 15,15 --ki 15,15 --alpha0 2 --alpha1 32 --noise-std 'sqrt(5e-3)' "
+            "--delay-samples 1 --quantization 131072 --velocity difference"
         ),
     )
     p.add_argument("--model", default="paper_2dof", metavar="NAME_OR_FILE",
@@ -81,9 +85,55 @@ def register(sub: argparse._SubParsersAction) -> None:
                    help="RK4 steps per period (default 1)")
     p.add_argument("--out", metavar="DIR",
                    help="write simulation.png, series.csv and simulation.json here")
+    add_effect_flags(p)
     add_locked_joints_flag(p)
     add_json_flag(p)
     p.set_defaults(run=run)
+
+
+def add_effect_flags(p: argparse.ArgumentParser) -> None:
+    """The real-robot effects of [spec.actuator] and [spec.friction] as options."""
+    g = p.add_argument_group("real-robot effects (as [spec.actuator] and [spec.friction])")
+    g.add_argument("--delay-samples", default="0", metavar="D",
+                   help="controller periods between measurement and applied torque (default 0)")
+    g.add_argument("--torque-limit", metavar="L[,L...]",
+                   help="the drives' torque limit per joint [N m]; with --saturation the "
+                        "applied torque is clipped there")
+    g.add_argument("--saturation", action="store_true",
+                   help="clip the applied torque at --torque-limit (peaks stay the commanded "
+                        "torque's)")
+    g.add_argument("--quantization", metavar="COUNTS[,COUNTS...]",
+                   help="encoder counts per revolution (revolute) or per metre (prismatic)")
+    g.add_argument("--velocity", default="measured", choices=("measured", "difference"),
+                   help="the velocity the law sees: measured with --noise-std (default) or the "
+                        "backward difference of the measured position")
+    g.add_argument("--viscous", metavar="B[,B...]",
+                   help="viscous friction per joint [N m s/rad], in the plant only")
+    g.add_argument("--coulomb", metavar="F[,F...]",
+                   help="Coulomb friction per joint [N m], smooth: F tanh(qd / v_s)")
+    g.add_argument("--smoothing-velocity", default="0.01", metavar="V",
+                   help="v_s of the smooth Coulomb model [rad/s] (default 0.01)")
+
+
+def effects_from_args(args: argparse.Namespace, n: int) -> tuple[Any, Any]:
+    """The Actuator and Friction the options describe (each error names its option)."""
+    from ..simulate.effects import Actuator, Friction  # the stage loads when the command runs
+
+    def per_joint(text: str | None, flag: str, check: str) -> list[float] | None:
+        return None if text is None else numbers(text, flag, n=n, check=check, broadcast=True)
+
+    limit = per_joint(args.torque_limit, "--torque-limit", "positive")
+    if args.saturation and limit is None:
+        raise ValidationError("--saturation", "a --torque-limit to clip at", "no limit")
+    actuator = Actuator(delay_samples=whole(args.delay_samples, "--delay-samples"),
+                        saturation=bool(args.saturation), torque_limit=limit,
+                        quantization=per_joint(args.quantization, "--quantization", "positive"),
+                        velocity=args.velocity)
+    friction = Friction(viscous=per_joint(args.viscous, "--viscous", "nonnegative") or (),
+                        coulomb=per_joint(args.coulomb, "--coulomb", "nonnegative") or (),
+                        smoothing_velocity=number(args.smoothing_velocity,
+                                                  "--smoothing-velocity", "positive"))
+    return actuator, friction
 
 
 def vector(text: str | None, field: str, n: int) -> list[float]:
@@ -148,6 +198,8 @@ def write_outputs(result: Any, out: str | Path) -> list[str]:
             w = csv.writer(fh)
             n = result.q.shape[1]
             names = ["q", "q_d", "qd", "qd_d", "eps", "e", "edot", "tau"]
+            if result.tau_applied is not None:
+                names += ["tau_applied", "q_measured"]
             if result.w is not None:
                 names += ["w", "w_eff"]
             w.writerow(["t"] + [f"{k}{i + 1}" for k in names for i in range(n)])
@@ -170,6 +222,7 @@ def run(args: argparse.Namespace) -> Output:
     out = output_directory(args.out)
     model = model_from_args(args)
     controller = controller_from_args(args, model)
+    actuator, friction = effects_from_args(args, model.n)
     reference = "paper" if args.reference == ["paper"] else list(args.reference)
     result = simulate(
         model, controller, reference, number(args.duration, "--duration", "positive"),
@@ -178,7 +231,7 @@ def run(args: argparse.Namespace) -> Output:
         position_noise_std=number(args.position_noise_std, "--position-noise-std",
                                   "nonnegative"),
         seed=whole(args.seed, "--seed"), sampling=args.sampling,
-        substeps=whole(args.substeps, "--substeps", 1))
+        substeps=whole(args.substeps, "--substeps", 1), actuator=actuator, friction=friction)
     data = result.to_dict()
     text = result.summary()
     if out is not None:

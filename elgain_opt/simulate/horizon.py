@@ -894,6 +894,8 @@ class SimulationResult:
                  f"  reference:    {s['reference']}",
                  f"  disturbance:  {s['disturbance']}",
                  f"  noise:        {s['noise']}",
+                 *([f"  effects:      {s['effects_description']}"]
+                   if not s.get("effects", {}).get("ideal", True) else []),
                  f"  ||x||_inf     = {m['x_inf']:.4f}   (eps {m['eps_inf']:.4f}, e "
                  f"{m['e_inf']:.4f}, edot {m['edot_inf']:.4f})",
                  f"  ||tau||_inf   = {m['tau_inf']:.4f} N m,  ||Delta tau||_inf = "
@@ -1253,7 +1255,7 @@ def _result(hz: Horizon, out: Mapping[str, np.ndarray], r: np.ndarray, run: _Run
         "sampling": hz.sampling, "substeps": hz.substeps, "compiled": hz.compiled,
         "parameters": None if run.p is None else dict(zip(hz.parameter_names, run.p.tolist(),
                                                           strict=True)),
-        "effects": run.effects.to_dict(),
+        "effects": run.effects.to_dict(), "effects_description": run.effects.describe(),
     }
     return SimulationResult(
         t=hz.times(), q=out["q"], qd=out["qd"], q_d=r[:, :n].copy(),

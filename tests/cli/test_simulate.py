@@ -106,3 +106,35 @@ def test_expressions_and_numbers_that_start_with_a_minus_sign(capsys):
                                    "--alpha1", "32"])
     assert code == 2 and "--kp (joint 1): expected a positive number, received -1.0" in err
 
+
+def test_real_robot_effects_as_options(capsys):
+    from elgain_opt.cli import main
+
+    code = main(["simulate", "--kp", "15,15", "--ki", "15,15", "--alpha0", "2", "--alpha1",
+                 "32", "--duration", "0.5", "--noise-std", "sqrt(5e-3)", "--delay-samples", "1",
+                 "--saturation", "--torque-limit", "10", "--quantization", "4096",
+                 "--velocity", "difference", "--viscous", "0.3", "--coulomb", "0.5,1",
+                 "--json"])
+    import json
+
+    out = capsys.readouterr()
+    assert code == 0, out.err
+    data = json.loads(out.out)
+    eff = data["settings"]["effects"]
+    assert eff["actuator"] == {"delay_samples": 1, "saturation": True, "torque_limit": [10, 10],
+                               "quantization": [4096, 4096], "velocity": "difference"}
+    assert eff["friction"]["coulomb"] == [0.5, 1.0] and data["bounds_held"] is True
+
+
+def test_effect_options_name_themselves(capsys):
+    from elgain_opt.cli import main
+
+    base = ["simulate", "--kp", "15,15", "--ki", "15,15", "--alpha0", "2", "--alpha1", "32"]
+    for extra, message in ((["--delay-samples", "-1"], "--delay-samples: expected a whole"),
+                           (["--saturation"], "--saturation: expected a --torque-limit"),
+                           (["--viscous", "1,2,3"], "--viscous: expected 1 or 2"),
+                           (["--coulomb", "-1"], "--coulomb (value 1): expected a number >= 0"),
+                           (["--quantization", "0"],
+                            "--quantization (value 1): expected a positive number")):
+        assert main(base + extra) == 2
+        assert message in capsys.readouterr().err
