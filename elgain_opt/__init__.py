@@ -70,6 +70,12 @@ _LAZY = {
     "ModelFreePID": "simulate.controllers",
     "ComputedTorquePID": "simulate.controllers",
     "ZeroTorque": "simulate.controllers",
+    "Actuator": "simulate.effects",
+    "Friction": "simulate.effects",
+    "Effects": "simulate.effects",
+    "Plant": "simulate.plant",
+    "ScenarioSet": "design.scenarios",
+    "RobustnessResult": "design.scenarios",
     "PerformanceSpec": "design.spec",
     "GainDesign": "design.gain_design",
 }

@@ -35,6 +35,16 @@ gains (:mod:`elgain_opt.design.gain_design`). The shipped example is ``examples/
     [spec.targets]                  # optional
     x_inf = 0.1
 
+Optional tables describe the real robot and how the design is validated out of sample:
+``[spec.actuator]`` (``delay_samples``, ``saturation`` -- default true, at the torque limit --,
+``quantization`` in encoder counts, ``velocity = "measured" | "difference"``), ``[spec.friction]``
+(``viscous``, ``coulomb``, ``smoothing_velocity``; see :mod:`elgain_opt.simulate.effects`),
+``[spec.uncertainty]`` (``payload_mass = [lo, hi]``, ``payload_link``, ``payload_com``, relative
+ranges ``masses``, ``inertias``, ``lengths``, ``com``, ``rotor_inertia``, ``armature``, named
+``parameters``, ``samples``, ``seed``), ``[spec.validation]`` (``horizon_factor``, ``runs``,
+``confidence``) and ``[spec.scenario]`` (one plant pinned by its parameters: a replayed
+scenario); :mod:`elgain_opt.design.scenarios` turns them into a scenario set.
+
 For a URDF, ``locked_joints = ["finger_left", ...]`` holds joints at zero and
 ``armature = [0.4, 0.4, ...]`` adds each drive's reflected inertia (kg m^2) to M's diagonal.
 

@@ -29,6 +29,15 @@ w_eff, and the certificates' sound bounds evaluated at W = sup_t |w_eff(t)|_2 mu
 every run. The sup is taken over the sample instants, both one-sided limits at each sample
 (tau jumps there), and the ``substeps - 1`` interior points of every period.
 
+Real-robot effects
+------------------
+With :class:`~elgain_opt.simulate.effects.Effects` (delay, saturation, encoder quantization,
+backward-difference velocity, friction) the step's state also carries the torques in flight and
+the previous measured position; the structure of the effects is baked in, their numbers are
+inputs. ``tau`` is then the commanded torque (peaks and limits judge it) and ``tau_applied``
+what the drive applies; friction is part of the disturbance in w, so (4.13) and the sound-bound
+check stay exact. With every effect off the horizon is exactly the ideal one.
+
 Integration
 -----------
 CasADi's ``rk`` integrator (classical RK4, ``simplify=True`` so it is an expandable, code-

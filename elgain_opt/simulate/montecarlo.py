@@ -236,10 +236,17 @@ def run_population(plant: Plant, controller: Controller, reference: Reference,
     if size < 1:
         raise ValidationError("chunk", "a whole number >= 1", chunk)
     fx = Effects() if effects is None else effects
-    jobs = [_Chunk(plant, controller, reference, disturbance, duration, dt, substeps,
-                   noise_std, P[a:a + size], tuple(int(s) for s in seeds[a:a + size]),
-                   1 if executor is not None else int(threads), position_noise_std, fx)
-            for a in range(0, runs, size)]
+    size = min(size, runs)
+    jobs = []
+    for a in range(0, runs, size):
+        # every chunk has the same number of runs (the last is padded by repeating its last
+        # run; the copies are dropped): one mapped function per process, whose set-up (about
+        # a second) is paid once
+        idx = np.minimum(np.arange(a, a + size), runs - 1)
+        jobs.append(_Chunk(plant, controller, reference, disturbance, duration, dt, substeps,
+                           noise_std, P[idx], tuple(int(seeds[i]) for i in idx),
+                           1 if executor is not None else int(threads), position_noise_std,
+                           fx))
     report = _progress_printer(progress)
     t0 = time.perf_counter()
     results: list[np.ndarray] = []
@@ -247,16 +254,16 @@ def run_population(plant: Plant, controller: Controller, reference: Reference,
     if executor is None:
         for job in jobs:
             results.append(_run_chunk(job))
-            done += len(job.seeds)
+            done = min(runs, done + size)
             report(done, runs)
     else:
         futures = [executor.submit(_run_chunk, job) for job in jobs]
-        for job, fut in zip(jobs, futures, strict=True):
+        for fut in futures:
             results.append(np.asarray(fut.result()))
-            done += len(job.seeds)
+            done = min(runs, done + size)
             report(done, runs)
     elapsed = time.perf_counter() - t0
-    raw = np.vstack(results)
+    raw = np.vstack(results)[:runs]
     layout = PeakLayout(plant.model.n, isinstance(controller, ModelFreePID))
     return PopulationRuns(Peaks.from_vector(raw, layout), raw, elapsed)
 
