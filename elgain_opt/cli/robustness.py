@@ -12,9 +12,12 @@ from pathlib import Path
 from typing import Any
 
 from ..errors import ValidationError
+from ..gains import as_gains
+from ..parsing import whole
 from ._common import Output, add_json_flag, jsonable
 
 ORDER = 55
+EXAMPLE = "elgain robustness examples/paper_2dof.toml --gains d/gains.json --runs 200 --out r"
 
 
 def register(sub: argparse._SubParsersAction) -> None:
@@ -37,13 +40,13 @@ def register(sub: argparse._SubParsersAction) -> None:
             "writes histograms (hist_x_inf.png, hist_torque.png, hist_torque_rate.png) with the "
             "limits drawn in, runs.csv, robustness.json and the worst scenarios' specs "
             "(worst_<quantity>.spec.json, readable by every command that takes a spec). Exit "
-            "code 3 when a limit is broken in any run. Example: elgain robustness "
-            "examples/paper_2dof.toml --gains d/gains.json --runs 200 --out r"
+            "code 3 when a limit is broken in any run."
         ),
     )
     p.add_argument("spec", metavar="SPEC.toml", help="the specification (TOML or JSON)")
     p.add_argument("--gains", required=True, metavar="GAINS",
-                   help="gains file (gains.json or gains.yaml of elgain design --out)")
+                   help="the gains: a gains file (gains.json or gains.yaml of elgain design "
+                        "--out), design.json, or numbers KP,KI,ALPHA0,ALPHA1")
     p.add_argument("--runs", metavar="N",
                    help="number of runs (default [spec.validation] runs, or one per plant)")
     p.add_argument("--scheduler", metavar="ADDRESS",
@@ -55,16 +58,6 @@ def register(sub: argparse._SubParsersAction) -> None:
     p.add_argument("--quiet", action="store_true", help="no progress bar on stderr")
     add_json_flag(p)
     p.set_defaults(run=run)
-
-
-def _whole(text: Any, field: str, minimum: int) -> int:
-    try:
-        v = int(str(text))
-    except ValueError:
-        raise ValidationError(field, f"a whole number >= {minimum}", text) from None
-    if v < minimum:
-        raise ValidationError(field, f"a whole number >= {minimum}", text)
-    return v
 
 
 class ProgressBar:
@@ -106,19 +99,16 @@ def _client(address: str) -> Any:
 
 
 def run(args: argparse.Namespace) -> Output:
-    from ..design.scenarios import ScenarioSet
+    from ..design.scenarios import ScenarioSet  # the stages load when the command runs
     from ..design.spec import PerformanceSpec
-    from ..outputs.export import read_gains
 
-    runs = None if args.runs is None else _whole(args.runs, "--runs", 1)
-    threads = _whole(args.threads, "--threads", 1)
+    runs = None if args.runs is None else whole(args.runs, "--runs", 1)
+    threads = whole(args.threads, "--threads", 1)
     out_dir = _out_dir(args.out)
     spec = PerformanceSpec.from_toml(args.spec)
-    gains = read_gains(args.gains)
     sset = ScenarioSet.from_spec(spec, runs=runs)
-    if gains.n != sset.model.n:
-        raise ValidationError("--gains", f"gains for {sset.model.n} joints (the spec's model)",
-                              f"{gains.n} joints")
+    # any form of gains (gains.json/yaml, design.json, numbers), checked as every stage does
+    gains = as_gains(args.gains, n=sset.model.n, field="--gains")
     bar = ProgressBar("robustness", quiet=args.quiet)
     client = _client(args.scheduler) if args.scheduler else None
     try:

@@ -45,9 +45,7 @@ def register(sub: argparse._SubParsersAction) -> None:
             "(exit code 3 if one did not). Real-robot effects: --delay-samples, --saturation at "
             "--torque-limit, --quantization (encoder counts), --velocity difference, --viscous "
             "and --coulomb friction (the bounds stay sound: w_eff carries them). --out DIR "
-            "writes a figure, the time series (CSV) and the result (JSON). Example: elgain "
-            "simulate --kp 15,15 --ki 15,15 --alpha0 2 --alpha1 32 --noise-std 'sqrt(5e-3)' "
-            "--delay-samples 1 --quantization 131072 --velocity difference"
+            "writes a figure, the time series (CSV) and the result (JSON)."
         ),
     )
     p.add_argument("--model", default="paper_2dof", metavar="NAME_OR_FILE",

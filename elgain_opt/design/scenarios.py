@@ -39,7 +39,7 @@ from typing import Any
 import numpy as np
 
 from ..errors import ValidationError
-from ..gains import PIDGains
+from ..gains import PIDGains, as_gains
 from ..model.euler_lagrange import EulerLagrangeModel
 from ..simulate.controllers import ModelFreePID
 from ..simulate.effects import Effects
@@ -224,18 +224,18 @@ class ScenarioSet:
         return bounds_certificate(gains, self.inertia_bounds(), sdp)
 
     # ---- runs ---------------------------------------------------------------------------
-    def run(self, gains: PIDGains, *, executor: Any = None, threads: int = 2,
+    def run(self, gains: Any, *, executor: Any = None, threads: int = 2,
             chunk: int | None = None, progress: bool | Callable[[int, int], None] = False,
             bounds: bool = True) -> RobustnessResult:
-        """Every scenario of the set with ``gains``; the result judges every limit.
+        """Every scenario of the set with ``gains`` (any form of
+        :func:`elgain_opt.gains.as_gains`); the result judges every limit.
 
         ``executor`` is a ``concurrent.futures``-style executor (a Dask ``Client``): chunks of
         runs are submitted to it; the result is the same with or without one.
         """
         from ..simulate.montecarlo import check_population, run_population
 
-        if not isinstance(gains, PIDGains):
-            raise ValidationError("gains", "PIDGains", type(gains).__name__)
+        gains = as_gains(gains, n=self.model.n)
         controller = ModelFreePID(gains)
         controller.check_model(self.model)
         s = self.spec
@@ -262,6 +262,7 @@ class ScenarioSet:
         from ..simulate.horizon import simulate
 
         sc = self.scenarios[scenario] if isinstance(scenario, int) else scenario
+        gains = as_gains(gains, n=self.model.n)
         s = self.spec
         parametric = self.plant.parametric
         return simulate(self.plant.model, gains, self.reference, self.duration, s.period,

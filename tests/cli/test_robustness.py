@@ -82,6 +82,13 @@ def test_json_keys_and_exit_0(tmp_path, capsys):
     assert "robustness [" in err  # the progress bar
 
 
+def test_json_keys_are_the_documented_ones(tmp_path, capsys, json_contract):
+    code, out, err = run_cli(capsys, "robustness", write_spec(tmp_path, samples=2), "--gains",
+                             "15,15,2,32", "--out", tmp_path / "o", "--json", "--quiet")
+    assert code == 0, err
+    json_contract("robustness", json.loads(out))
+
+
 def test_a_broken_limit_exits_3_and_out_writes_everything(tmp_path, capsys):
     spec = write_spec(tmp_path, rate=1.0)
     out_dir = tmp_path / "r"
@@ -152,4 +159,4 @@ def test_empty_range_and_bad_options_exit_2(tmp_path, capsys):
     three = PIDGains([15, 15, 15], [15, 15, 15], 2, 32)
     code, _, err = run_cli(capsys, "robustness", write_spec(tmp_path), "--gains",
                            write_gains(tmp_path, three))
-    assert code == 2 and "--gains: expected gains for 2 joints" in err
+    assert code == 2 and err.startswith("elgain: error: --gains") and "2 joints" in err
