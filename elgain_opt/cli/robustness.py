@@ -14,7 +14,7 @@ from typing import Any
 from ..errors import ValidationError
 from ..gains import as_gains
 from ..parsing import whole
-from ._common import Output, add_json_flag, jsonable
+from ._common import Output, add_json_flag, jsonable, output_directory
 
 ORDER = 55
 EXAMPLE = "elgain robustness examples/paper_2dof.toml --gains d/gains.json --runs 200 --out r"
@@ -104,7 +104,7 @@ def run(args: argparse.Namespace) -> Output:
 
     runs = None if args.runs is None else whole(args.runs, "--runs", 1)
     threads = whole(args.threads, "--threads", 1)
-    out_dir = _out_dir(args.out)
+    out_dir = output_directory(args.out)
     spec = PerformanceSpec.from_toml(args.spec)
     sset = ScenarioSet.from_spec(spec, runs=runs)
     # any form of gains (gains.json/yaml, design.json, numbers), checked as every stage does
@@ -129,21 +129,6 @@ def run(args: argparse.Namespace) -> Output:
                   message="" if result.all_limits_met else (
                       f"limits broken in {result.runs - int(result.run_met.sum())} of "
                       f"{result.runs} runs: " + (", ".join(broken) or "the loop diverged")))
-
-
-def _out_dir(out: str | None) -> Path | None:
-    """The output folder, checked before any work is done."""
-    if out is None:
-        return None
-    d = Path(out)
-    try:
-        d.mkdir(parents=True, exist_ok=True)
-        probe = d / ".elgain-write-test"
-        probe.write_text("")
-        probe.unlink()
-    except OSError as exc:
-        raise ValidationError("--out", "a writable directory", out, hint=exc.strerror) from None
-    return d
 
 
 def _summary(result: Any) -> str:

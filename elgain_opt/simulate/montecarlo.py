@@ -135,6 +135,22 @@ def sample_parameters(model: EulerLagrangeModel, runs: int, *, spread: float | M
 
 
 @dataclass(frozen=True)
+class _Loop:
+    """What every run of a population shares: the controller, the signals, the grid, the
+    noise levels and the effects."""
+
+    controller: Controller
+    reference: Reference
+    disturbance: Signal
+    duration: float
+    dt: float
+    substeps: int
+    noise_std: float
+    position_noise_std: float = 0.0
+    effects: Effects = field(default_factory=Effects)
+
+
+@dataclass(frozen=True)
 class _Chunk:
     """A picklable piece of a population of runs (runs on any executor).
 
@@ -144,18 +160,10 @@ class _Chunk:
     """
 
     plant: Plant
-    controller: Controller
-    reference: Reference
-    disturbance: Signal
-    duration: float
-    dt: float
-    substeps: int
-    noise_std: float
+    loop: _Loop
     P: np.ndarray
     seeds: tuple[int, ...]
     threads: int
-    position_noise_std: float = 0.0
-    effects: Effects = field(default_factory=Effects)
 
 
 def _chunk_horizon(job: _Chunk) -> Any:
@@ -163,9 +171,10 @@ def _chunk_horizon(job: _Chunk) -> Any:
 
     # symbolic families run the model's own parametric horizon (the plant adds nothing)
     chain = job.plant if job.plant.kind is PlantKind.CHAIN else None
-    return build_horizon(job.plant.model, job.controller, job.duration, job.dt,
-                         substeps=job.substeps, parametric=job.plant.parametric,
-                         outputs="peaks", compiled="auto", effects=job.effects, plant=chain)
+    loop = job.loop
+    return build_horizon(job.plant.model, loop.controller, loop.duration, loop.dt,
+                         substeps=loop.substeps, parametric=job.plant.parametric,
+                         outputs="peaks", compiled="auto", effects=loop.effects, plant=chain)
 
 
 def _run_chunk(job: _Chunk) -> np.ndarray:
@@ -179,12 +188,13 @@ def _run_chunk(job: _Chunk) -> np.ndarray:
     mapped = memoized(("mc_map", f.name(), hz.compiled, count, job.threads),
                       lambda: f.map(f"{f.name()}_mc", "thread" if job.threads > 1 else "serial",
                                     count, shared, []))
-    noise = np.stack([hz.noise_samples(job.noise_std, job.position_noise_std, s)
+    loop = job.loop
+    noise = np.stack([hz.noise_samples(loop.noise_std, loop.position_noise_std, s)
                       for s in job.seeds])
-    r = hz.signal_samples(job.reference, job.disturbance)
+    r = hz.signal_samples(loop.reference, loop.disturbance)
     values = {"x0": hz.start_state(r), "r": r, "noise": noise,
-              **job.controller.gain_values(hz.n),
-              **hz.effect_inputs(job.effects, job.plant.revolute)}
+              **loop.controller.gain_values(hz.n),
+              **hz.effect_inputs(loop.effects, job.plant.revolute)}
     if job.plant.parametric:
         values["p"] = np.ascontiguousarray(job.P, dtype=float)
     local = memoized(("mc_buffers", id(mapped)), threading.local)
@@ -235,7 +245,8 @@ def run_population(plant: Plant, controller: Controller, reference: Reference,
     size = int(chunk) if chunk else (max(1, math.ceil(runs / 8)) if executor else 50)
     if size < 1:
         raise ValidationError("chunk", "a whole number >= 1", chunk)
-    fx = Effects() if effects is None else effects
+    loop = _Loop(controller, reference, disturbance, duration, dt, substeps, noise_std,
+                 position_noise_std, Effects() if effects is None else effects)
     size = min(size, runs)
     jobs = []
     for a in range(0, runs, size):
@@ -243,10 +254,8 @@ def run_population(plant: Plant, controller: Controller, reference: Reference,
         # run; the copies are dropped): one mapped function per process, whose set-up (about
         # a second) is paid once
         idx = np.minimum(np.arange(a, a + size), runs - 1)
-        jobs.append(_Chunk(plant, controller, reference, disturbance, duration, dt, substeps,
-                           noise_std, P[idx], tuple(int(seeds[i]) for i in idx),
-                           1 if executor is not None else int(threads), position_noise_std,
-                           fx))
+        jobs.append(_Chunk(plant, loop, P[idx], tuple(int(seeds[i]) for i in idx),
+                           1 if executor is not None else int(threads)))
     report = _progress_printer(progress)
     t0 = time.perf_counter()
     results: list[np.ndarray] = []
@@ -365,16 +374,9 @@ class _Study:
     """The validated settings of a Monte Carlo study."""
 
     model: EulerLagrangeModel
-    controller: ModelFreePID
-    reference: Reference
-    disturbance: Signal
-    duration: float
-    dt: float
-    substeps: int
-    noise_std: float
+    loop: _Loop
     runs: int
     threads: int
-    effects: Effects
 
 
 def _study(model: Any, gains: Any, reference: Any, duration: Any, dt: Any, runs: Any,
@@ -396,8 +398,9 @@ def _study(model: Any, gains: Any, reference: Any, duration: Any, dt: Any, runs:
     ref = make_reference(reference, model.n)
     dist = expression_signal(disturbance, model.n)
     vstd = number(noise_std, "noise_std", "nonnegative", "standard deviation")
-    return _Study(model, controller, ref, dist, duration, dt, sub, vstd, int(runs),
-                  int(threads), _effects(effects, model.n, "zoh"))
+    loop = _Loop(controller, ref, dist, duration, dt, sub, vstd,
+                 effects=_effects(effects, model.n, "zoh"))
+    return _Study(model, loop, int(runs), int(threads))
 
 
 def run_seeds(seed: int, runs: int) -> np.ndarray:
@@ -449,26 +452,27 @@ def monte_carlo(model: EulerLagrangeModel, gains: Any, reference: Any = "paper",
     P, varied = sample_parameters(model, st.runs, spread=spread, vary=vary, seed=seed)
     seeds = run_seeds(seed, st.runs)
     plant = Plant.of_model(model)
-    pop = run_population(plant, st.controller, st.reference, st.disturbance, st.duration,
-                         st.dt, P=P, seeds=seeds, noise_std=st.noise_std, effects=st.effects,
-                         substeps=st.substeps, threads=st.threads, chunk=chunk,
+    lp = st.loop
+    pop = run_population(plant, lp.controller, lp.reference, lp.disturbance, lp.duration,
+                         lp.dt, P=P, seeds=seeds, noise_std=lp.noise_std, effects=lp.effects,
+                         substeps=lp.substeps, threads=st.threads, chunk=chunk,
                          executor=executor, progress=progress)
     peaks = _peak_table(pop.peaks)
     bound_tab: dict[str, dict[str, np.ndarray]] = {}
     inertia: dict[str, Any] = {}
     if bounds:
-        bound_tab, inertia = _check_all(st.controller, plant.inertia_bounds(P), pop.peaks, sdp)
+        bound_tab, inertia = _check_all(lp.controller, plant.inertia_bounds(P), pop.peaks, sdp)
     names = tuple(s.name for s in model.parametric.symbols)
-    settings = {"model": model.name, "controller": st.controller.describe(),
-                "reference": st.reference.describe(), "disturbance": st.disturbance.describe(),
-                "noise_std": st.noise_std, "duration": st.duration, "dt": st.dt,
-                "substeps": st.substeps,
+    settings = {"model": model.name, "controller": lp.controller.describe(),
+                "reference": lp.reference.describe(), "disturbance": lp.disturbance.describe(),
+                "noise_std": lp.noise_std, "duration": lp.duration, "dt": lp.dt,
+                "substeps": lp.substeps,
                 "spread": spread if not isinstance(spread, Mapping) else dict(spread),
                 "seed": seed, "threads": st.threads,
                 "chunk": int(chunk) if chunk else (max(1, math.ceil(st.runs / 8)) if executor
                                                    else 50),
                 "executor": None if executor is None else type(executor).__name__,
-                "effects": st.effects.to_dict()}
+                "effects": lp.effects.to_dict()}
     return MonteCarloResult(st.runs, P, names, varied, seeds, peaks, bound_tab, inertia,
                             pop.elapsed, settings)
 

@@ -204,8 +204,5 @@ BAD = [
 
 @pytest.mark.parametrize("kwargs, message", BAD)
 def test_bad_effects_are_named(kwargs, message):
-    args = dict(model=PAPER, controller=GAINS, reference="paper", duration=0.1, dt=1e-3,
-                compiled=False, bounds=False)
-    args.update(kwargs)
     with pytest.raises(ValidationError, match=message):
-        simulate(**args)
+        _run(duration=0.1, compiled=False, **kwargs)

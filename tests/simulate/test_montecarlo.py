@@ -107,15 +107,15 @@ def test_chunks_pickle_for_remote_workers():
     import pickle
 
     from elgain_opt.simulate.controllers import ModelFreePID
-    from elgain_opt.simulate.montecarlo import _Chunk, _run_chunk
+    from elgain_opt.simulate.montecarlo import _Chunk, _Loop, _run_chunk
     from elgain_opt.simulate.plant import Plant
     from elgain_opt.simulate.signals import PaperReference, ZeroSignal
 
     P, _ = sample_parameters(ARM, 2)
-    job = _Chunk(Plant.of_model(ARM), ModelFreePID(GAINS), PaperReference(), ZeroSignal(2),
-                 0.05, 1e-3, 1, 0.01, P, (1, 2), 1)
+    loop = _Loop(ModelFreePID(GAINS), PaperReference(), ZeroSignal(2), 0.05, 1e-3, 1, 0.01)
+    job = _Chunk(Plant.of_model(ARM), loop, P, (1, 2), 1)
     again = pickle.loads(pickle.dumps(job))
-    assert again.plant.model == ARM and again.controller.gains == GAINS
+    assert again.plant.model == ARM and again.loop.controller.gains == GAINS
     assert np.array_equal(_run_chunk(again), _run_chunk(job))
 
 
