@@ -251,9 +251,23 @@ class ScenarioSet:
             cert = self.certificate(gains)
             tab = check_population(cert, pop.peaks)
             held = np.logical_and.reduce([b["held"] for b in tab.values()]) if tab else None
+            if held is not None:  # only where the inertia bounds apply: q in the ranges
+                held = held & self._inside_ranges(pop.peaks)
         return RobustnessResult(self, gains, pop.peaks, self.limits(),
                                 check_limits(pop.peaks, self.limits()), held, pop.elapsed,
                                 self.inertia_bounds() if bounds else None)
+
+    def _inside_ranges(self, peaks: Peaks) -> np.ndarray:
+        """Runs that provably kept q inside the joint ranges (where the certificate's inertia
+        bounds hold): sup|q_d - centre| + sup|e| <= half-width on every joint. A diverged or
+        range-leaving run does not count as a bound that held."""
+        t = np.arange(round(self.duration / self.spec.period) + 1) * self.spec.period
+        q_d = self.reference.evaluate(t)[0]
+        rng = self.model.ranges_float
+        centre, half = rng.mean(axis=1), (rng[:, 1] - rng[:, 0]) / 2
+        reach = np.max(np.abs(q_d - centre), axis=0)
+        inside = np.all(reach + np.nan_to_num(peaks.e, nan=np.inf) <= half, axis=1)
+        return _finite_runs(peaks) & inside
 
     def simulate(self, gains: PIDGains, scenario: Scenario | int, *, bounds: bool = True
                  ) -> Any:
@@ -446,7 +460,8 @@ class RobustnessResult:
     met : numpy.ndarray (runs, limits)
         Whether each run respects each limit.
     bounds_held : numpy.ndarray (runs,) or None
-        Whether every sound bound of the certificate (over the whole set) held.
+        Whether every sound bound of the certificate (over the whole set) held in a run that
+        provably stayed inside the joint ranges (a diverged run never counts as held).
     elapsed : float
         Wall time of the runs [s].
     inertia : InertiaBounds or None
@@ -468,10 +483,8 @@ class RobustnessResult:
 
     @property
     def finite(self) -> np.ndarray:
-        """Runs whose peaks are finite (the loop did not diverge)."""
-        pk = self.peaks
-        return np.isfinite(pk.x_inf) & np.all(np.isfinite(pk.tau), axis=1) & np.all(
-            np.isfinite(pk.dtau), axis=1)
+        """Runs whose peaks are finite (the loop did not diverge to overflow)."""
+        return _finite_runs(self.peaks)
 
     @property
     def run_met(self) -> np.ndarray:
@@ -574,6 +587,11 @@ class RobustnessResult:
                 self.bounds_held[i])
             out.append(row)
         return out
+
+
+def _finite_runs(pk: Peaks) -> np.ndarray:
+    return np.isfinite(pk.x_inf) & np.all(np.isfinite(pk.tau), axis=1) & np.all(
+        np.isfinite(pk.dtau), axis=1)
 
 
 def _nan_as_inf(a: Any) -> np.ndarray:

@@ -501,10 +501,15 @@ def check_population(cert: Any, peaks: Peaks) -> dict[str, dict[str, Any]]:
 
     tab: dict[str, dict[str, list]] = {}
     W = np.atleast_1d(peaks.w_eff_2)
+    finite = np.isfinite(W)
+    probe = float(W[finite][0]) if finite.any() else 0.0
     for i in range(len(W)):
         pj = {comp: peaks.joint(kind)[i].tolist() for comp, kind in
               (("eps", PeakKind.EPS), ("e", PeakKind.E), ("edot", PeakKind.EDOT))}
-        for b in check_bounds(cert, float(W[i]), pj, None):
+        checks = check_bounds(cert, float(W[i]) if finite[i] else probe, pj, None)
+        if not finite[i]:  # a run that overflowed: no W, no bound, nothing held
+            checks = [dict(b, x=math.inf, held=False, worst_ratio=math.inf) for b in checks]
+        for b in checks:
             t = tab.setdefault(b["method"], {"x": [], "held": [], "worst_ratio": [],
                                               "sound": b["sound"]})
             t["x"].append(b["x"])

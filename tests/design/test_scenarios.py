@@ -120,6 +120,16 @@ def test_a_broken_limit_is_found_and_bounded():
         assert ok.failure_probability_bound() == pytest.approx(1 - 0.05 ** (1 / ok.runs))
 
 
+def test_a_diverging_loop_breaks_the_limits_and_holds_no_bound():
+    unstable = ScenarioSet.from_spec(PerformanceSpec.from_dict(paper_table(
+        actuator={"delay_samples": 30, "saturation": False})))
+    res = unstable.run(PIDGains([15, 15], [15, 15], 2, 500))
+    diverged = ~np.isfinite(res.peaks.x_inf) | (res.peaks.x_inf > 10)
+    assert diverged.any() and not res.all_limits_met
+    assert not np.any(res.bounds_held[diverged]) and res.fraction_bounds_held < 1
+    assert res.worst("x_inf").value == np.inf or res.worst("x_inf").value > 10
+
+
 def test_runs_cycle_the_plants_with_fresh_seeds():
     more = ScenarioSet.from_spec(SPEC, runs=25)
     assert len(more.scenarios) == 25
