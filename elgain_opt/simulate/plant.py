@@ -24,7 +24,10 @@ sits, and gives certified inertia bounds (3.3) for any set of rows p_i. Three ki
 
 A payload is a point mass at a point of a link's frame; it is folded into the parameters of
 the body that carries the link (mass, centre of mass, inertia by the parallel-axis theorem,
-exactly), so the horizon needs no payload input and a scenario is just a row p_i.
+exactly), so the horizon needs no payload input and a scenario is just a row p_i. Relative
+ranges act first, the payload is folded in after: a chain's "lengths" are its joints' offsets
+in their parents, so a payload site inside a body (a tool frame) keeps its position, while the
+``tip`` of a planar arm moves with the last link's length.
 """
 
 from __future__ import annotations
