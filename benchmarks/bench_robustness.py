@@ -76,9 +76,9 @@ def run() -> dict:
     t0 = time.perf_counter()
     sset.run(GAINS, bounds=False, chunk=10)  # warm: horizon built and compiled (empty cache)
     t_first = time.perf_counter() - t0
-    t0 = time.perf_counter()
+    t0, c0 = time.perf_counter(), time.process_time()
     threaded = sset.run(GAINS, bounds=False)
-    t_threads = time.perf_counter() - t0
+    t_threads, cpu = time.perf_counter() - t0, time.process_time() - c0
     t0 = time.perf_counter()
     checked = sset.run(GAINS, bounds=True)
     t_checked = time.perf_counter() - t0
@@ -120,7 +120,9 @@ def run() -> dict:
     notes = [
         f"Target (issue 14): 1000 robustness runs of 8 s with every effect on under 10 s on 2 "
         f"cores. Measured: {t_threads:.2f} s threaded ({t_threads / 10:.2f} of the target), "
-        f"{t_dask:.2f} s on 2 Dask worker processes (ratio {t_dask / t_threads:.2f}).",
+        f"{t_dask:.2f} s on 2 Dask worker processes (ratio {t_dask / t_threads:.2f}). The "
+        f"threaded runs took {cpu:.2f} s of CPU time (both threads), i.e. {cpu / 2:.2f} s of "
+        "wall time on 2 otherwise idle cores: a figure that the machine's load hardly moves.",
         f"||x||_inf over the 1000 runs: median {xq[0]:.4f}, max {xq[1]:.4f}; limits met in "
         f"{int(threaded.run_met.sum())}/{RUNS} runs; inertia bounds over the set "
         f"[{checked.inertia.lo:.3f}, {checked.inertia.hi:.3f}] (certified "
