@@ -29,6 +29,15 @@ w_eff, and the certificates' sound bounds evaluated at W = sup_t |w_eff(t)|_2 mu
 every run. The sup is taken over the sample instants, both one-sided limits at each sample
 (tau jumps there), and the ``substeps - 1`` interior points of every period.
 
+Real-robot effects
+------------------
+With :class:`~elgain_opt.simulate.effects.Effects` (delay, saturation, encoder quantization,
+backward-difference velocity, friction) the step's state also carries the torques in flight and
+the previous measured position; the structure of the effects is baked in, their numbers are
+inputs. ``tau`` is then the commanded torque (peaks and limits judge it) and ``tau_applied``
+what the drive applies; friction is part of the disturbance in w, so (4.13) and the sound-bound
+check stay exact. With every effect off the horizon is exactly the ideal one.
+
 Integration
 -----------
 CasADi's ``rk`` integrator (classical RK4, ``simplify=True`` so it is an expandable, code-
@@ -66,6 +75,8 @@ from ..numeric.cache import find_compiler, memoized
 from ..numeric.functions import numeric_model
 from ..parsing import number
 from .controllers import Controller, ModelFreePID
+from .effects import Effects, VelocitySource
+from .peaks import PeakLayout, Peaks
 from .signals import Reference, Signal, expression_signal, make_reference
 
 __all__ = [
@@ -123,39 +134,96 @@ def _interp3(u: Any, s0: Any, s1: Any, s2: Any) -> Any:
 
 
 class _Parts:
-    """The SX building blocks of one horizon: the law on measurements, the quantities at a
-    point (X, w, w_eff), the plant integrator over a substep, one step, the final point."""
+    """The SX building blocks of one horizon: the measurement and the law, the actuator
+    chain, the quantities at a point (X, w, w_eff), the plant integrator over a substep, one
+    step, the final point.
+
+    The step's state S is (q, qd, eps, eps^c) and, with the effects of
+    :mod:`elgain_opt.simulate.effects`, the torques in flight (delay: D n entries, oldest
+    first) and the previous measured position (backward-difference velocity: n entries).
+    With every effect off the expressions are exactly those of the ideal loop.
+    """
 
     def __init__(self, model: EulerLagrangeModel, controller: Controller, dt: float,
-                 substeps: int, sampling: str, parametric: bool):
+                 substeps: int, sampling: str, parametric: bool, effects: Effects,
+                 dynamics: Any = None):
         n = self.n = model.n
-        nm = numeric_model(model, parametric=parametric)
-        self.fn = nm.fn
-        self.npar = len(nm.p0) if parametric else 0
+        if dynamics is None:
+            nm = numeric_model(model, parametric=parametric)
+            dynamics = nm.fn
+            self.npar = len(nm.p0) if parametric else 0
+        else:  # a plant family's functions (simulate.plant): p is their last input
+            self.npar = dynamics.M.numel_in(1)
+        self.fn = dynamics
         self.controller = controller
         self.with_w = isinstance(controller, ModelFreePID)
         self.blk, self.npts = 4 * n, 2 * substeps + 1
         self.dt, self.substeps, self.h = dt, substeps, dt / substeps
         self.continuous = sampling == "continuous"
         self.parametric = parametric
+        self.effects = effects
+        act = effects.actuator
+        self.delay = act.delay_samples
+        self.difference = act.velocity is VelocitySource.DIFFERENCE
         self.nz = ca.SX.sym("noise", 2 * n)  # position noise, velocity noise (controller only)
         self.gsym = {name: ca.SX.sym(name, size) for name, size in controller.gain_inputs(n)}
         self.p = ca.SX.sym("p", self.npar)
         self.extra = [self.p] if parametric else []
+        self.fx = {name: ca.SX.sym(name, size) for name, size in effects.input_sizes(n)}
+        #: state size: q, qd, eps, eps^c, torques in flight, previous measured position
+        self.nstate = 4 * n + self.delay * n + (n if self.difference else 0)
 
     def signals(self, vec: Any) -> tuple[Any, Any, Any, Any]:
         n = self.n
         return vec[:n], vec[n:2 * n], vec[2 * n:3 * n], vec[3 * n:]
 
-    def law(self, q: Any, qd: Any, eps_c: Any, sig: tuple) -> Any:
-        """The controller's torque from the measurements y = (q + n_q, qd + n_v)."""
-        n = self.n
-        q_d, qd_d, qdd_d, _ = sig
-        return self.controller.torque(q + self.nz[:n], qd + self.nz[n:], eps_c, q_d, qd_d,
-                                      qdd_d, self.gsym)
+    # ---- sensors, law, actuator ------------------------------------------------------------
+    def quantize(self, q: Any) -> Any:
+        """The encoder's reading: a whole number of counts of resolution Delta."""
+        if "resolution" not in self.fx:
+            return q
+        res = self.fx["resolution"]
+        return res * ca.floor(q / res + 0.5)
 
+    def measure(self, q: Any, qd: Any, q_prev: Any) -> tuple[Any, Any]:
+        """The measurements the law sees: position (noisy, quantized) and velocity."""
+        n = self.n
+        q_m = self.quantize(q + self.nz[:n])
+        if self.difference:
+            return q_m, (q_m - q_prev) / self.dt
+        return q_m, qd + self.nz[n:]
+
+    def law(self, q: Any, qd: Any, eps_c: Any, sig: tuple, q_prev: Any = None
+            ) -> tuple[Any, Any]:
+        """The controller's (commanded) torque, and the measured position it used."""
+        q_d, qd_d, qdd_d, _ = sig
+        q_m, v_m = self.measure(q, qd, q_prev)
+        return self.controller.torque(q_m, v_m, eps_c, q_d, qd_d, qdd_d, self.gsym), q_m
+
+    def actuate(self, tau_c: Any, in_flight: Any) -> tuple[Any, Any]:
+        """The applied torque (delayed, clipped) and the torques left in flight."""
+        n = self.n
+        if self.delay:
+            tau_a, in_flight = in_flight[:n], ca.vertcat(in_flight[n:], tau_c)
+        else:
+            tau_a = tau_c
+        if "tau_max" in self.fx:
+            lim = self.fx["tau_max"]
+            tau_a = ca.fmin(ca.fmax(tau_a, -lim), lim)
+        return tau_a, in_flight
+
+    def disturbance(self, qd: Any, d: Any) -> Any:
+        """d - f(qd): the disturbance with the plant's friction (module effects)."""
+        if "viscous" not in self.fx:
+            return d
+        fx = self.fx
+        return d - (fx["viscous"] * qd + fx["coulomb"] * ca.tanh(qd / fx["v_s"]))
+
+    # ---- the quantities of Section 4 at a point --------------------------------------------
     def point(self, x: Any, sig: tuple, tau: Any) -> tuple[Any, Any, Any]:
-        """The true state X = (eps, e, edot), and w (4.3), w_eff at a point (None if no w)."""
+        """The true state X = (eps, e, edot), and w (4.3), w_eff at a point (None if no w);
+        ``tau`` is the applied torque. Friction is part of the disturbance, so w carries
+        +f(qd) and (4.13) holds exactly."""
         n = self.n
         q_d, qd_d, qdd_d, d = sig
         q, qd, eps = x[:n], x[n:2 * n], x[2 * n:3 * n]
@@ -167,7 +235,8 @@ class _Parts:
         s = qd_d + kp * e + ki * eps  # (4.4)
         sdot = qdd_d + kp * edot + ki * e
         fn, extra = self.fn, self.extra
-        w = fn.M(q, *extra) @ sdot + fn.C(q, qd, *extra) @ s + fn.g(q, *extra) - d
+        w = fn.M(q, *extra) @ sdot + fn.C(q, qd, *extra) @ s + fn.g(q, *extra) \
+            - self.disturbance(qd, d)
         h = ki * eps + kp * e + edot
         return X, w, w - (tau - alpha * h)
 
@@ -182,64 +251,83 @@ class _Parts:
         u = tl / self.h
         sig = self.signals(_interp3(u, samples[:blk], samples[blk:2 * blk], samples[2 * blk:]))
         q, qd = xi[:n], xi[n:2 * n]
-        tau = self.law(q, qd, xi[3 * n:], sig) if self.continuous else tau_in
-        rhs = [qd, self.fn.forward_dynamics(q, qd, tau, sig[3], *self.extra), sig[0] - q]
+        tau = self.law(q, qd, xi[3 * n:], sig)[0] if self.continuous else tau_in
+        rhs = [qd, self.fn.forward_dynamics(q, qd, tau, self.disturbance(qd, sig[3]),
+                                            *self.extra), sig[0] - q]
         if self.continuous:  # the controller integrates the measured error continuously
             rhs.append(sig[0] - (q + self.nz[:n]))
-        pint = ca.vertcat(tau_in, samples, self.nz, *self.gsym.values(), *self.extra)
+        pint = ca.vertcat(tau_in, samples, self.nz, *self.gsym.values(), *self.extra,
+                          *self.fx.values())
         dae = {"x": xi, "p": pint, "t": tl, "ode": ca.vertcat(*rhs)}
         return ca.integrator("plant", "rk", dae, 0.0, self.h,
                              {"number_of_finite_elements": 1, "simplify": True}).expand()
 
     def inputs(self) -> tuple[list[Any], list[str]]:
-        names = ["noise", *self.gsym, *(["p"] if self.parametric else [])]
-        return [self.nz, *self.gsym.values(), *self.extra], names
+        names = ["noise", *self.gsym, *(["p"] if self.parametric else []), *self.fx]
+        return [self.nz, *self.gsym.values(), *self.extra, *self.fx.values()], names
+
+    def rows(self) -> tuple[str, ...]:
+        """The series rows of a step, each n long (see :meth:`step`)."""
+        return (*_SERIES,
+                *(("tau_applied", "q_measured") if not self.effects.actuator.ideal else ()),
+                *(("w", "w_eff") if self.with_w else ()))
 
     def step(self) -> ca.Function:
-        """One controller period: S = (q, qd, eps, eps^c) -> S_next, series row, peaks row.
+        """One controller period: S -> S_next, series row, peaks row.
 
-        The series row holds q, qd, eps, e, edot, tau (and w, w_eff) at t_k just after the
-        sample; the peaks row the largest |X_i|, |tau_i| (and |w|_inf, |w|_2^2, |w_eff|_inf,
+        The series row holds :meth:`rows` at t_k just after the sample (``tau`` the commanded
+        torque; when the actuator is not ideal, ``tau_applied`` what the drive applies and
+        ``q_measured`` the position the law saw); the
+        peaks row the largest |X_i|, |tau_i| (commanded) (and |w|_inf, |w|_2^2, |w_eff|_inf,
         |w_eff|_2^2) over the points of the period other than its end t_{k+1}^-, whose left
         limits the horizon reconstructs (zero-order hold), or over all of them (continuous
         law).
         """
         n, blk = self.n, self.blk
-        S = ca.SX.sym("S", 4 * n)
+        S = ca.SX.sym("S", self.nstate)
         r = ca.SX.sym("r", blk * self.npts)
 
         def block(j: int) -> Any:
             return r[j * blk:(j + 1) * blk]
 
-        q0, qd0, epsc0 = S[:n], S[n:2 * n], S[3 * n:]
+        q0, qd0, epsc0 = S[:n], S[n:2 * n], S[3 * n:4 * n]
+        in_flight = S[4 * n:4 * n + self.delay * n]
+        q_prev = S[4 * n + self.delay * n:] if self.difference else None
         sig0 = self.signals(block(0))
-        tau_k = self.law(q0, qd0, epsc0, sig0)
+        tau_k, q_m = self.law(q0, qd0, epsc0, sig0, q_prev)
+        tau_a, in_flight = self.actuate(tau_k, in_flight)
         plant = self.plant()
         if self.continuous:
             x = S
         else:
-            epsc_next = epsc0 + self.dt * (sig0[0] - (q0 + self.nz[:n]))
+            epsc_next = epsc0 + self.dt * (sig0[0] - q_m)
             x = S[:3 * n]
-        gains_extra = [self.nz, *self.gsym.values(), *self.extra]
+        gains_extra = [self.nz, *self.gsym.values(), *self.extra, *self.fx.values()]
         points = [(x, 0)]
         for i in range(self.substeps):
-            pv = ca.vertcat(ca.SX(0, 1) if self.continuous else tau_k, block(2 * i),
+            pv = ca.vertcat(ca.SX(0, 1) if self.continuous else tau_a, block(2 * i),
                             block(2 * i + 1), block(2 * i + 2), *gains_extra)
             x = plant(x0=x, p=pv)["xf"]
             points.append((x, 2 * i + 2))
-        S_next = x if self.continuous else ca.vertcat(x, epsc_next)
-        if not self.continuous:
+        if self.continuous:
+            S_next = x
+        else:
+            S_next = ca.vertcat(x, epsc_next, in_flight, *([q_m] if self.difference else []))
             points = points[:-1]  # t_{k+1}^-: reconstructed by the horizon from the series
         xpk = taupk = wpk = None
         series = None
         for xj, j in points:
             sig = self.signals(block(j))
-            tau_j = self.law(xj[:n], xj[n:2 * n], xj[3 * n:], sig) if j > 0 and \
-                self.continuous else tau_k
-            X, w, w_eff = self.point(xj, sig, tau_j)
+            if j > 0 and self.continuous:
+                tau_j = tau_aj = self.law(xj[:n], xj[n:2 * n], xj[3 * n:], sig)[0]
+            else:
+                tau_j, tau_aj = tau_k, tau_a
+            X, w, w_eff = self.point(xj, sig, tau_aj)
             xpk = ca.fabs(X) if xpk is None else ca.fmax(xpk, ca.fabs(X))
             taupk = ca.fabs(tau_j) if taupk is None else ca.fmax(taupk, ca.fabs(tau_j))
             row = [xj[:n], xj[n:2 * n], X, tau_j]
+            if not self.effects.actuator.ideal:
+                row += [tau_aj, q_m]
             if self.with_w:
                 norms = _norms(w, w_eff)
                 wpk = norms if wpk is None else ca.fmax(wpk, norms)
@@ -251,8 +339,25 @@ class _Parts:
         return ca.Function("step", [S, r, *ins], [S_next, series, pk],
                            ["S", "r", *names], ["S_next", "series", "peaks"], {"cse": True})
 
+    def start(self, x0: Any, fx: Mapping[str, Any]) -> Any:
+        """The step's initial state from x0 = (q, qd, eps)(0) (MX): the controller's integrator
+        at eps(0), no torque in flight, and the previous measured position as if the robot
+        had moved at qd(0) over the last period (quantized, without noise)."""
+        n = self.n
+        parts = [x0, x0[2 * n:3 * n]]
+        if self.delay:
+            parts.append(ca.MX.zeros(self.delay * n, 1))
+        if self.difference:
+            prev = x0[:n] - self.dt * x0[n:2 * n]
+            if "resolution" in fx:
+                res = fx["resolution"]
+                prev = res * ca.floor(prev / res + 0.5)
+            parts.append(prev)
+        return ca.vertcat(*parts)
+
     def final_point(self) -> ca.Function:
-        """X, w, w_eff at t_N^- from the final state, the last sample's torque and signals."""
+        """X, w, w_eff at t_N^- from the final state, the last sample's applied torque and
+        signals."""
         n = self.n
         x = ca.SX.sym("xf", 3 * n)
         sig = ca.SX.sym("sig", self.blk)
@@ -303,6 +408,15 @@ class Horizon:
         The model's own parameter values (parametric horizons).
     peak_names : tuple of str
         Names of the entries of ``peaks``.
+    effects : Effects
+        The actuator chain and friction of the first build: only their structure is baked in;
+        their numbers are the inputs ``tau_max``, ``resolution``, ``viscous``, ``coulomb``,
+        ``v_s`` where used (:meth:`effect_inputs` gives them for any effects of the structure).
+    layout : PeakLayout
+        Where each kind of peak sits in ``peaks`` (:meth:`peaks_of` reads them by name).
+    series_names : tuple of str
+        The series outputs (``tau`` commanded; ``tau_applied`` and ``q_measured`` when the
+        actuator is not ideal).
     """
 
     function: ca.Function
@@ -320,6 +434,9 @@ class Horizon:
     p0: np.ndarray
     peak_names: tuple[str, ...]
     with_w: bool
+    effects: Effects = field(default_factory=Effects)
+    layout: PeakLayout | None = None
+    series_names: tuple[str, ...] = ()
 
     _signal_cache: dict = field(default_factory=dict, repr=False, compare=False)
     _local: threading.local = field(default_factory=threading.local, repr=False, compare=False)
@@ -382,6 +499,22 @@ class Horizon:
         if position_std > 0:
             out[:, :self.n] = position_std * rng.standard_normal((self.steps, self.n))
         return out
+
+    def effect_inputs(self, effects: Effects, revolute: Sequence[bool] | None = None
+                      ) -> dict[str, np.ndarray]:
+        """The values of the effect inputs for ``effects`` (of this horizon's structure; the
+        horizon serves every value), ``revolute`` per joint for the encoder resolution
+        (default every joint revolute)."""
+        effects = effects.for_joints(self.n)
+        if effects.structure() != self.effects.structure():
+            raise ValidationError("effects", "effects of the horizon's structure "
+                                  f"({self.effects.describe()})", effects.describe())
+        rev = (True,) * self.n if revolute is None else tuple(revolute)
+        return effects.inputs(self.n, rev)
+
+    def peaks_of(self, values: Any) -> Peaks:
+        """The ``peaks`` output (one run, or a stack of runs) read by name."""
+        return Peaks.from_vector(values, self.layout or PeakLayout(self.n, self.with_w))
 
     def evaluate(self, **inputs: Any) -> dict[str, np.ndarray]:
         """Evaluate numerically, without copies: time-major arrays in and out.
@@ -448,7 +581,8 @@ def _time_major(value: Any, rows: int, cols: int, name: str) -> np.ndarray:
 def build_horizon(model: EulerLagrangeModel, controller: Controller | str, duration: float,
                   dt: float, *, substeps: int = 1, sampling: str = "zoh",
                   parametric: bool = False, outputs: str = "series",
-                  compiled: bool | str = False, derivatives: bool = False) -> Horizon:
+                  compiled: bool | str = False, derivatives: bool = False,
+                  effects: Effects | None = None, plant: Any = None) -> Horizon:
     """The simulation over ``duration`` at controller period ``dt`` as one CasADi Function.
 
     Parameters
@@ -479,6 +613,13 @@ def build_horizon(model: EulerLagrangeModel, controller: Controller | str, durat
     derivatives : bool
         With ``compiled``, also generate the forward and reverse derivatives so the compiled
         function stays differentiable (gain tuning with IPOPT).
+    effects : Effects, optional
+        The actuator chain and friction (:mod:`elgain_opt.simulate.effects`); their structure
+        is baked in, their numbers are inputs. Default: the ideal loop (the horizon is then
+        exactly the one without effects). Actuator effects need ``sampling="zoh"``.
+    plant : Plant, optional
+        A plant family (:class:`elgain_opt.simulate.plant.Plant`) whose parameter vector is the
+        input ``p`` (implies ``parametric``): e.g. a URDF chain with varied masses and payload.
 
     Returns
     -------
@@ -507,14 +648,38 @@ def build_horizon(model: EulerLagrangeModel, controller: Controller | str, durat
     if compiled == "auto":
         compiled = find_compiler() is not None
     compiled = bool(compiled)
-    if parametric and model.parametric is None:
+    effects = _effects(effects, model.n, sampling)
+    if plant is not None:
+        if plant.model.n != model.n:
+            raise ValidationError("plant", f"a plant with {model.n} joints (the model's)",
+                                  f"{plant.model.n} joints")
+        parametric = True
+    elif parametric and model.parametric is None:
         raise ValidationError("parametric", "a model with physical parameters",
                               f"model {model.name!r} has none")
     key = ("horizon", model.fingerprint, model.parametric_fingerprint if parametric else "",
            controller.structure(), steps, dtf, sub, sampling, bool(parametric), outputs,
            compiled, bool(derivatives))
+    if not effects.ideal or plant is not None:
+        key += (effects.structure(), None if plant is None else plant.fingerprint)
     return memoized(key, lambda: _build(model, controller, steps, dtf, sub, sampling,
-                                        bool(parametric), outputs, compiled, bool(derivatives)))
+                                        bool(parametric), outputs, compiled, bool(derivatives),
+                                        effects, plant))
+
+
+def _effects(effects: Any, n: int, sampling: str) -> Effects:
+    """The effects for n joints, checked against the sampling mode."""
+    if effects is None:
+        return Effects()
+    if not isinstance(effects, Effects):
+        raise ValidationError("effects", "an Effects (actuator and friction)",
+                              type(effects).__name__)
+    effects = effects.for_joints(n)
+    if sampling == "continuous" and not effects.actuator.ideal:
+        raise ValidationError("sampling", "'zoh' with actuator effects (delay, saturation, "
+                              "quantization, difference velocity act on the sampled loop)",
+                              sampling)
+    return effects
 
 
 def _controller_by_name(name: str) -> Controller:
@@ -542,12 +707,17 @@ class _StructurePID(ModelFreePID):
 
 def _build(model: EulerLagrangeModel, controller: Controller, steps: int, dt: float,
            substeps: int, sampling: str, parametric: bool, outputs: str, compiled: bool,
-           derivatives: bool) -> Horizon:
+           derivatives: bool, effects: Effects, plant: Any) -> Horizon:
     n = model.n
-    parts = _Parts(model, controller, dt, substeps, sampling, parametric)
+    dynamics = None if plant is None else plant.functions()
+    parts = _Parts(model, controller, dt, substeps, sampling, parametric, effects, dynamics)
     step = parts.step()
     with_w = parts.with_w
-    nm = numeric_model(model, parametric=parametric)
+    if plant is None:
+        nm = numeric_model(model, parametric=parametric)
+        p_names, p0 = (nm.parameter_names, nm.p0) if parametric else ((), np.zeros(0))
+    else:
+        p_names, p0 = plant.parameter_names, plant.p0
     npts = 2 * substeps + 1
     blk = 4 * n
     x0 = ca.MX.sym("x0", 3 * n)
@@ -555,16 +725,22 @@ def _build(model: EulerLagrangeModel, controller: Controller, steps: int, dt: fl
     NZ = ca.MX.sym("noise", 2 * n, steps)
     gains = [ca.MX.sym(name, size) for name, size in controller.gain_inputs(n)]
     gain_names = tuple(name for name, _ in controller.gain_inputs(n))
-    extra = [ca.MX.sym("p", len(nm.p0))] if parametric else []
-    S0 = ca.vertcat(x0, x0[2 * n:3 * n])
-    S_all, SER, PK = step.mapaccum("steps", steps)(S0, R, NZ, *gains, *extra)
+    extra = [ca.MX.sym("p", len(p0))] if parametric else []
+    fx = {name: ca.MX.sym(name, size) for name, size in effects.input_sizes(n)}
+    S0 = parts.start(x0, fx)
+    S_all, SER, PK = step.mapaccum("steps", steps)(S0, R, NZ, *gains, *extra, *fx.values())
     xf = S_all[:3 * n, steps - 1]
+    rows = parts.rows()
+
+    def row(name: str) -> Any:
+        i = rows.index(name)
+        return SER[i * n:(i + 1) * n, :]
 
     def rowmax(A: Any) -> Any:
         return ca.vertcat(*[ca.mmax(A[i, :]) for i in range(A.shape[0])])
 
-    # series rows: q, qd, eps, e, edot, tau [, w, w_eff]
-    tau = SER[5 * n:6 * n, :]
+    tau = row("tau")  # commanded: the limits judge it
+    tau_a = row("tau_applied") if "tau_applied" in rows else tau  # what w_eff carries
     pk = rowmax(PK)
     xpk = pk[:3 * n]
     taupk = pk[3 * n:4 * n]
@@ -572,43 +748,45 @@ def _build(model: EulerLagrangeModel, controller: Controller, steps: int, dt: fl
     wp = pk[4 * n:] if with_w else None
     if sampling == "zoh":
         # the step leaves out its end t_{k+1}^-. There x and w equal their values at
-        # t_{k+1}^+ (continuous); only tau jumps, so w_eff(t_k^-) = w_eff(t_k^+) + tau_k -
-        # tau_{k-1}. The end of the last period, t_N^-, is evaluated from the final state.
-        fin = parts.final_point()(xf, R[(npts - 1) * blk:, steps - 1], tau[:, steps - 1],
-                                  NZ[:, steps - 1], *gains, *extra)
+        # t_{k+1}^+ (continuous); only the applied torque jumps, so w_eff(t_k^-) =
+        # w_eff(t_k^+) + tau_k - tau_{k-1}. The end of the last period, t_N^-, is evaluated
+        # from the final state.
+        fin = parts.final_point()(xf, R[(npts - 1) * blk:, steps - 1], tau_a[:, steps - 1],
+                                  NZ[:, steps - 1], *gains, *extra, *fx.values())
         xpk = ca.fmax(xpk, ca.fabs(fin[0]))
         if with_w:
             wp = ca.fmax(wp, fin[1])
             if steps > 1:
-                left = SER[7 * n:8 * n, 1:] + tau[:, 1:] - tau[:, :-1]
+                left = row("w_eff")[:, 1:] + tau_a[:, 1:] - tau_a[:, :-1]
                 linf = ca.mmax(ca.fabs(left))
                 l2sq = ca.mmax(ca.sum1(left * left))
                 wp = ca.fmax(wp, ca.vertcat(0, 0, linf, l2sq))
     wpk = [ca.vertcat(wp[0], ca.sqrt(wp[1]), wp[2], ca.sqrt(wp[3]))] if with_w else []
     peaks = ca.vertcat(xpk, taupk, dtau, *wpk)
-    labels = [f"{name}[{i}]" for name in ("eps", "e", "edot", "tau", "dtau") for i in range(n)]
-    if with_w:
-        labels += ["w_inf", "w_2", "w_eff_inf", "w_eff_2"]
+    layout = PeakLayout(n, with_w)
     out_names = ["peaks", "xf"]
     outs = [peaks, xf]
     if outputs == "series":
-        names = [*_SERIES, *(("w", "w_eff") if with_w else ())]
-        outs += [SER[i * n:(i + 1) * n, :] for i in range(len(names))]
-        out_names += names
-    tag = "elgain_horizon_" + hashlib.sha256(repr((
-        model.fingerprint, model.parametric_fingerprint if parametric else "",
-        controller.structure(),
-        steps, dt, substeps, sampling, parametric, outputs)).encode()).hexdigest()[:16]
-    in_names = ["x0", "r", "noise", *gain_names, *(["p"] if parametric else [])]
-    fun = ca.Function(tag, [x0, R, NZ, *gains, *extra], outs, in_names, out_names)
+        outs += [row(name) for name in rows]
+        out_names += list(rows)
+    structure: tuple = (model.fingerprint, model.parametric_fingerprint if parametric else "",
+                        controller.structure(), steps, dt, substeps, sampling, parametric,
+                        outputs)
+    if not effects.ideal or plant is not None:  # the ideal loop keeps its old tag (cache)
+        structure += (effects.structure(), None if plant is None else plant.fingerprint)
+    tag = "elgain_horizon_" + hashlib.sha256(repr(structure).encode()).hexdigest()[:16]
+    in_names = ["x0", "r", "noise", *gain_names, *(["p"] if parametric else []), *fx]
+    fun = ca.Function(tag, [x0, R, NZ, *gains, *extra, *fx.values()], outs, in_names,
+                      out_names)
     if compiled:
         fun = _compile(fun, tag, derivatives)
     return Horizon(function=fun, n=n, steps=steps, dt=dt, substeps=substeps, sampling=sampling,
                    outputs=outputs, parametric=parametric, compiled=compiled,
                    controller_kind=controller.kind, gain_names=gain_names,
-                   parameter_names=nm.parameter_names if parametric else (),
-                   p0=nm.p0.copy() if parametric else np.zeros(0),
-                   peak_names=tuple(labels), with_w=with_w)
+                   parameter_names=tuple(p_names) if parametric else (),
+                   p0=np.array(p0, dtype=float) if parametric else np.zeros(0),
+                   peak_names=layout.labels(), with_w=with_w, effects=effects,
+                   layout=layout, series_names=rows if outputs == "series" else ())
 
 
 def _compile(fun: ca.Function, tag: str, derivatives: bool) -> ca.Function:
@@ -640,7 +818,14 @@ class SimulationResult:
     eps, e, edot : numpy.ndarray
         The true state x = (eps, e, edot) of (4.5) at t_k, (N, n).
     tau : numpy.ndarray
-        Applied torque held over [t_k, t_k + dt), (N, n).
+        The controller's (commanded) torque held over [t_k, t_k + dt), (N, n); the applied
+        torque too when the actuator is ideal.
+    tau_applied : numpy.ndarray or None
+        The torque the drive applies (delayed, clipped) when the actuator is not ideal (see
+        :mod:`elgain_opt.simulate.effects`); None otherwise.
+    q_measured : numpy.ndarray or None
+        The position the law saw (noisy, quantized) at t_k, (N, n), when the actuator is not
+        ideal; None otherwise.
     w, w_eff : numpy.ndarray or None
         w of (4.3) and w_eff = w - (tau - alpha h) at t_k just after the sample, (N, n);
         None for controllers other than the model-free PID.
@@ -679,6 +864,8 @@ class SimulationResult:
     settings: dict[str, Any]
     controller: Controller | None = field(default=None, repr=False)
     paper_bound: dict[str, Any] | None = None
+    tau_applied: np.ndarray | None = None
+    q_measured: np.ndarray | None = None
 
     @property
     def x_inf(self) -> float:
@@ -701,8 +888,9 @@ class SimulationResult:
         out["settings"] = self.settings
         if series:
             out["series"] = {k: getattr(self, k).tolist() for k in
-                             ("t", "q", "qd", "q_d", "qd_d", "eps", "e", "edot", "tau", "w",
-                              "w_eff") if getattr(self, k) is not None}
+                             ("t", "q", "qd", "q_d", "qd_d", "eps", "e", "edot", "tau",
+                              "tau_applied", "q_measured", "w", "w_eff")
+                             if getattr(self, k) is not None}
         return out
 
     def summary(self) -> str:
@@ -715,6 +903,8 @@ class SimulationResult:
                  f"  reference:    {s['reference']}",
                  f"  disturbance:  {s['disturbance']}",
                  f"  noise:        {s['noise']}",
+                 *([f"  effects:      {s['effects_description']}"]
+                   if not s.get("effects", {}).get("ideal", True) else []),
                  f"  ||x||_inf     = {m['x_inf']:.4f}   (eps {m['eps_inf']:.4f}, e "
                  f"{m['e_inf']:.4f}, edot {m['edot_inf']:.4f})",
                  f"  ||tau||_inf   = {m['tau_inf']:.4f} N m,  ||Delta tau||_inf = "
@@ -779,7 +969,8 @@ def simulate(model: EulerLagrangeModel | str, controller: Any, reference: Any = 
              noise_std: float = 0.0, position_noise_std: float = 0.0, seed: int = 0,
              noise: np.ndarray | None = None, x0: Any = None, sampling: str = "zoh",
              substeps: int = 1, p: Any = None, compiled: bool | str = "auto",
-             bounds: bool = True) -> SimulationResult:
+             bounds: bool = True, actuator: Any = None, friction: Any = None,
+             plant: Any = None) -> SimulationResult:
     """Simulate the closed loop of ``model`` under ``controller`` (Section 5).
 
     Parameters
@@ -814,13 +1005,22 @@ def simulate(model: EulerLagrangeModel | str, controller: Any, reference: Any = 
         RK4 steps per period (default 1); peaks are taken at both one-sided limits of every
         sample instant and at the ``substeps - 1`` interior points of each period.
     p : array, optional
-        Physical parameter values (order ``model.parametric.symbols``): runs the parametric
-        form of the model with them.
+        Physical parameter values (order ``model.parametric.symbols``, or ``plant``'s
+        ``parameter_names``): runs the parametric form of the model with them.
     compiled : bool or "auto"
         Use the compiled horizon (default where a C compiler is found).
     bounds : bool
         For the model-free PID, evaluate the certificate's sound ||x||_inf bounds at this run's
         W = sup_t |w_eff(t)|_2 and record whether they held.
+    actuator : Actuator or mapping, optional
+        Delay, saturation, encoder quantization and the velocity source
+        (:class:`elgain_opt.simulate.effects.Actuator`); default ideal.
+    friction : Friction or mapping, optional
+        Viscous and smooth Coulomb friction of the plant
+        (:class:`elgain_opt.simulate.effects.Friction`); default none.
+    plant : Plant, optional
+        A plant family (:class:`elgain_opt.simulate.plant.Plant`) to run at ``p`` (default
+        its nominal parameters) instead of the model's parametric form.
 
     Returns
     -------
@@ -830,8 +1030,43 @@ def simulate(model: EulerLagrangeModel | str, controller: Any, reference: Any = 
     ------
     ValidationError
         For bad input (dt <= 0, duration not a multiple of dt, wrong number of disturbance
-        expressions, NaN gains, ...), naming the field.
+        expressions, NaN gains, a negative delay, ...), naming the field.
     """
+    run = _run_inputs(model, controller, reference, duration, dt, disturbance, noise_std,
+                      position_noise_std, seed, x0, actuator, friction, plant, p)
+    hz = build_horizon(run.model, run.controller, run.duration, run.dt, substeps=substeps,
+                       sampling=sampling, parametric=run.p is not None, outputs="series",
+                       compiled=compiled, effects=run.effects, plant=run.plant)
+    noise_arr, noise_text = _noise_input(hz, run, noise)
+    r = hz.signal_samples(run.reference, run.disturbance)
+    args = _horizon_args(hz, run, r, noise_arr)
+    out = hz.evaluate(**args)
+    return _result(hz, out, r, run, noise_text, bounds)
+
+
+@dataclass(frozen=True)
+class _RunInputs:
+    """The validated inputs of one :func:`simulate` call."""
+
+    model: EulerLagrangeModel
+    controller: Controller
+    reference: Reference
+    disturbance: Signal
+    duration: float
+    dt: float
+    velocity_std: float
+    position_std: float
+    seed: int
+    x0: np.ndarray | None
+    effects: Effects
+    plant: Any
+    p: np.ndarray | None
+
+
+def _run_inputs(model: Any, controller: Any, reference: Any, duration: Any, dt: Any,
+                disturbance: Any, noise_std: Any, position_noise_std: Any, seed: Any, x0: Any,
+                actuator: Any, friction: Any, plant: Any, p: Any) -> _RunInputs:
+    """Validate what a run needs; every problem of the signals and noise is reported at once."""
     if isinstance(model, str):
         from ..model.load import load_model
 
@@ -842,7 +1077,7 @@ def simulate(model: EulerLagrangeModel | str, controller: Any, reference: Any = 
     ctrl = _as_controller(controller)
     ctrl.check_model(model)
     n = model.n
-    duration, dt, steps = _grid(duration, dt)
+    duration, dt, _steps = _grid(duration, dt)
     problems = Problems()
     ref = dist = None
     try:
@@ -853,85 +1088,113 @@ def simulate(model: EulerLagrangeModel | str, controller: Any, reference: Any = 
         dist = expression_signal(disturbance, n)
     except ValidationError as exc:
         problems.extend(exc)
-    try:
-        vstd = number(noise_std, "noise_std", "nonnegative", "standard deviation")
-    except ValidationError as exc:
-        problems.extend(exc)
-        vstd = 0.0
-    try:
-        pstd = number(position_noise_std, "position_noise_std", "nonnegative",
-                      "standard deviation")
-    except ValidationError as exc:
-        problems.extend(exc)
-        pstd = 0.0
+    stds = []
+    for value, name in ((noise_std, "noise_std"), (position_noise_std, "position_noise_std")):
+        try:
+            stds.append(number(value, name, "nonnegative", "standard deviation"))
+        except ValidationError as exc:
+            problems.extend(exc)
+            stds.append(0.0)
     if isinstance(seed, bool) or not isinstance(seed, (int, np.integer)) or seed < 0:
         problems.add("seed", "a whole number >= 0", seed)
+    effects = None
+    try:
+        effects = Effects.of(actuator, friction).for_joints(n)
+    except ValidationError as exc:
+        problems.extend(exc)
     problems.raise_if_any()
-    init = None if x0 is None else _x0(x0, n)
-    parametric = p is not None
-    hz = build_horizon(model, ctrl, duration, dt, substeps=substeps, sampling=sampling,
-                       parametric=parametric, outputs="series", compiled=compiled)
+    pv = None
+    if plant is not None or p is not None:
+        pv, plant = _parameters(model, plant, p)
+    return _RunInputs(model, ctrl, ref, dist, duration, dt, stds[0], stds[1], int(seed),
+                      None if x0 is None else _x0(x0, n), effects, plant, pv)
+
+
+def _parameters(model: EulerLagrangeModel, plant: Any, p: Any) -> tuple[np.ndarray, Any]:
+    """The parameter vector of a parametric run (and the plant family, if any)."""
+    if plant is None:
+        if model.parametric is None:
+            raise ValidationError("parametric", "a model with physical parameters",
+                                  f"model {model.name!r} has none")
+        names = tuple(s.name for s in model.parametric.symbols)
+        p0 = np.array([float(v) for v in model.parametric.values])
+    else:
+        names, p0 = plant.parameter_names, plant.p0
+    pv = p0 if p is None else np.asarray(p, dtype=float).reshape(-1)
+    if pv.shape != p0.shape or not np.all(np.isfinite(pv)):
+        raise ValidationError("p", f"{p0.size} finite parameter values ({', '.join(names)})",
+                              p)
+    return pv, plant
+
+
+def _noise_input(hz: Horizon, run: _RunInputs, noise: Any) -> tuple[np.ndarray, str]:
+    """The noise input (drawn from the seed, or given) and its description."""
     if noise is None:
-        noise_arr = hz.noise_samples(vstd, pstd, int(seed))
-        noise_text = noise_description(vstd, pstd, int(seed))
-    else:
-        noise_arr = np.asarray(noise, dtype=float)
-        if noise_arr.shape != (steps, 2 * n) or not np.all(np.isfinite(noise_arr)):
-            raise ValidationError("noise", f"a finite ({steps}, {2 * n}) array (one row per "
-                                  "period: position noise, then velocity noise)",
-                                  f"shape {noise_arr.shape}")
-        noise_text = "given sequence"
-    r = hz.signal_samples(ref, dist)
-    args: dict[str, Any] = {"x0": hz.start_state(r) if init is None else init, "r": r,
-                            "noise": noise_arr,
-                            **ctrl.gain_values(n)}
-    if parametric:
-        pv = np.asarray(p, dtype=float).reshape(-1)
-        if pv.shape != hz.p0.shape or not np.all(np.isfinite(pv)):
-            raise ValidationError("p", f"{hz.p0.size} finite parameter values "
-                                  f"({', '.join(hz.parameter_names)})", p)
-        args["p"] = pv
-    out = hz.evaluate(**args)
-    return _result(hz, out, r, ctrl, model, ref, dist, noise_text, duration, bounds,
-                   p=None if not parametric else args["p"])
+        return (hz.noise_samples(run.velocity_std, run.position_std, run.seed),
+                noise_description(run.velocity_std, run.position_std, run.seed))
+    arr = np.asarray(noise, dtype=float)
+    if arr.shape != (hz.steps, 2 * hz.n) or not np.all(np.isfinite(arr)):
+        raise ValidationError("noise", f"a finite ({hz.steps}, {2 * hz.n}) array (one row per "
+                              "period: position noise, then velocity noise)",
+                              f"shape {arr.shape}")
+    return arr, "given sequence"
 
 
-def _peak_metrics(hz: Horizon, peaks: np.ndarray) -> tuple[dict[str, Any], dict[str, list]]:
-    n = hz.n
-    pk = np.asarray(peaks, dtype=float).reshape(-1)
-    per = {name: pk[i * n:(i + 1) * n].tolist() for i, name in
-           enumerate(("eps", "e", "edot", "tau", "dtau"))}
-    m: dict[str, Any] = {f"{k}_inf": max(v) for k, v in per.items()}
-    m["x_inf"] = max(m["eps_inf"], m["e_inf"], m["edot_inf"])
-    if hz.with_w:
-        m.update(w_inf=pk[5 * n], w_sup2=pk[5 * n + 1], w_eff_inf=pk[5 * n + 2],
-                 w_eff_sup2=pk[5 * n + 3])
-    else:
-        m.update(w_inf=None, w_sup2=None, w_eff_inf=None, w_eff_sup2=None)
-    order = ["x_inf", "eps_inf", "e_inf", "edot_inf", "tau_inf", "dtau_inf", "w_inf",
-             "w_eff_inf", "w_sup2", "w_eff_sup2"]
-    return {k: (None if m[k] is None else float(m[k])) for k in order}, per
+def _horizon_args(hz: Horizon, run: _RunInputs, r: np.ndarray, noise: np.ndarray
+                  ) -> dict[str, Any]:
+    """The named inputs of the horizon for one run."""
+    revolute = run.plant.revolute if run.plant is not None else _revolute(run.model)
+    args: dict[str, Any] = {"x0": hz.start_state(r) if run.x0 is None else run.x0, "r": r,
+                            "noise": noise, **run.controller.gain_values(hz.n),
+                            **hz.effect_inputs(run.effects, revolute)}
+    if run.p is not None:
+        args["p"] = run.p
+    return args
 
 
-def peak_certificate(gains: Any, model: EulerLagrangeModel, p: Any = None) -> Any:
+def _revolute(model: EulerLagrangeModel) -> tuple[bool, ...]:
+    kinds = model.joint_kinds
+    return tuple(k != "prismatic" for k in kinds) if kinds else (True,) * model.n
+
+
+def peak_certificate(gains: Any, model: EulerLagrangeModel, p: Any = None,
+                     plant: Any = None) -> Any:
     """The certificate of ``gains`` on ``model`` with its sound ||x||_inf bounds (memoized).
 
     :func:`elgain_opt.certify.certificate.certify` with the model's certified inertia bounds (3.3)
-    (with ``p``: those of the model with these parameter values), the level-set bound (a) and the
-    SDP bound (b); the Section 4 SDPs (a)-(c) are skipped (not needed for the peak bounds).
+    (with ``p``: those of the model with these parameter values; with a ``plant`` family:
+    :meth:`~elgain_opt.simulate.plant.Plant.inertia_bounds` of that row), the level-set bound
+    (a) and the SDP bound (b); the Section 4 SDPs (a)-(c) are skipped (not needed for the peak
+    bounds).
     """
     from ..certify.certificate import certify
 
     key_p = None if p is None else tuple(float(v) for v in np.asarray(p).reshape(-1))
+    if plant is not None:
+        return memoized(("peak_certificate", gains, plant.fingerprint, key_p),
+                        lambda: bounds_certificate(gains, plant.inertia_bounds(
+                            np.array([key_p if key_p is not None else plant.p0]))))
 
     def build() -> Any:
-        plant = model
+        plant_model = model
         if key_p is not None:
             names = [sym.name for sym in model.parametric.symbols]
-            plant = model.with_parameters(**dict(zip(names, key_p, strict=True)))
-        return certify(gains, plant, sdp=False)
+            plant_model = model.with_parameters(**dict(zip(names, key_p, strict=True)))
+        return certify(gains, plant_model, sdp=False)
 
     return memoized(("peak_certificate", gains, model.fingerprint, key_p), build)
+
+
+def bounds_certificate(gains: Any, inertia: Sequence[Any], sdp: bool = True) -> Any:
+    """The peak-bound certificate of ``gains`` for given inertia bounds
+    ``(m_lo, m_hi, certified, method)`` (e.g. covering a population of plants)."""
+    from ..certify.certificate import certify
+    from ..model.bounds import Bound
+
+    lo, hi, certified, how = inertia
+    return certify(gains, inertia_bounds=(Bound(lo, certified, how, lo),
+                                          Bound(hi, certified, how, hi)),
+                   sdp=False, peak_sdp=sdp)
 
 
 def check_bounds(certificate: Any, W: float, per_joint: Mapping[str, Sequence[float]],
@@ -976,15 +1239,16 @@ def check_bounds(certificate: Any, W: float, per_joint: Mapping[str, Sequence[fl
     return out
 
 
-def _result(hz: Horizon, out: Mapping[str, np.ndarray], r: np.ndarray, ctrl: Controller,
-            model: EulerLagrangeModel, ref: Reference, dist: Signal, noise_text: str,
-            duration: float, bounds: bool, p: np.ndarray | None) -> SimulationResult:
+def _result(hz: Horizon, out: Mapping[str, np.ndarray], r: np.ndarray, run: _RunInputs,
+            noise_text: str, bounds: bool) -> SimulationResult:
     n = hz.n
-    metrics, per = _peak_metrics(hz, out["peaks"])
+    ctrl, model = run.controller, run.model
+    peaks = hz.peaks_of(out["peaks"])
+    metrics, per = peaks.metrics(), peaks.per_joint()
     x_bound: list[dict[str, Any]] = []
     paper_bound = None
     if bounds and isinstance(ctrl, ModelFreePID):
-        cert = peak_certificate(ctrl.gains, model, p)
+        cert = peak_certificate(ctrl.gains, model, run.p, run.plant)
         x0_true = [*out["eps"][0], *out["e"][0], *out["edot"][0]]
         x_bound = check_bounds(cert, metrics["w_eff_sup2"], per, x0_true)
         paper_bound = {
@@ -993,18 +1257,19 @@ def _result(hz: Horizon, out: Mapping[str, np.ndarray], r: np.ndarray, ctrl: Con
             "x_inf_below": metrics["x_inf"] <= cert.linf_gain * metrics["w_eff_inf"],
             "note": "the paper's (4.22) with ||w_eff||_inf: bounds gamma of Theorem 2, not "
                     "||x||_inf"}
-    series = {k: out[k] for k in _SERIES}
     settings = {
         "model": model.name, "controller": ctrl.describe(), "controller_kind": ctrl.kind,
-        "reference": ref.describe(), "disturbance": dist.describe(), "noise": noise_text,
-        "duration": duration, "dt": hz.dt, "steps": hz.steps, "sampling": hz.sampling,
-        "substeps": hz.substeps, "compiled": hz.compiled,
-        "parameters": None if p is None else dict(zip(hz.parameter_names, p.tolist(),
-                                                      strict=True)),
+        "reference": run.reference.describe(), "disturbance": run.disturbance.describe(),
+        "noise": noise_text, "duration": run.duration, "dt": hz.dt, "steps": hz.steps,
+        "sampling": hz.sampling, "substeps": hz.substeps, "compiled": hz.compiled,
+        "parameters": None if run.p is None else dict(zip(hz.parameter_names, run.p.tolist(),
+                                                          strict=True)),
+        "effects": run.effects.to_dict(), "effects_description": run.effects.describe(),
     }
     return SimulationResult(
-        t=hz.times(), q=series["q"], qd=series["qd"], q_d=r[:, :n].copy(),
-        qd_d=r[:, n:2 * n].copy(), eps=series["eps"], e=series["e"], edot=series["edot"],
-        tau=series["tau"], w=out["w"] if hz.with_w else None,
+        t=hz.times(), q=out["q"], qd=out["qd"], q_d=r[:, :n].copy(),
+        qd_d=r[:, n:2 * n].copy(), eps=out["eps"], e=out["e"], edot=out["edot"],
+        tau=out["tau"], w=out["w"] if hz.with_w else None,
         w_eff=out["w_eff"] if hz.with_w else None, metrics=metrics, per_joint=per,
-        x_bound=x_bound, settings=settings, controller=ctrl, paper_bound=paper_bound)
+        x_bound=x_bound, settings=settings, controller=ctrl, paper_bound=paper_bound,
+        tau_applied=out.get("tau_applied"), q_measured=out.get("q_measured"))
