@@ -44,17 +44,13 @@ from _table import markdown
 from _timing import best_of
 
 from elgain_opt.certify.joint_blocks import stack, t_block
-from elgain_opt.design.gain_design import (
-    PAPER_HAND_PICKED,
-    _Tracker,
-    design,
-    prepare,
-    refine_load,
-    solve_bound,
-    solve_paper,
-    validate,
-)
+from elgain_opt.design.bound_nlp import solve_bound
+from elgain_opt.design.gain_design import PAPER_HAND_PICKED, design
+from elgain_opt.design.paper_nlp import solve_paper
+from elgain_opt.design.problem import prepare, refine_load
 from elgain_opt.design.spec import PerformanceSpec
+from elgain_opt.design.tracking_nlp import _Tracker
+from elgain_opt.design.validation import validate
 from elgain_opt.gains import PIDGains
 from elgain_opt.model.robots import planar_arm
 
@@ -213,7 +209,7 @@ def run() -> dict:
         if p.n == 2:
             hp = PAPER_HAND_PICKED
             g_hp = PIDGains([hp["kp"]] * 2, [hp["ki"]] * 2, hp["alpha0"], hp["alpha1"])
-            val_hp, _ = validate(dt_.problem, g_hp)
+            val_hp = validate(dt_.problem, g_hp).metrics
             ratio = dt_.validation["x_inf"] / val_hp["x_inf"]
             extra += (f"; hand-picked gains: ||x||_inf {val_hp['x_inf']:.4g} on the same "
                       f"validation run, ratio {ratio:.2f} (check <= 0.75: "

@@ -7,5 +7,5 @@ Calling the package runs its job: ``elgain_opt.design(spec)`` is
 
 from .._stage import stage_package
 
-stage_package(__name__, {"GainDesign": "gain_design", "design": "gain_design",
+stage_package(__name__, {"GainDesign": "result", "design": "gain_design",
                          "PerformanceSpec": "spec"}, entry_point="design")

@@ -415,7 +415,7 @@ def _disturbance(spec: PerformanceSpec, n: int) -> list[str] | None:
         return list(spec.disturbance)
     if spec.disturbance_bound:
         # the design validates against the same representative d(t) (gain_design)
-        from .gain_design import _representative_disturbance
+        from .problem import _representative_disturbance
 
         return list(_representative_disturbance(spec.disturbance_bound, n))
     return None

@@ -1,0 +1,91 @@
+"""The loop guards: constraints that keep the *closed loop* of the design well behaved.
+
+Theorems 1 and 2 treat w of (4.3) as an external input, but w contains the error state itself
+(M (K_P edot + K_I e), the C terms, g(q_d - e)). Whether the loop stays bounded is therefore a
+question the paper's conditions do not answer, and the design needs constraints that do. They
+form one family, :class:`LoopGuards`, through which every NLP, the start point and the back-off
+reach them, so that a closed-loop certificate can replace the heuristic guards below without
+touching the objectives.
+
+:class:`HeuristicGuards` (today's family, not a proof):
+
+* stability: alpha K_P,i >= f m^* K_I,i (f = ``stability_factor``, default 2). The loop
+  M e''' + alpha e'' + alpha K_P e' + alpha K_I e = 0 (constant M, no gravity) is unstable when
+  alpha K_P < M K_I, whatever Theorem 1 says (K_P = 50, K_I = 400, alpha = 34 diverges on the
+  paper's arm). alpha K_P,i > m^* K_I,i is the Routh-Hurwitz condition with M = m^* I; for
+  constant M between m_* I and m^* I with diagonal gains it implies a Hurwitz loop in our
+  randomised tests; the factor f keeps room for the nonlinear terms.
+* sampling: alpha dt <= m_* (the velocity loop of the zero-order-hold controller,
+  M (qd_{k+1} - qd_k) = -alpha dt qd_k, needs alpha dt < 2 m_*; half of that is kept). With one
+  scalar alpha for all joints, the lightest mode of M limits it.
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass
+from typing import TYPE_CHECKING, Any, Protocol
+
+import casadi as ca
+import numpy as np
+
+from .constraints import ConstraintKind
+
+if TYPE_CHECKING:
+    from .nlp import GainVariables
+
+__all__ = ["HeuristicGuards", "LoopGuards"]
+
+
+class LoopGuards(Protocol):
+    """A family of closed-loop constraints on (K_P, K_I, alpha)."""
+
+    def add_to(self, gv: GainVariables) -> None:
+        """Add the family's constraints to an NLP over the log gains."""
+
+    def alpha_max(self) -> float:
+        """The largest alpha the family allows whatever K_P, K_I (inf if none)."""
+
+    def ki_cap(self, alpha: float, kp: np.ndarray) -> np.ndarray:
+        """The largest K_I,i the family allows at alpha and K_P (for starts and back-off)."""
+
+    def describe(self) -> dict[str, Any]:
+        """What the family imposes, for the report."""
+
+
+@dataclass(frozen=True)
+class HeuristicGuards:
+    """The two guards of the module docstring (heuristic: backed by tests, not by a proof).
+
+    Attributes
+    ----------
+    stability_factor : float
+        f of alpha K_P,i >= f m^* K_I,i.
+    m_lo, m_hi : float
+        m_*, m^* of (3.3).
+    period : float
+        Controller period dt [s].
+    """
+
+    stability_factor: float
+    m_lo: float
+    m_hi: float
+    period: float
+
+    def add_to(self, gv: GainVariables) -> None:
+        f = self.stability_factor
+        for i in range(gv.n):
+            gv.g.add(f"stability guard joint {i}: alpha K_P >= {f:g} m^* K_I",
+                     ConstraintKind.STABILITY_GUARD,
+                     ca.log(gv.alpha) + gv.u[i] - gv.v[i],
+                     lb=math.log(f * self.m_hi), joint=i)
+
+    def alpha_max(self) -> float:
+        return self.m_lo / self.period
+
+    def ki_cap(self, alpha: float, kp: np.ndarray) -> np.ndarray:
+        return alpha * np.asarray(kp, dtype=float) / (self.stability_factor * self.m_hi)
+
+    def describe(self) -> dict[str, Any]:
+        return {"stability_factor": self.stability_factor,
+                "alpha_max_sampling": self.alpha_max()}

@@ -1,0 +1,284 @@
+"""The design NLPs' common parts: log gain variables, named constraints, IPOPT, active sets.
+
+Every objective optimises over u = log K_P, v = log K_I (diagonals) and a = log alpha1
+(alpha0 is the spec's): logarithms give positivity for free and a uniform scale. Constraints
+are added by name and :class:`~elgain_opt.design.constraints.ConstraintKind`, so the report can
+say which bind and why.
+"""
+
+from __future__ import annotations
+
+import math
+import time
+from collections.abc import Callable, Sequence
+from dataclasses import dataclass, field
+from typing import TYPE_CHECKING, Any
+
+import casadi as ca
+import numpy as np
+
+from ..errors import SpecificationInfeasible
+from ..gains import PIDGains
+from .constraints import ActiveConstraint, ConstraintKind, Side
+from .torque_model import peak_quantile
+
+if TYPE_CHECKING:
+    from .problem import DesignProblem
+
+__all__ = ["ConstraintSet", "GainVariables", "NamedConstraint", "NlpResult", "Reading",
+           "Solution", "active_set", "raise_if_failed", "solve_nlp", "start_point",
+           "var_names"]
+
+
+@dataclass(frozen=True)
+class Reading:
+    """A constraint read in the spec's units at a solution (for the report)."""
+
+    value: float
+    limit: float
+    median: float | None = None
+    meaning: str = ""
+
+
+@dataclass(frozen=True)
+class NamedConstraint:
+    """One row lb <= g(x) <= ub of an NLP, with what it means.
+
+    ``report`` (optional) reads the constraint in the spec's units at a point x.
+    """
+
+    name: str
+    kind: ConstraintKind
+    lb: float
+    ub: float
+    joint: int | None = None
+    report: Callable[[np.ndarray], Reading] | None = None
+
+
+@dataclass
+class ConstraintSet:
+    """The rows g(x) of an NLP (a builder: objectives add rows, the solver reads them)."""
+
+    exprs: list[Any] = field(default_factory=list)
+    rows: list[NamedConstraint] = field(default_factory=list)
+
+    def add(self, name: str, kind: ConstraintKind, expr: Any, lb: float = -math.inf,
+            ub: float = math.inf, joint: int | None = None,
+            report: Callable[[np.ndarray], Reading] | None = None) -> None:
+        self.exprs.append(expr)
+        self.rows.append(NamedConstraint(name, kind, lb, ub, joint, report))
+
+    @property
+    def lb(self) -> list[float]:
+        return [r.lb for r in self.rows]
+
+    @property
+    def ub(self) -> list[float]:
+        return [r.ub for r in self.rows]
+
+
+class GainVariables:
+    """Log variables u = log K_P, v = log K_I, a = log alpha1 (plus ``extra`` epigraph ones),
+    their box from the spec, and the constraints every objective shares."""
+
+    def __init__(self, p: DesignProblem, extra: int):
+        n = self.n = p.n
+        self.p = p
+        self.x = ca.SX.sym("x", 2 * n + 1 + extra)
+        self.u = self.x[:n]
+        self.v = self.x[n:2 * n]
+        self.a = self.x[2 * n]
+        self.extra = self.x[2 * n + 1:]
+        self.kp = ca.exp(self.u)
+        self.ki = ca.exp(self.v)
+        self.alpha1 = ca.exp(self.a)
+        self.alpha = p.spec.alpha0 + self.alpha1
+        s = p.spec
+        self.lbx = [math.log(s.kp_bounds[0])] * n + [math.log(s.ki_bounds[0])] * n + \
+            [math.log(s.alpha1_bounds[0])]
+        a1_hi = min(s.alpha1_bounds[1], p.guards.alpha_max() - s.alpha0)
+        if a1_hi <= s.alpha1_bounds[0]:
+            raise SpecificationInfeasible(
+                "spec.period", p.alpha_max_sampling, s.alpha0 + s.alpha1_bounds[0],
+                "the sampling guard alpha dt <= m_lo leaves no room for alpha1 in its box (the "
+                "lightest mode of M is too light for this controller period)")
+        self.ubx = [math.log(s.kp_bounds[1])] * n + [math.log(s.ki_bounds[1])] * n + \
+            [math.log(a1_hi)]
+        self.a1_hi = a1_hi
+        self.g = ConstraintSet()
+
+    def shared(self) -> None:
+        """(4.2) with margin, the loop guards and the torque model's limits."""
+        p, g, n = self.p, self.g, self.n
+        margin = max(p.spec.margin, 1e-9)
+        for i in range(n):
+            g.add(f"K_P[{i}]^2 >= (2 + margin) K_I[{i}]", ConstraintKind.GAIN_CONDITION,
+                  2 * self.u[i] - self.v[i], lb=math.log(2 + margin), joint=i)
+        p.guards.add_to(self)
+        if p.noise.zero:
+            return
+        for i in range(n):
+            for kind, std, S, lim, a in (
+                    ("torque", p.noise.torque_std, p.S_tau[i], p.torque_limit[i],
+                     p.load.tau[:, i]),
+                    ("torque_rate", p.noise.rate_std, p.S_rate[i], p.rate_limit[i],
+                     p.load.dtau[:, i])):
+                if not math.isfinite(S):
+                    continue
+                expr = ca.log(std(self.alpha, self.kp[i], self.ki[i]))
+                g.add(f"spec.limits.{kind}[{i}]", ConstraintKind.TORQUE_MODEL, expr,
+                      ub=math.log(S), joint=i,
+                      report=_model_report(p, std, i, a, lim, kind))
+
+    def gains(self, xv: np.ndarray) -> PIDGains:
+        """The gains at a point, clipped into the box and onto (4.2) exactly."""
+        n = self.n
+        s = self.p.spec
+        # IPOPT may relax bounds by ~1e-8: clip to the spec's box
+        kp = np.clip(np.exp(xv[:n]), *s.kp_bounds)
+        ki = np.clip(np.exp(xv[n:2 * n]), *s.ki_bounds)
+        a1 = float(np.clip(np.exp(xv[2 * n]), s.alpha1_bounds[0], self.a1_hi))
+        margin = max(s.margin, 1e-9)
+        ki = np.minimum(ki, kp * kp / (2 + margin) / (1 + 1e-9))  # exact (4.2) after rounding
+        return PIDGains(kp, ki, s.alpha0, a1)
+
+
+def _model_report(p: DesignProblem, std: Callable, i: int, a: np.ndarray, lim: float,
+                  kind: str) -> Callable[[np.ndarray], Reading]:
+    def rep(xv: np.ndarray) -> Reading:
+        n = p.n
+        kp, ki = math.exp(xv[i]), math.exp(xv[n + i])
+        alpha = p.spec.alpha0 + math.exp(xv[2 * n])
+        s = float(std(alpha, kp, ki))
+        return Reading(peak_quantile(a, s, 1 - p.beta), float(lim), peak_quantile(a, s, 0.5),
+                       f"predicted peak |{'Delta ' if kind == 'torque_rate' else ''}tau_"
+                       f"{i + 1}| at the {100 * (1 - p.beta):.3g}% quantile")
+    return rep
+
+
+@dataclass(frozen=True)
+class NlpResult:
+    """IPOPT's answer: the point, its status, constraint values and multipliers."""
+
+    x: np.ndarray
+    status: str
+    success: bool
+    iterations: int
+    time: float
+    g: np.ndarray
+    lam_g: np.ndarray
+    lam_x: np.ndarray
+    lbx: list[float]
+    ubx: list[float]
+
+
+def solve_nlp(gv: GainVariables, f: Any, x0: Sequence[float], name: str,
+              options: dict[str, Any] | None = None) -> NlpResult:
+    """Minimise f over gv's variables and constraints with IPOPT from x0 (clipped to the box)."""
+    g = gv.g
+    nlp = {"x": gv.x, "f": f, "g": ca.vertcat(*g.exprs)}
+    opts = {"ipopt.print_level": 0, "print_time": False, "ipopt.sb": "yes",
+            "ipopt.tol": 1e-9, "ipopt.max_iter": 500, "ipopt.mu_strategy": "adaptive"}
+    opts.update(options or {})
+    solver = ca.nlpsol(name, "ipopt", nlp, opts)
+    t0 = time.perf_counter()
+    lbx = [*gv.lbx, *[-math.inf] * int(gv.extra.numel())]
+    ubx = [*gv.ubx, *[math.inf] * int(gv.extra.numel())]
+    x0 = np.clip(np.asarray(x0, dtype=float), lbx, ubx)
+    res = solver(x0=x0, lbx=lbx, ubx=ubx, lbg=g.lb, ubg=g.ub)
+    dt = time.perf_counter() - t0
+    stats = solver.stats()
+    return NlpResult(x=np.asarray(res["x"]).ravel(), status=str(stats.get("return_status")),
+                     success=bool(stats.get("success")),
+                     iterations=int(stats.get("iter_count", 0)), time=dt,
+                     g=np.asarray(res["g"]).ravel(), lam_g=np.asarray(res["lam_g"]).ravel(),
+                     lam_x=np.asarray(res["lam_x"]).ravel(), lbx=lbx, ubx=ubx)
+
+
+def active_set(gv: GainVariables, res: NlpResult) -> list[ActiveConstraint]:
+    """Constraints and variable bounds that are tight at the solution."""
+    out: list[ActiveConstraint] = []
+    for k, row in enumerate(gv.g.rows):
+        side = None
+        if math.isfinite(row.ub) and row.ub - res.g[k] <= 1e-4 * max(1.0, abs(row.ub)):
+            side = Side.UPPER
+        elif math.isfinite(row.lb) and res.g[k] - row.lb <= 1e-4 * max(1.0, abs(row.lb)):
+            side = Side.LOWER
+        if side is None:
+            continue
+        out.append(_record(row, side, float(res.lam_g[k]), res.x))
+    for k, name in enumerate(var_names(gv.n)):
+        for side, lim in ((Side.UPPER, res.ubx[k]), (Side.LOWER, res.lbx[k])):
+            if math.isfinite(lim) and abs(res.x[k] - lim) <= 1e-6 * max(1.0, abs(lim)):
+                out.append(ActiveConstraint(
+                    f"spec.gains.{name} {side.value} bound", ConstraintKind.GAIN_BOX, side,
+                    float(res.lam_x[k]), float(math.exp(res.x[k])), float(math.exp(lim)),
+                    joint=_joint_of(k, gv.n)))
+    return out
+
+
+def _record(row: NamedConstraint, side: Side | None, multiplier: float | None,
+            xv: np.ndarray) -> ActiveConstraint:
+    rd = row.report(xv) if row.report is not None else None
+    return ActiveConstraint(row.name, row.kind, side, multiplier,
+                            None if rd is None else rd.value, None if rd is None else rd.limit,
+                            None if rd is None else rd.median, "" if rd is None else rd.meaning,
+                            row.joint)
+
+
+def _joint_of(k: int, n: int) -> int | None:
+    return k % n if k < 2 * n else None
+
+
+def var_names(n: int) -> list[str]:
+    """Spec names of the variables, in order: kp[i], ki[i], alpha1."""
+    return [*(f"kp[{i}]" for i in range(n)), *(f"ki[{i}]" for i in range(n)), "alpha1"]
+
+
+def start_point(p: DesignProblem) -> list[float]:
+    """A start inside the box: moderate K_P, K_I meeting (4.2) and the loop guards."""
+    s = p.spec
+    kp = float(np.clip(15.0, *s.kp_bounds))
+    a1 = float(np.clip(1.0, *s.alpha1_bounds))
+    alpha = s.alpha0 + a1
+    ki_cap = min(kp * kp / (2 * (2 + s.margin)), float(p.guards.ki_cap(alpha, [kp])[0]) / 2)
+    ki = float(np.clip(min(15.0, ki_cap), *s.ki_bounds))
+    n = p.n
+    return [math.log(kp)] * n + [math.log(ki)] * n + [math.log(a1)]
+
+
+def raise_if_failed(gv: GainVariables, res: NlpResult, objective: str) -> None:
+    """An NLP that ends infeasible names its most violated constraint."""
+    if res.success:
+        return
+    worst, k_worst = 0.0, None
+    for k, row in enumerate(gv.g.rows):
+        viol = max(row.lb - res.g[k], res.g[k] - row.ub, 0.0)
+        if viol > worst:
+            worst, k_worst = viol, k
+    if k_worst is None or worst <= 1e-6:
+        return  # stopped early at a feasible point: usable
+    row = gv.g.rows[k_worst]
+    rd = row.report(res.x) if row.report is not None else None
+    best = rd.value if rd is not None else float(res.g[k_worst])
+    limit = rd.limit if rd is not None else (row.ub if math.isfinite(row.ub) else row.lb)
+    raise SpecificationInfeasible(row.name, float(best), float(limit),
+                                  f"IPOPT ({objective} objective) ended {res.status!r}")
+
+
+@dataclass(frozen=True)
+class Solution:
+    """One objective's result: gains, objective value, solver record, binding constraints.
+
+    ``extra`` holds the objective's own figures (JSON-ready).
+    """
+
+    gains: PIDGains
+    objective: float
+    objective_name: str
+    status: str
+    success: bool
+    iterations: int
+    time: float
+    active: tuple[ActiveConstraint, ...]
+    extra: dict[str, Any] = field(default_factory=dict)

@@ -1,0 +1,311 @@
+"""A specification resolved against its model: what every design objective shares.
+
+:func:`prepare` loads the model, samples the reference and the disturbance, computes the
+torque the reference needs (:mod:`elgain_opt.design.torque_model`), the inertia bounds m_*, m^*
+of (3.3), the torque model's admissible noise levels per limit and the loop guards
+(:mod:`elgain_opt.design.guards`), and rejects at once a specification no gains can meet.
+:func:`refine_load` replaces the reference's torque by a simulated one at given gains.
+"""
+
+from __future__ import annotations
+
+import math
+import time
+from collections.abc import Sequence
+from dataclasses import dataclass, field, replace
+from typing import Any
+
+import numpy as np
+
+from ..errors import SpecificationInfeasible, ValidationError
+from ..gains import PIDGains
+from ..model.euler_lagrange import EulerLagrangeModel
+from ..simulate.signals import Reference, Signal, expression_signal, make_reference
+from .guards import HeuristicGuards, LoopGuards
+from .spec import PerformanceSpec
+from .torque_model import (
+    NoiseLevels,
+    ReferenceLoad,
+    max_noise_std,
+    peak_quantile,
+    per_limit_beta,
+    reference_load,
+    vector_peak_median,
+)
+
+__all__ = ["DesignProblem", "prepare", "refine_load"]
+
+
+@dataclass(frozen=True, eq=False)
+class DesignProblem:
+    """A specification resolved against its model: everything the objectives share.
+
+    Attributes
+    ----------
+    spec : PerformanceSpec
+        Per-joint limits broadcast (:meth:`PerformanceSpec.for_joints`).
+    load_source : str
+        Where a_k (the noise-free torque) comes from: the reference's inverse dynamics, or a
+        noise-free simulation at a solution (:func:`refine_load`).
+    model : EulerLagrangeModel
+    reference : Reference
+    disturbance : Signal
+    disturbance_text : str
+        What disturbance is simulated (a representative one when the spec gives only a bound).
+    load : ReferenceLoad
+        Torque the reference needs at the controller samples.
+    noise : NoiseLevels
+    inertia : (Bound, Bound)
+        m_lo, m^* of (3.3) (certified where the model allows).
+    torque_limit, rate_limit : ndarray (n,)
+    confidence, beta : float
+        Design confidence p and the per-limit failure probability (1 - p) / (number of limits).
+    S_tau, S_rate : ndarray (n,)
+        Largest admissible noise-torque standard deviations per joint (torque model).
+    stability_factor : float
+    validation_seed : int
+    """
+
+    spec: PerformanceSpec
+    model: EulerLagrangeModel
+    reference: Reference
+    disturbance: Signal
+    disturbance_text: str
+    load: ReferenceLoad
+    noise: NoiseLevels
+    inertia: tuple[Any, Any]
+    torque_limit: np.ndarray
+    rate_limit: np.ndarray
+    confidence: float
+    beta: float
+    S_tau: np.ndarray
+    S_rate: np.ndarray
+    stability_factor: float
+    validation_seed: int
+    timings: dict[str, float] = field(default_factory=dict)
+    load_source: str = "inverse dynamics along the reference minus the disturbance"
+
+    @property
+    def n(self) -> int:
+        return self.model.n
+
+    @property
+    def m_lo(self) -> float:
+        return float(self.inertia[0].value)
+
+    @property
+    def m_hi(self) -> float:
+        return float(self.inertia[1].value)
+
+    @property
+    def guards(self) -> LoopGuards:
+        """The closed-loop constraint family every NLP, start and back-off uses."""
+        return HeuristicGuards(self.stability_factor, self.m_lo, self.m_hi, self.spec.period)
+
+    @property
+    def alpha_max_sampling(self) -> float:
+        """Sampling guard: alpha dt <= m_lo."""
+        return self.guards.alpha_max()
+
+    def predicted_peaks(self, gains: PIDGains) -> dict[str, list[float]]:
+        """The torque model's predicted peaks per joint: median and 1 - beta quantile."""
+        out: dict[str, list[float]] = {"tau_median": [], "tau_bound": [], "dtau_median": [],
+                                       "dtau_bound": []}
+        for i in range(self.n):
+            s = float(self.noise.torque_std(gains.alpha, gains.kp[i], gains.ki[i]))
+            r = float(self.noise.rate_std(gains.alpha, gains.kp[i], gains.ki[i]))
+            a, da = self.load.tau[:, i], self.load.dtau[:, i]
+            out["tau_median"].append(peak_quantile(a, s, 0.5))
+            out["tau_bound"].append(peak_quantile(a, s, 1 - self.beta))
+            out["dtau_median"].append(peak_quantile(da, r, 0.5))
+            out["dtau_bound"].append(peak_quantile(da, r, 1 - self.beta))
+        return out
+
+    def w_model(self, alpha: Any, kp: Sequence[Any], ki: Sequence[Any], offset: float = 0.0
+                ) -> Any:
+        """Modelled W = sup |w_eff|_2: sup |a_k|_2 + median sup |noise torque|_2 (+ offset)."""
+        n = self.n
+        if self.noise.zero:
+            return self.load.w_peak + offset + 0 * alpha
+        ss = sum(self.noise.torque_std(alpha, kp[i], ki[i]) ** 2 for i in range(n))
+        q = vector_peak_median(n, len(self.load.t))
+        return self.load.w_peak + offset + q * (ss / n) ** 0.5
+
+    def describe_model(self) -> dict[str, Any]:
+        return {
+            "load": self.load_source,
+            "torque_needed_by_reference": self.load.peak.tolist(),
+            "torque_needed_at_t": self.load.peak_time.tolist(),
+            "rate_needed_by_reference": self.load.rate_peak.tolist(),
+            "w_at_zero_error": self.load.w_peak,
+            "max_noise_torque_std": [None if not math.isfinite(v) else float(v)
+                                     for v in self.S_tau],
+            "max_noise_rate_std": [None if not math.isfinite(v) else float(v)
+                                   for v in self.S_rate],
+            "confidence": self.confidence, "beta_per_limit": self.beta,
+            "inertia_bounds": [self.m_lo, self.m_hi],
+            "inertia_certified": bool(self.inertia[0].certified and self.inertia[1].certified),
+            "stability_factor": self.stability_factor,
+            "alpha_max_sampling": self.alpha_max_sampling,
+            "description": (
+                "tau_i(t_k) ~ a_i(t_k) + s_i zeta, Delta tau_i ~ Delta a_i + r_i zeta' with "
+                "a = inverse dynamics along q_d minus d, s_i = alpha sqrt(s_v^2 + K_P,i^2 s_q^2 "
+                "+ K_I,i^2 dt T s_q^2), r_i = alpha sqrt(2 s_v^2 + (K_P,i^2 + (K_P,i - K_I,i "
+                "dt)^2) s_q^2); each limit met with probability >= 1 - beta (independent "
+                "Gaussian maxima), all with >= confidence (union bound)"),
+        }
+
+
+def _representative_disturbance(bound: float, n: int) -> tuple[str, ...]:
+    """A smooth d(t) with |d(t)|_2 <= bound and d(0) = 0, for validation when only a bound is
+    given: d_i = bound / sqrt(n) sin((i + 1) t / 2)."""
+    amp = math.floor(bound / math.sqrt(n) * 1e6) / 1e6  # rounded down: |d|_2 stays <= bound
+    return tuple(f"{amp:.6f}*sin({(i + 1) / 2:g}*t)" for i in range(n))
+
+
+def prepare(spec: PerformanceSpec, *, model: EulerLagrangeModel | None = None,
+            inertia: tuple[Any, Any] | None = None, confidence: float = 0.95,
+            stability_factor: float = 2.0, validation_seed: int | None = None) -> DesignProblem:
+    """Resolve a spec against its model, build the torque model and check the obvious limits.
+
+    Raises
+    ------
+    SpecificationInfeasible
+        When the reference alone needs more torque or torque rate than a limit allows, or the
+        noise at the smallest admissible alpha already breaks a limit.
+    """
+    from ..model.properties import inertia_bounds
+
+    timings: dict[str, float] = {}
+    t0 = time.perf_counter()
+    if not 0.5 <= confidence < 1:
+        raise ValidationError("confidence", "a probability in [0.5, 1)", confidence)
+    if not (math.isfinite(stability_factor) and stability_factor >= 1):
+        raise ValidationError("stability_factor", "a number >= 1", stability_factor)
+    if model is None:
+        model = spec.load_model()
+    n = model.n
+    default_torque = getattr(model, "torque_limits", None)
+    spec = spec.for_joints(n, default_torque=tuple(default_torque) if default_torque else None)
+    reference = make_reference(spec.reference, n, field="spec.reference")
+    if spec.disturbance is not None:
+        dist_exprs = spec.disturbance
+        dist_text = "spec.disturbance.expressions"
+    elif spec.disturbance_bound:
+        dist_exprs = _representative_disturbance(spec.disturbance_bound, n)
+        dist_text = (f"representative d(t) with |d|_2 <= spec.disturbance.bound = "
+                     f"{spec.disturbance_bound:g} N m")
+    else:
+        dist_exprs = None
+        dist_text = "none"
+    disturbance = expression_signal(list(dist_exprs) if dist_exprs else None, n,
+                                    field="spec.disturbance.expressions")
+    if dist_exprs:
+        shown = ", ".join(f"d{i + 1}(t) = {e}" for i, e in enumerate(dist_exprs))
+        dist_text = f"{shown} N m ({dist_text})"
+    load = reference_load(model, reference, disturbance, spec.duration, spec.period)
+    if spec.disturbance is None and spec.disturbance_bound:
+        # the bound, not the sample, is what the design must tolerate
+        extra = spec.disturbance_bound
+        load = ReferenceLoad(load.t, load.tau + np.sign(load.tau) * extra, load.dtau)
+    timings["reference_load"] = time.perf_counter() - t0
+    t0 = time.perf_counter()
+    if inertia is None:
+        inertia = inertia_bounds(model)
+    else:
+        inertia = tuple(_as_bound(b, f"inertia[{k}]") for k, b in enumerate(inertia))
+    timings["inertia_bounds"] = time.perf_counter() - t0
+
+    noise = NoiseLevels(spec.velocity_noise_std, spec.position_noise_std, spec.period,
+                        spec.duration)
+    tl = np.array(spec.torque_limit, dtype=float)
+    rl = np.array(spec.torque_rate_limit, dtype=float)
+    beta = per_limit_beta(confidence, [*tl, *rl])
+    S_tau = np.array([max_noise_std(load.tau[:, i], tl[i], beta) for i in range(n)])
+    S_rate = np.array([max_noise_std(load.dtau[:, i], rl[i], beta) for i in range(n)])
+    problem = DesignProblem(
+        spec=spec, model=model, reference=reference, disturbance=disturbance,
+        disturbance_text=dist_text, load=load, noise=noise, inertia=tuple(inertia),
+        torque_limit=tl, rate_limit=rl, confidence=confidence, beta=beta, S_tau=S_tau,
+        S_rate=S_rate, stability_factor=stability_factor,
+        validation_seed=spec.noise_seed + 1 if validation_seed is None else validation_seed,
+        timings=timings)
+    _check_reachable(problem)
+    return problem
+
+
+def refine_load(p: DesignProblem, gains: PIDGains) -> DesignProblem:
+    """The problem with a_k replaced by the noise-free simulated torque at ``gains``.
+
+    Inverse dynamics along q_d leaves out what the tracking error adds to the torque (a few
+    per cent at moderate gains); one noise-free simulation at the current solution puts it in.
+    The design re-solves once with this load (a fixed-point step).
+    """
+    from ..simulate.horizon import simulate
+
+    s = p.spec
+    res = simulate(p.model, gains, p.reference, s.duration, s.period, disturbance=p.disturbance,
+                   bounds=False)
+    tau = np.asarray(res.tau, dtype=float)
+    if not np.all(np.isfinite(tau)):
+        return p
+    if s.disturbance is None and s.disturbance_bound:
+        tau = tau + np.sign(tau) * s.disturbance_bound
+    load = ReferenceLoad(p.load.t, tau, np.diff(tau, axis=0))
+    S_tau = np.array([max_noise_std(tau[:, i], p.torque_limit[i], p.beta) for i in range(p.n)])
+    S_rate = np.array([max_noise_std(load.dtau[:, i], p.rate_limit[i], p.beta)
+                       for i in range(p.n)])
+    return replace(p, load=load, S_tau=S_tau, S_rate=S_rate, load_source=(
+        f"noise-free simulated torque at K_P = {_short(gains.kp)}, K_I = {_short(gains.ki)}, "
+        f"alpha = {gains.alpha:.4g}"))
+
+
+def _short(v: np.ndarray) -> str:
+    return "[" + ", ".join(f"{x:.4g}" for x in np.asarray(v)) + "]"
+
+
+def _as_bound(b: Any, name: str) -> Any:
+    from ..model.bounds import Bound
+
+    if hasattr(b, "value"):
+        return b
+    try:
+        v = float(b)
+    except (TypeError, ValueError):
+        raise ValidationError(name, "a number or a Bound", b) from None
+    return Bound(v, True, "given", v)
+
+
+def _check_reachable(p: DesignProblem) -> None:
+    """Limits no gains can meet: the reference needs more, or the least noise is too much."""
+    for i in range(p.n):
+        need, lim = float(p.load.peak[i]), float(p.torque_limit[i])
+        if need >= lim:
+            raise SpecificationInfeasible(
+                f"spec.limits.torque[{i}]", need, lim,
+                f"following the reference against gravity and the disturbance needs |tau_{i + 1}|"
+                f" = {need:.4g} N m at t = {p.load.peak_time[i]:.4g} s (inverse dynamics along "
+                "q_d); no gains can track it with less")
+        rneed, rlim = float(p.load.rate_peak[i]), float(p.rate_limit[i])
+        if rneed >= rlim:
+            raise SpecificationInfeasible(
+                f"spec.limits.torque_rate[{i}]", rneed, rlim,
+                "the reference's own torque changes this much per period")
+    # the smallest noise torque any admissible gains give: alpha and K_P at their lower bounds
+    s = p.spec
+    a_min = s.alpha0 + s.alpha1_bounds[0]
+    kp_min = s.kp_bounds[0]
+    ki_min = s.ki_bounds[0]
+    for i in range(p.n):
+        for kind, std, S, lim, a in (
+                ("torque", p.noise.torque_std(a_min, kp_min, ki_min), p.S_tau[i],
+                 p.torque_limit[i], p.load.tau[:, i]),
+                ("torque_rate", p.noise.rate_std(a_min, kp_min, ki_min), p.S_rate[i],
+                 p.rate_limit[i], p.load.dtau[:, i])):
+            if std > S:
+                best = peak_quantile(a, float(std), 1 - p.beta)
+                raise SpecificationInfeasible(
+                    f"spec.limits.{kind}[{i}]", best, float(lim),
+                    f"even the smallest alpha = alpha0 + alpha1_min = {a_min:g} makes the "
+                    f"measurement noise alone reach {best:.4g} (torque model, "
+                    f"{100 * (1 - p.beta):.3g}% quantile of the peak over the horizon)")

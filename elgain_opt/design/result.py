@@ -1,0 +1,144 @@
+"""The result of a design: :class:`GainDesign`, its JSON record and its readable report."""
+
+from __future__ import annotations
+
+from collections.abc import Sequence
+from dataclasses import dataclass
+from typing import Any
+
+from ..gains import PIDGains
+from .constraints import ActiveConstraint
+from .problem import DesignProblem
+from .validation import ValidationRun
+
+__all__ = ["GainDesign"]
+
+
+@dataclass(frozen=True, eq=False)
+class GainDesign:
+    """Designed gains with their certificate, validation run and active constraints.
+
+    Attributes
+    ----------
+    gains : PIDGains
+    objective : str
+    certificate : Certificate
+        :func:`elgain_opt.certify.certificate.certify` of the gains on the spec's model.
+    run : ValidationRun
+        The fresh noisy simulation: seed, peaks, per-joint limits met, sound bounds held.
+    active_constraints : tuple of ActiveConstraint
+        Limits and bounds tight at the solution (name, kind, value, limit).
+    solution : dict
+        Solver record: objective value, IPOPT status and iterations, time, extras.
+    backoff : list of dict
+        Back-off steps taken because the validation run broke a limit (empty if none).
+    notes : list of str
+    problem : DesignProblem
+    timings : dict
+    """
+
+    gains: PIDGains
+    objective: str
+    certificate: Any
+    run: ValidationRun
+    active_constraints: tuple[ActiveConstraint, ...]
+    solution: dict[str, Any]
+    backoff: list[dict[str, Any]]
+    notes: list[str]
+    problem: DesignProblem
+    timings: dict[str, float]
+
+    @property
+    def validation(self) -> dict[str, Any]:
+        """The validation record (JSON-ready): seed, peaks, ``limits``, ``all_limits_met``."""
+        return self.run.to_dict()
+
+    @property
+    def result(self) -> Any:
+        """The validation run's :class:`~elgain_opt.simulate.horizon.SimulationResult`."""
+        return self.run.result
+
+    @property
+    def kp(self) -> list[float]:
+        return self.gains.kp.tolist()
+
+    @property
+    def ki(self) -> list[float]:
+        return self.gains.ki.tolist()
+
+    @property
+    def alpha0(self) -> float:
+        return self.gains.alpha0
+
+    @property
+    def alpha1(self) -> float:
+        return self.gains.alpha1
+
+    @property
+    def alpha(self) -> float:
+        return self.gains.alpha
+
+    def to_dict(self) -> dict[str, Any]:
+        """JSON-ready, the keys of docs/architecture.md first."""
+        std = self.gains.standard_pid()
+        return {
+            "kp": self.kp, "ki": self.ki, "alpha0": self.alpha0, "alpha1": self.alpha1,
+            "objective": self.objective,
+            "certificate": self.certificate.to_dict(),
+            "validation": self.validation,
+            "active_constraints": [a.to_dict() for a in self.active_constraints],
+            "alpha": self.alpha,
+            "standard_pid": {"p": std.p.tolist(), "i": std.i.tolist(), "d": std.d.tolist()},
+            "model": self.problem.model.name, "n": self.problem.n,
+            "solution": self.solution, "backoff": self.backoff, "notes": self.notes,
+            "torque_model": self.problem.describe_model(),
+            "predicted": self.problem.predicted_peaks(self.gains),
+            "seeds": {"validation": self.run.seed,
+                      "design": self.solution.get("design_seed")},
+            "spec": self.problem.spec.to_dict(), "timings": self.timings,
+        }
+
+    def summary(self) -> str:
+        """Readable report."""
+        g, c, v = self.gains, self.certificate, self.run
+        p = self.problem
+        std = g.standard_pid()
+
+        def vec(a: Sequence[float], fmt: str = ".4g") -> str:
+            return "[" + ", ".join(format(float(x), fmt) for x in a) + "]"
+
+        lines = [f"gain design for {p.model.name} ({p.n} joints), objective {self.objective!r}",
+                 f"  K_P = diag{vec(g.kp)}   K_I = diag{vec(g.ki)}",
+                 f"  alpha = alpha0 + alpha1 = {g.alpha0:g} + {g.alpha1:.4g} = {g.alpha:.4g}",
+                 f"  standard PID per joint: p = {vec(std.p)}, i = {vec(std.i)}, "
+                 f"d = {vec(std.d)}",
+                 f"  solver: {self.solution['objective_name']} = "
+                 f"{self.solution['objective']:.6g} (IPOPT {self.solution['status']}, "
+                 f"{self.solution['iterations']} iterations, {self.solution['time']:.3g} s)",
+                 "certificate:",
+                 f"  lambda_min(T) = {c.lambda_min_T:.6g}, paper's measure "
+                 f"sqrt(1/(alpha1 lambda_min(T))) = {c.paper_measure:.4f}, ISS (Theorem 1): "
+                 f"{'yes' if c.iss else 'NO'}, exact re-check: "
+                 f"{'verified' if c.exact_verified else 'NOT verified'}"]
+        for b in v.x_bound or ():
+            lines.append(f"  sound ||x||_inf bound ({b['method']}) at W = {b['W']:.4g}: "
+                         f"{b['x']:.4g} -- {'held' if b['held'] else 'VIOLATED'}")
+        m = v.metrics
+        lines.append(f"validation run (fresh noise, seed {v.seed}; {v.settings['noise']}; "
+                     f"disturbance {v.settings['disturbance']}):")
+        lines.append(f"  ||x||_inf = {m['x_inf']:.5f} (eps {m['eps_inf']:.5f}, e "
+                     f"{m['e_inf']:.5f}, edot {m['edot_inf']:.5f})")
+        for item in v.limits:
+            lines.append(f"  {item.name:<28} {item.value:10.4f} <= {item.limit:<8.4g}"
+                         f" {'met' if item.met else 'BROKEN'} ({100 * item.ratio:.1f}%)")
+        lines.append("active constraints at the solution:")
+        if not self.active_constraints:
+            lines.append("  none []")
+        for a in self.active_constraints:
+            extra = ""
+            if a.value is not None and a.limit is not None:
+                extra = f": {a.value:.4g} vs {a.limit:.4g}"
+            lines.append(f"  {a.name} [{a.kind.value}]{extra}")
+        for note in self.notes:
+            lines.append(f"note: {note}")
+        return "\n".join(lines)

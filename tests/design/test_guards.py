@@ -1,0 +1,45 @@
+"""The loop guards: what the heuristic family promises, and why it is needed."""
+
+from __future__ import annotations
+
+import math
+
+import numpy as np
+import pytest
+from hypothesis import given
+from hypothesis import strategies as st
+
+from elgain_opt.gains import PIDGains
+from elgain_opt.simulate.horizon import simulate
+
+
+@given(st.integers(2, 4), st.integers(0, 10_000), st.floats(0.0, 0.99))
+def test_stability_guard_implies_hurwitz_for_constant_inertia(n, seed, frac):
+    """alpha K_P,i > m^* K_I,i (the guard with factor 1) makes the linear loop Hurwitz."""
+    rng = np.random.default_rng(seed)
+    A = rng.standard_normal((n, n))
+    M = A @ A.T + 0.1 * np.eye(n)
+    m_hi = np.linalg.eigvalsh(M)[-1]
+    alpha = float(np.exp(rng.uniform(0, 4)))
+    kp = np.exp(rng.uniform(-1, 4, n))
+    ki = alpha * kp / m_hi * frac + 1e-9
+    Mi = np.linalg.inv(M)
+    Z, eye = np.zeros((n, n)), np.eye(n)
+    Acl = np.block([[Z, eye, Z], [Z, Z, eye],
+                    [-alpha * Mi @ np.diag(ki), -alpha * Mi @ np.diag(kp), -alpha * Mi]])
+    assert np.linalg.eigvals(Acl).real.max() < 0
+
+
+def test_gains_breaking_the_guard_diverge_although_theorem1_applies():
+    """The theory treats w as exogenous; alpha K_P < m K_I makes the real loop unstable."""
+    g = PIDGains([50, 50], [400, 400], 2, 32)  # K_P^2 > 2 K_I holds
+    res = simulate("paper_2dof", g, "paper", 8.0, 1e-3, bounds=False)
+    assert not math.isfinite(res.metrics["x_inf"]) or res.metrics["x_inf"] > 1e3
+
+
+def test_guard_family_caps_ki_and_alpha_as_it_states(problem):
+    g = problem.guards
+    kp = np.array([10.0, 40.0])
+    cap = g.ki_cap(30.0, kp)
+    assert np.allclose(30.0 * kp, problem.stability_factor * problem.m_hi * cap)
+    assert g.alpha_max() * problem.spec.period == pytest.approx(problem.m_lo, rel=1e-12)

@@ -1,0 +1,39 @@
+"""The torque model against simulation: it tracks the simulated peaks (not a worst case)."""
+
+from __future__ import annotations
+
+import numpy as np
+import pytest
+
+from elgain_opt.design.problem import refine_load
+from elgain_opt.gains import PIDGains
+from elgain_opt.simulate.horizon import build_horizon
+
+
+@pytest.mark.parametrize("gains", [PIDGains([100, 100], [23.7, 23.7], 2, 27.16),
+                                   PIDGains([15, 15], [15, 15], 2, 32),
+                                   PIDGains([50, 50], [10, 10], 2, 8)],
+                         ids=["paper-design", "hand-picked", "low-alpha"])
+def test_torque_model_tracks_simulated_peaks(problem, gains):
+    """Over 10 noise seeds, the median predicted Delta tau peak is within 5% of the simulated
+    median; the tau peak within 15% with a_k from the reference alone (11% at alpha = 10, where
+    the tracking error adds most) and within 3% with a_k refined by one noise-free run at the
+    gains (as the design does); every simulated Delta tau peak is below the 1 - beta quantile
+    the design constrains."""
+    p, g = problem, gains
+    s = p.spec
+    hz = build_horizon(p.model, "pid", s.duration, s.period, outputs="peaks", compiled="auto")
+    r = hz.signal_samples(p.reference, p.disturbance)
+    sims = []
+    for seed in range(10, 20):
+        nz = hz.noise_samples(s.velocity_noise_std, 0.0, seed)
+        sims.append(hz.evaluate(r=r, noise=nz, kp=g.kp, ki=g.ki,
+                                alpha=np.array([g.alpha]))["peaks"][6:10])
+    sims = np.array(sims)
+    med_tau, med_dtau = np.median(sims[:, :2], axis=0), np.median(sims[:, 2:], axis=0)
+    base = p.predicted_peaks(g)
+    refined = refine_load(p, g).predicted_peaks(g)
+    assert np.all(np.abs(np.array(base["dtau_median"]) / med_dtau - 1) < 0.05)
+    assert np.all(np.abs(np.array(base["tau_median"]) / med_tau - 1) < 0.15)
+    assert np.all(np.abs(np.array(refined["tau_median"]) / med_tau - 1) < 0.03)
+    assert np.all(sims[:, 2:].max(axis=0) <= np.array(base["dtau_bound"]))
