@@ -39,8 +39,9 @@ def register(sub: argparse._SubParsersAction) -> None:
             "--out DIR writes the validation-run plot, gains.json and gains.yaml (standard "
             "per-joint PID gains p = alpha K_P, i = alpha K_I, d = alpha) and design.json. "
             "Progress goes to stderr. Exit code 3 when the specification cannot be met (the "
-            "message names the binding limit and the best value reached), 2 for a malformed "
-            "specification."
+            "message names the binding limit and the best value reached; when only a "
+            "[spec.targets] value is missed, the certified best gains are still printed and "
+            "written, marked 'TARGET NOT MET'), 2 for a malformed specification."
         ),
     )
     p.add_argument("spec", nargs="?", metavar="SPEC.toml",
@@ -73,6 +74,7 @@ def _progress(quiet: bool):
 
 def run(args: argparse.Namespace) -> Output:
     from ..design.gain_design import design  # the stages load when the command runs
+    from ..design.result import TargetNotMet
     from ..design.spec import PerformanceSpec
 
     confidence = number(args.confidence, "--confidence")
@@ -82,14 +84,20 @@ def run(args: argparse.Namespace) -> Output:
             else whole(args.validation_seed, "--validation-seed"))
     spec = PerformanceSpec.from_toml(args.spec)
     out = output_directory(args.out)  # before the work, not after it
-    result = design(spec, objective=args.objective, progress=_progress(args.quiet),
-                    confidence=confidence, validation_seed=seed, tracking_metric=args.metric)
+    missed = None
+    try:
+        result = design(spec, objective=args.objective, progress=_progress(args.quiet),
+                        confidence=confidence, validation_seed=seed, tracking_metric=args.metric)
+    except TargetNotMet as exc:  # the best gains are certified and meet every limit: keep them
+        result, missed = exc.design, exc
     data = result.to_dict()
     text = result.summary()
     if out is not None:
         files = _write(result, data, out)
         data["files"] = files
         text += "\nwrote " + ", ".join(files)
+    if missed is not None:
+        return Output(data=data, text=text, exit_code=3, message=str(missed))
     return Output(data=data, text=text)
 
 

@@ -17,7 +17,15 @@ import numpy as np
 from ..certify.joint_blocks import p_block, q_block
 from ..gains import PIDGains
 from .constraints import ConstraintKind
-from .nlp import GainVariables, Solution, active_set, raise_if_failed, solve_nlp, start_point
+from .nlp import (
+    GainVariables,
+    Solution,
+    active_set,
+    at_box,
+    raise_if_failed,
+    solve_nlp,
+    start_point,
+)
 from .problem import DesignProblem
 from .psd import psd3_minors
 
@@ -80,4 +88,5 @@ def solve_bound(p: DesignProblem, start: PIDGains | None = None, w_offset: float
                                   Wf).max())
     return Solution(gains, bound, "level-set bound on ||x||_inf at the modelled W (float; the "
                     "certificate re-proves it exactly)", res.status, res.success,
-                    res.iterations, res.time, tuple(act), {"W_model": Wf})
+                    res.iterations, res.time, tuple(act),
+                    {"W_model": Wf, "at_box_bounds": at_box(gv, res)})

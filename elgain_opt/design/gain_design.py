@@ -39,16 +39,15 @@ from collections.abc import Callable
 from dataclasses import dataclass, field, replace
 from typing import Any
 
-from ..errors import SpecificationInfeasible, ValidationError
+from ..errors import ValidationError
 from ..model.euler_lagrange import EulerLagrangeModel
 from .bound_nlp import solve_bound
 from .constraints import ActiveConstraint, ConstraintKind
-from .limits import LimitKind
 from .nlp import Solution
 from .paper_nlp import solve_paper
 from .problem import DesignProblem, prepare, refine_load
 from .psd import psd3_minors
-from .result import GainDesign
+from .result import GainDesign, TargetNotMet
 from .spec import OBJECTIVES, PerformanceSpec
 from .validation import BackOff, ValidationRun, back_off, validate
 
@@ -202,17 +201,6 @@ def _certify(p: DesignProblem, out: Outcome, sdp: bool, say: Progress,
     return cert, out.run.with_bounds(cert)
 
 
-def _check_targets(run: ValidationRun, objective: str) -> None:
-    """A missed [spec.targets] value: the spec cannot be met (exit 3)."""
-    for item in run.limits:
-        if item.kind is LimitKind.TARGET and not item.met:
-            raise SpecificationInfeasible(
-                item.name, item.value, item.limit,
-                f"objective {objective!r} reaches {item.value:.5g} on the validation run"
-                + ("" if objective == "tracking" else
-                   "; objective 'tracking' minimises the simulated ||x||_inf directly"))
-
-
 def _near_limits(run: ValidationRun) -> list[ActiveConstraint]:
     """Limits the validation run reaches within 5 % (reported as active, not imposed)."""
     return [ActiveConstraint(c.name, ConstraintKind.VALIDATION, value=c.value, limit=c.limit,
@@ -259,6 +247,9 @@ def design(spec: PerformanceSpec | str | None = None, *, objective: str | None =
     ------
     SpecificationInfeasible
         The spec cannot be met (names the binding limit and the best value reached).
+    TargetNotMet
+        (A SpecificationInfeasible.) Every actuator limit is met but a [spec.targets] value is
+        not; ``.design`` holds the certified, validated best gains.
     ValidationError
         Malformed input.
     """
@@ -279,7 +270,6 @@ def design(spec: PerformanceSpec | str | None = None, *, objective: str | None =
         notes.append(f"the validation run broke a limit; alpha1 was backed off in "
                      f"{len(out.backoff)} step(s) (see 'backoff')")
     cert, run = _certify(out.problem, out, certify_sdp, say, timings)
-    _check_targets(run, req.objective)
     if not cert.holds:
         notes.append("certificate: " + "; ".join(cert.failures()))
     timings["total"] = time.perf_counter() - t_all
@@ -287,7 +277,10 @@ def design(spec: PerformanceSpec | str | None = None, *, objective: str | None =
     solution = {"objective": sol.objective, "objective_name": sol.objective_name,
                 "status": sol.status, "success": sol.success, "iterations": sol.iterations,
                 "time": sol.time, **sol.extra, **out.extra}
-    return GainDesign(gains=out.gains, objective=req.objective, certificate=cert, run=run,
-                      active_constraints=tuple(sol.active) + tuple(_near_limits(run)),
-                      solution=solution, backoff=list(out.backoff), notes=notes,
-                      problem=out.problem, timings=timings)
+    result = GainDesign(gains=out.gains, objective=req.objective, certificate=cert, run=run,
+                        active_constraints=tuple(sol.active) + tuple(_near_limits(run)),
+                        solution=solution, backoff=list(out.backoff), notes=notes,
+                        problem=out.problem, timings=timings)
+    if not result.targets_met:
+        raise TargetNotMet(result)
+    return result

@@ -46,6 +46,9 @@ class LoopGuards(Protocol):
     def alpha_max(self) -> float:
         """The largest alpha the family allows whatever K_P, K_I (inf if none)."""
 
+    def alpha_max_name(self) -> str:
+        """What caps alpha at :meth:`alpha_max` (names the bound in the active set)."""
+
     def ki_cap(self, alpha: float, kp: np.ndarray) -> np.ndarray:
         """The largest K_I,i the family allows at alpha and K_P (for starts and back-off)."""
 
@@ -82,6 +85,10 @@ class HeuristicGuards:
 
     def alpha_max(self) -> float:
         return self.m_lo / self.period
+
+    def alpha_max_name(self) -> str:
+        return (f"sampling guard: alpha dt <= m_* (alpha <= {self.alpha_max():.4g} with "
+                f"m_* = {self.m_lo:.4g}, dt = {self.period:g} s)")
 
     def ki_cap(self, alpha: float, kp: np.ndarray) -> np.ndarray:
         return alpha * np.asarray(kp, dtype=float) / (self.stability_factor * self.m_hi)

@@ -26,8 +26,8 @@ if TYPE_CHECKING:
     from .problem import DesignProblem
 
 __all__ = ["ConstraintSet", "GainVariables", "NamedConstraint", "NlpResult", "Reading",
-           "Solution", "active_set", "raise_if_failed", "solve_nlp", "start_point",
-           "var_names"]
+           "Solution", "active_set", "at_box", "binds", "raise_if_failed", "solve_nlp",
+           "start_point", "var_names"]
 
 
 @dataclass(frozen=True)
@@ -97,6 +97,8 @@ class GainVariables:
         self.lbx = [math.log(s.kp_bounds[0])] * n + [math.log(s.ki_bounds[0])] * n + \
             [math.log(s.alpha1_bounds[0])]
         a1_hi = min(s.alpha1_bounds[1], p.guards.alpha_max() - s.alpha0)
+        #: alpha1's upper bound is the loop guards' cap on alpha, not the spec's box
+        self.alpha1_capped_by_guards = a1_hi < s.alpha1_bounds[1]
         if a1_hi <= s.alpha1_bounds[0]:
             raise SpecificationInfeasible(
                 "spec.period", p.alpha_max_sampling, s.alpha0 + s.alpha1_bounds[0],
@@ -195,25 +197,65 @@ def solve_nlp(gv: GainVariables, f: Any, x0: Sequence[float], name: str,
                      lam_x=np.asarray(res["lam_x"]).ravel(), lbx=lbx, ubx=ubx)
 
 
+#: Smallest multiplier (elasticity of the objective w.r.t. the limit) of a binding constraint.
+ACTIVE_MULTIPLIER = 1e-4
+
+
+def binds(multiplier: float, slack: float) -> bool:
+    """Does a constraint bind at an IPOPT solution?
+
+    The constraints and the objectives of the model NLPs are logarithms of the limited
+    quantities, so the slack ``s`` is a relative distance to the limit and the multiplier
+    ``lambda`` the elasticity of the objective with respect to the limit (relaxing it by 1 %
+    improves the objective by about lambda %). At an interior-point solution
+    lambda s ~ mu (complementarity), so whichever of the two is larger is the one that is not
+    zero: a constraint binds when |lambda| > s and |lambda| >= :data:`ACTIVE_MULTIPLIER`.
+    """
+    lam = abs(multiplier)
+    return lam >= ACTIVE_MULTIPLIER and lam > max(slack, 0.0)
+
+
 def active_set(gv: GainVariables, res: NlpResult) -> list[ActiveConstraint]:
-    """Constraints and variable bounds that are tight at the solution."""
+    """Constraints and variable bounds that bind at the solution (:func:`binds`)."""
     out: list[ActiveConstraint] = []
     for k, row in enumerate(gv.g.rows):
-        side = None
-        if math.isfinite(row.ub) and row.ub - res.g[k] <= 1e-4 * max(1.0, abs(row.ub)):
-            side = Side.UPPER
-        elif math.isfinite(row.lb) and res.g[k] - row.lb <= 1e-4 * max(1.0, abs(row.lb)):
-            side = Side.LOWER
-        if side is None:
+        lam = float(res.lam_g[k])  # CasADi: > 0 at an upper bound, < 0 at a lower one
+        side, lim = (Side.UPPER, row.ub) if lam > 0 else (Side.LOWER, row.lb)
+        if not math.isfinite(lim):
             continue
-        out.append(_record(row, side, float(res.lam_g[k]), res.x))
+        slack = lim - res.g[k] if side is Side.UPPER else res.g[k] - lim
+        if binds(lam, slack):
+            out.append(_record(row, side, lam, res.x))
     for k, name in enumerate(var_names(gv.n)):
-        for side, lim in ((Side.UPPER, res.ubx[k]), (Side.LOWER, res.lbx[k])):
-            if math.isfinite(lim) and abs(res.x[k] - lim) <= 1e-6 * max(1.0, abs(lim)):
-                out.append(ActiveConstraint(
-                    f"spec.gains.{name} {side.value} bound", ConstraintKind.GAIN_BOX, side,
-                    float(res.lam_x[k]), float(math.exp(res.x[k])), float(math.exp(lim)),
-                    joint=_joint_of(k, gv.n)))
+        lam = float(res.lam_x[k])
+        side, lim = (Side.UPPER, res.ubx[k]) if lam > 0 else (Side.LOWER, res.lbx[k])
+        if not math.isfinite(lim):
+            continue
+        slack = lim - res.x[k] if side is Side.UPPER else res.x[k] - lim
+        if not binds(lam, slack):
+            continue
+        if name == "alpha1" and side is Side.UPPER and gv.alpha1_capped_by_guards:
+            out.append(ActiveConstraint(gv.p.guards.alpha_max_name(),
+                                        ConstraintKind.SAMPLING_GUARD, side, lam,
+                                        float(gv.p.spec.alpha0 + math.exp(res.x[k])),
+                                        float(gv.p.guards.alpha_max()),
+                                        meaning="alpha = alpha0 + alpha1"))
+            continue
+        out.append(ActiveConstraint(
+            f"spec.gains.{name} {side.value} bound", ConstraintKind.GAIN_BOX, side, lam,
+            float(math.exp(res.x[k])), float(math.exp(lim)), joint=_joint_of(k, gv.n)))
+    return out
+
+
+def at_box(gv: GainVariables, res: NlpResult) -> list[str]:
+    """Variables on a bound of the spec's box that do *not* bind (the objective hardly depends
+    on them there), e.g. ``kp[0] = 200 (upper bound, multiplier 4.6e-05)``."""
+    out = []
+    for k, name in enumerate(var_names(gv.n)):
+        for side, lim in (("upper", res.ubx[k]), ("lower", res.lbx[k])):
+            if abs(res.x[k] - lim) <= 1e-6 * max(1.0, abs(lim)) and not binds(res.lam_x[k], 0.0):
+                out.append(f"{name} = {math.exp(res.x[k]):.4g} ({side} bound, multiplier "
+                           f"{abs(float(res.lam_x[k])):.2g})")
     return out
 
 

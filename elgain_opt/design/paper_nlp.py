@@ -17,7 +17,15 @@ import numpy as np
 
 from ..certify.joint_blocks import t_block
 from .constraints import ActiveConstraint, ConstraintKind, Side
-from .nlp import GainVariables, Solution, active_set, raise_if_failed, solve_nlp, start_point
+from .nlp import (
+    GainVariables,
+    Solution,
+    active_set,
+    at_box,
+    raise_if_failed,
+    solve_nlp,
+    start_point,
+)
 from .problem import DesignProblem
 from .psd import psd3_minors
 
@@ -52,7 +60,8 @@ def solve_paper(p: DesignProblem) -> Solution:
     lam, _ = lambda_min_T(gains.kp, gains.ki)
     return Solution(gains, gains.alpha1 * lam, "alpha1 lambda_min(T)", res.status, res.success,
                     res.iterations, res.time, tuple(act),
-                    {"lambda_min_T": lam, "t": float(math.exp(res.x[-1]))})
+                    {"lambda_min_T": lam, "t": float(math.exp(res.x[-1])),
+                     "at_box_bounds": at_box(gv, res)})
 
 
 def _epigraph_summary(act: list[ActiveConstraint]) -> list[ActiveConstraint]:

@@ -6,12 +6,15 @@ from collections.abc import Sequence
 from dataclasses import dataclass
 from typing import Any
 
+from ..errors import SpecificationInfeasible
 from ..gains import PIDGains
 from .constraints import ActiveConstraint
+from .limits import LimitCheck, LimitKind
 from .problem import DesignProblem
+from .spec import _DEFAULT_GAIN_BOX, PerformanceSpec
 from .validation import ValidationRun
 
-__all__ = ["GainDesign"]
+__all__ = ["GainDesign", "TargetNotMet", "gain_box", "gain_box_text"]
 
 
 @dataclass(frozen=True, eq=False)
@@ -59,6 +62,25 @@ class GainDesign:
         return self.run.result
 
     @property
+    def missed_targets(self) -> tuple[LimitCheck, ...]:
+        """The [spec.targets] values the validation does not reach."""
+        return tuple(c for c in self.run.limits if c.kind is LimitKind.TARGET and not c.met)
+
+    @property
+    def targets_met(self) -> bool:
+        return not self.missed_targets
+
+    @property
+    def status(self) -> str:
+        """One line: what holds (certificate, limits, targets) and what does not."""
+        cert = "certified" if self.certificate.holds else "certificate does NOT hold"
+        if self.targets_met:
+            return f"{cert}; validated: every limit and target met"
+        return "TARGET NOT MET: " + "; ".join(
+            f"{c.name} = {c.value:.5g} > {c.limit:.5g}" for c in self.missed_targets) + \
+            f" ({cert}; validated: every actuator limit met)"
+
+    @property
     def kp(self) -> list[float]:
         return self.gains.kp.tolist()
 
@@ -84,6 +106,7 @@ class GainDesign:
         return {
             "kp": self.kp, "ki": self.ki, "alpha0": self.alpha0, "alpha1": self.alpha1,
             "objective": self.objective,
+            "status": self.status, "targets_met": self.targets_met,
             "certificate": self.certificate.to_dict(),
             "validation": self.validation,
             "active_constraints": [a.to_dict() for a in self.active_constraints],
@@ -95,6 +118,7 @@ class GainDesign:
             "predicted": self.problem.predicted_peaks(self.gains),
             "seeds": {"validation": self.run.seed,
                       "design": self.solution.get("design_seed")},
+            "gain_box": gain_box(self.problem.spec),
             "spec": self.problem.spec.to_dict(), "timings": self.timings,
         }
 
@@ -108,6 +132,8 @@ class GainDesign:
             return "[" + ", ".join(format(float(x), fmt) for x in a) + "]"
 
         lines = [f"gain design for {p.model.name} ({p.n} joints), objective {self.objective!r}",
+                 f"  {self.status}",
+                 f"  {gain_box_text(p.spec)}",
                  f"  K_P = diag{vec(g.kp)}   K_I = diag{vec(g.ki)}",
                  f"  alpha = alpha0 + alpha1 = {g.alpha0:g} + {g.alpha1:.4g} = {g.alpha:.4g}",
                  f"  standard PID per joint: p = {vec(std.p)}, i = {vec(std.i)}, "
@@ -139,6 +165,44 @@ class GainDesign:
             if a.value is not None and a.limit is not None:
                 extra = f": {a.value:.4g} vs {a.limit:.4g}"
             lines.append(f"  {a.name} [{a.kind.value}]{extra}")
+        if self.solution.get("at_box_bounds"):
+            lines.append("  at the box without binding: " + "; ".join(
+                self.solution["at_box_bounds"]))
         for note in self.notes:
             lines.append(f"note: {note}")
         return "\n".join(lines)
+
+
+def gain_box(spec: PerformanceSpec) -> dict[str, Any]:
+    """The search box of the gains and whether each range is the default (not in the spec)."""
+    out: dict[str, Any] = {}
+    for key in ("kp", "ki", "alpha1"):
+        lo, hi = getattr(spec, f"{key}_bounds")
+        out[key] = {"range": [lo, hi], "default": (lo, hi) == _DEFAULT_GAIN_BOX[key]}
+    out["margin"] = spec.margin
+    return out
+
+
+def gain_box_text(spec: PerformanceSpec) -> str:
+    """``search box (spec.gains): K_P in [1, 100], ...`` with the defaults marked."""
+    box = gain_box(spec)
+    parts = [f"{label} in [{box[key]['range'][0]:g}, {box[key]['range'][1]:g}]"
+             + (" (default)" if box[key]["default"] else "")
+             for key, label in (("kp", "K_P"), ("ki", "K_I"), ("alpha1", "alpha1"))]
+    return (f"search box (spec.gains): {', '.join(parts)}; K_P^2 >= (2 + {spec.margin:g}) K_I")
+
+
+class TargetNotMet(SpecificationInfeasible):
+    """A design meets every actuator limit but misses a [spec.targets] value (exit code 3).
+
+    ``design`` holds the certified, validated best gains, which the CLI still writes, marked.
+    """
+
+    def __init__(self, design: GainDesign):
+        self.design = design
+        worst = max(design.missed_targets, key=lambda c: c.ratio)
+        obj = design.objective
+        super().__init__(worst.name, worst.value, worst.limit,
+                         f"objective {obj!r} reaches {worst.value:.5g} on the validation run"
+                         + ("" if obj == "tracking" else
+                            "; objective 'tracking' minimises the simulated ||x||_inf directly"))

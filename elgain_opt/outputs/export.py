@@ -64,6 +64,7 @@ def gains_document(design: Any) -> dict[str, Any]:
     cert = design.certificate
     val = design.validation
     return {
+        "status": design.status,
         "controller": CONTROLLER,
         "law": LAW,
         "period_s": float(p.spec.period),
@@ -82,7 +83,8 @@ def gains_document(design: Any) -> dict[str, Any]:
                             "exact_verified": bool(cert.exact_verified)},
             "validation": {"seed": int(val["seed"]), "x_inf": val["x_inf"],
                            "tau_inf": val["tau_inf"], "dtau_inf": val["dtau_inf"],
-                           "all_limits_met": bool(val["all_limits_met"])},
+                           "all_limits_met": bool(val["all_limits_met"]),
+                           "targets_met": bool(design.targets_met)},
         },
     }
 

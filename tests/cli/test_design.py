@@ -110,3 +110,25 @@ def test_design_runs_on_the_seven_joint_urdf_arm(capsys):
     limits = data["validation"]["limits"]
     assert limits and all(v["met"] for v in limits)
 
+
+def test_a_missed_target_still_writes_the_best_gains_marked_and_exits_3(tmp_path, capsys):
+    """Issue 12: a missed [spec.targets] value used to write nothing."""
+    from elgain_opt.outputs.export import read_gains
+
+    text = EXAMPLE + "\n[spec.targets]\nx_inf = 0.001\n"
+    out_dir = tmp_path / "out"
+    rc = main(["design", "--json", "--quiet", "--out", str(out_dir), write_spec(tmp_path, text)])
+    out, err = capsys.readouterr()
+    assert rc == 3
+    assert "spec.targets.x_inf" in err and "best reached" in err
+    data = json.loads(out)
+    assert data["targets_met"] is False and data["status"].startswith("TARGET NOT MET")
+    assert data["validation"]["all_limits_met"] is False  # the target is one of its checks
+    limits = {i["name"]: i["met"] for i in data["validation"]["limits"]}
+    assert not limits.pop("spec.targets.x_inf") and all(limits.values())
+    gains = json.loads((out_dir / "gains.json").read_text())
+    assert gains["status"].startswith("TARGET NOT MET")
+    assert gains["provenance"]["validation"]["targets_met"] is False
+    design_json = json.loads((out_dir / "design.json").read_text())
+    assert design_json["targets_met"] is False and design_json["kp"] == data["kp"]
+    assert read_gains(out_dir / "gains.json").kp.tolist() == data["kp"]

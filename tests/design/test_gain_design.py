@@ -87,6 +87,10 @@ def test_unreachable_target_raises_with_the_best_value(paper, spec_with):
         design(spec_with(targets__x_inf=1e-4))
     assert info.value.best == pytest.approx(paper.validation["x_inf"], rel=1e-6)
     assert info.value.limit == 1e-4
+    best = info.value.design  # the certified best gains come with the error, marked
+    assert best.gains.kp.tolist() == paper.kp and not best.targets_met
+    assert best.status.startswith("TARGET NOT MET") and best.certificate.holds
+    assert all(c.met for c in best.run.limits if c.kind.is_actuator_limit)
 
 
 def test_reachable_target_is_reported_met(spec_with):

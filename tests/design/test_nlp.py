@@ -1,0 +1,40 @@
+"""The NLPs' common parts: which constraints bind, and what each is called."""
+
+from __future__ import annotations
+
+import pytest
+from hypothesis import given
+from hypothesis import strategies as st
+
+from elgain_opt.design.constraints import ConstraintKind
+from elgain_opt.design.nlp import ACTIVE_MULTIPLIER, binds
+from elgain_opt.design.paper_nlp import solve_paper
+from elgain_opt.design.problem import prepare
+
+
+@given(st.floats(-10, 10), st.floats(0, 1))
+def test_a_constraint_binds_when_its_multiplier_dominates_its_slack(lam, slack):
+    assert binds(lam, slack) == (abs(lam) >= ACTIVE_MULTIPLIER and abs(lam) > slack)
+
+
+def test_constraints_with_negligible_multipliers_are_not_listed_as_active(paper):
+    """On the shipped example IPOPT puts the torque-rate multiplier on one joint (the two are
+    twins) and leaves about 1e-6 on the other: only the one that binds is listed."""
+    solved = [a for a in paper.active_constraints if a.multiplier is not None]
+    assert solved
+    assert all(abs(a.multiplier) >= ACTIVE_MULTIPLIER for a in solved)
+    rates = [a for a in solved if a.kind is ConstraintKind.TORQUE_MODEL]
+    assert len(rates) == 1 and rates[0].multiplier > 0.5
+
+
+def test_the_sampling_guard_is_named_for_what_it_is(spec_with):
+    """Without noise nothing else caps alpha; at dt = 20 ms the sampling guard alpha dt <= m_*
+    does, below the box's alpha1 <= 500: it is reported as the guard, not as the gain box."""
+    p = prepare(spec_with(period=0.02, noise__velocity_std=0.0))
+    sol = solve_paper(p)
+    assert p.guards.alpha_max() - p.spec.alpha0 < p.spec.alpha1_bounds[1]
+    guard = [a for a in sol.active if a.kind is ConstraintKind.SAMPLING_GUARD]
+    assert len(guard) == 1 and guard[0].name.startswith("sampling guard: alpha dt <= m_*")
+    assert guard[0].value == pytest.approx(guard[0].limit, rel=1e-6)
+    assert guard[0].limit == pytest.approx(p.guards.alpha_max(), rel=1e-12)
+    assert not any("alpha1 upper bound" in a.name for a in sol.active)
