@@ -17,15 +17,7 @@ import numpy as np
 from ..certify.joint_blocks import p_block, q_block
 from ..gains import PIDGains
 from .constraints import ConstraintKind
-from .nlp import (
-    GainVariables,
-    Solution,
-    active_set,
-    at_box,
-    raise_if_failed,
-    solve_nlp,
-    start_point,
-)
+from .nlp import GainVariables, Solution, solve_and_read, start_point
 from .problem import DesignProblem
 from .psd import psd3_minors
 
@@ -74,10 +66,8 @@ def solve_bound(p: DesignProblem, start: PIDGains | None = None, w_offset: float
     W0 = float(p.w_model(a0 + a10, kp0, ki0, w_offset))
     b0 = float(level_set_bound(kp0, ki0, a0, a10, p.m_lo, p.m_hi, W0).max())
     x0 = [*x0, math.log(0.5 * c0.min()), math.log(2 * b0)]
-    res = solve_nlp(gv, lb, x0, "design_bound")
-    raise_if_failed(gv, res, "bound")
-    gains = gv.gains(res.x)
-    act = active_set(gv, res)
+    sv = solve_and_read(gv, lb, x0, "bound")
+    res, gains, act = sv.res, sv.gains, list(sv.active)
     # of the epigraph rows only the level-set rows say something (which component binds)
     names = {gv.g.rows[k].name for k in level_rows}
     act = [a for a in act if a.kind is not ConstraintKind.EPIGRAPH] + [
@@ -89,4 +79,4 @@ def solve_bound(p: DesignProblem, start: PIDGains | None = None, w_offset: float
     return Solution(gains, bound, "level-set bound on ||x||_inf at the modelled W (float; the "
                     "certificate re-proves it exactly)", res.status, res.success,
                     res.iterations, res.time, tuple(act),
-                    {"W_model": Wf, "at_box_bounds": at_box(gv, res)})
+                    {"W_model": Wf, "at_box_bounds": list(sv.at_box)})

@@ -26,8 +26,8 @@ if TYPE_CHECKING:
     from .problem import DesignProblem
 
 __all__ = ["ConstraintSet", "GainVariables", "NamedConstraint", "NlpResult", "Reading",
-           "Solution", "active_set", "at_box", "binds", "raise_if_failed", "solve_nlp",
-           "start_point", "var_names"]
+           "Solution", "Solved", "active_set", "at_box", "binds", "raise_if_failed",
+           "solve_and_read", "solve_nlp", "start_point", "var_names"]
 
 
 @dataclass(frozen=True)
@@ -306,6 +306,23 @@ def raise_if_failed(gv: GainVariables, res: NlpResult, objective: str) -> None:
     limit = rd.limit if rd is not None else (row.ub if math.isfinite(row.ub) else row.lb)
     raise SpecificationInfeasible(row.name, float(best), float(limit),
                                   f"IPOPT ({objective} objective) ended {res.status!r}")
+
+
+@dataclass(frozen=True, eq=False)
+class Solved:
+    """A model NLP solved and read: IPOPT's answer, the gains, what binds, what sits on the box."""
+
+    res: NlpResult
+    gains: PIDGains
+    active: tuple[ActiveConstraint, ...]
+    at_box: tuple[str, ...]
+
+
+def solve_and_read(gv: GainVariables, f: Any, x0: Sequence[float], objective: str) -> Solved:
+    """:func:`solve_nlp`, then :func:`raise_if_failed`, :func:`active_set` and :func:`at_box`."""
+    res = solve_nlp(gv, f, x0, f"design_{objective}")
+    raise_if_failed(gv, res, objective)
+    return Solved(res, gv.gains(res.x), tuple(active_set(gv, res)), tuple(at_box(gv, res)))
 
 
 @dataclass(frozen=True)

@@ -17,15 +17,7 @@ import numpy as np
 
 from ..certify.joint_blocks import t_block
 from .constraints import ActiveConstraint, ConstraintKind, Side
-from .nlp import (
-    GainVariables,
-    Solution,
-    active_set,
-    at_box,
-    raise_if_failed,
-    solve_nlp,
-    start_point,
-)
+from .nlp import GainVariables, Solution, solve_and_read, start_point
 from .problem import DesignProblem
 from .psd import psd3_minors
 
@@ -52,16 +44,14 @@ def solve_paper(p: DesignProblem) -> Solution:
     lam0 = min(np.linalg.eigvalsh(np.array(t_block(math.exp(x0[i]), math.exp(x0[n + i])),
                                            float))[0] for i in range(n))
     x0 = [*x0, math.log(0.5 * lam0)]
-    res = solve_nlp(gv, -(gv.a + tau_), x0, "design_paper")
-    raise_if_failed(gv, res, "paper")
-    gains = gv.gains(res.x)
-    act = active_set(gv, res)
+    sv = solve_and_read(gv, -(gv.a + tau_), x0, "paper")
+    res, gains, act = sv.res, sv.gains, list(sv.active)
     act = [a for a in act if a.kind is not ConstraintKind.EPIGRAPH] + _epigraph_summary(act)
     lam, _ = lambda_min_T(gains.kp, gains.ki)
     return Solution(gains, gains.alpha1 * lam, "alpha1 lambda_min(T)", res.status, res.success,
                     res.iterations, res.time, tuple(act),
                     {"lambda_min_T": lam, "t": float(math.exp(res.x[-1])),
-                     "at_box_bounds": at_box(gv, res)})
+                     "at_box_bounds": list(sv.at_box)})
 
 
 def _epigraph_summary(act: list[ActiveConstraint]) -> list[ActiveConstraint]:
