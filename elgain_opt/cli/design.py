@@ -50,11 +50,12 @@ def register(sub: argparse._SubParsersAction) -> None:
                    help="override the spec's objective")
     p.add_argument("--out", metavar="DIR",
                    help="write validation.png, gains.json, gains.yaml and design.json here")
-    p.add_argument("--confidence", default="0.95", metavar="P",
-                   help="probability (torque model) that a fresh noise draw meets every limit "
-                        "(default 0.95)")
+    p.add_argument("--confidence", default="0.99", metavar="P",
+                   help="probability (torque model) that one run over the validation horizon "
+                        "(a fresh noise draw) meets every limit (default 0.99)")
     p.add_argument("--validation-seed", metavar="K",
-                   help="noise seed of the validation run (default: the spec's seed + 1)")
+                   help="noise seed of the first validation run (default: the spec's seed + 1; "
+                        "the runs take consecutive seeds)")
     p.add_argument("--metric", choices=("x", "e"), default="x",
                    help="what 'tracking' minimises: ||x||_inf (default) or ||e||_inf")
     p.add_argument("--quiet", action="store_true", help="no progress lines on stderr")
@@ -108,9 +109,11 @@ def _write(result, data: dict, out: Path) -> list[str]:
     files = [str(f) for f in write_gains(result, out)]
     if result.result is not None:
         v = result.validation
-        title = (f"{result.problem.model.name}: {result.objective} design, validation run "
-                 f"(seed {v['seed']}): ||x||_inf = {v['x_inf']:.4g}, ||tau||_inf = "
-                 f"{v['tau_inf']:.4g} N m, ||Delta tau||_inf = {v['dtau_inf']:.4g} N m")
+        res = result.result.metrics
+        title = (f"{result.problem.model.name}: {result.objective} design, worst of "
+                 f"{v['runs']} validation runs ({v['worst']['scenario']}): ||x||_inf = "
+                 f"{res['x_inf']:.4g}, ||tau||_inf = {res['tau_inf']:.4g} N m, "
+                 f"||Delta tau||_inf = {res['dtau_inf']:.4g} N m")
         files.append(str(run_figure(result.result, out / "validation.png", title)))
     path = out / "design.json"
     try:

@@ -45,11 +45,19 @@ from .bound_nlp import solve_bound
 from .constraints import ActiveConstraint, ConstraintKind
 from .nlp import Solution
 from .paper_nlp import solve_paper
-from .problem import DesignProblem, prepare, refine_load
+from .problem import DEFAULT_CONFIDENCE, DesignProblem, prepare, refine_load
 from .psd import psd3_minors
 from .result import GainDesign, TargetNotMet
 from .spec import OBJECTIVES, PerformanceSpec
-from .validation import BackOff, ValidationRun, back_off, validate
+from .validation import (
+    BackOff,
+    Scenario,
+    ScenarioKind,
+    Validation,
+    back_off,
+    run_scenarios,
+)
+from .validation_plan import ValidationPlan
 
 __all__ = ["PAPER_HAND_PICKED", "DesignProblem", "GainDesign", "design", "prepare",
            "psd3_minors"]
@@ -78,7 +86,7 @@ class Outcome:
     """An objective's result after validation: its solution, the validated gains and run."""
 
     solution: Solution
-    run: ValidationRun
+    validated: Validation
     problem: DesignProblem
     backoff: tuple[dict[str, Any], ...] = ()
     extra: dict[str, Any] = field(default_factory=dict)
@@ -107,7 +115,7 @@ def _validated(p: DesignProblem, sol: Solution, stage: str, say: Progress,
                extra: dict[str, Any] | None = None) -> Outcome:
     """Back off the solution's alpha1 until its validation run meets every actuator limit."""
     bo: BackOff = back_off(p, sol.gains, say)
-    return Outcome(replace(sol, gains=bo.gains), bo.run, p,
+    return Outcome(replace(sol, gains=bo.gains), bo.validation, p,
                    tuple(st.to_dict(stage) for st in bo.steps), dict(extra or {}))
 
 
@@ -132,10 +140,11 @@ def _bound_stage(p: DesignProblem, start: Solution, say: Progress, timings: dict
     extra: dict[str, Any] = {}
     # refine W once from a simulation at the solution (on the design seed, not the validation
     # one)
-    run = validate(p, sol.gains, seed=p.spec.noise_seed)
+    design_run = Scenario(ScenarioKind.NOMINAL, p.spec.noise_seed, "nominal plant (design seed)")
+    run = run_scenarios(p, sol.gains, [design_run])[0]
     if run.finite:
         W_pred = float(p.w_model(sol.gains.alpha, sol.gains.kp, sol.gains.ki))
-        W_sim = float(run.metrics["w_eff_sup2"])
+        W_sim = float(run.w_eff_sup2)
         offset = W_sim - W_pred
         extra["W_calibration"] = {"predicted": W_pred, "simulated": W_sim, "offset": offset}
         if abs(offset) > 0.02 * W_pred:
@@ -161,13 +170,13 @@ def _tracking_stage(p: DesignProblem, paper: Outcome, metric: str, say: Progress
     timings["validate_tracking"] = time.perf_counter() - t0
     key = "x_inf" if metric == "x" else "e_inf"
     extra = {"paper_start": {"gains": paper.gains.to_dict(),
-                             "validation_" + key: paper.run.metrics[key]}}
-    if tracked.run.metrics[key] <= paper.run.metrics[key]:
+                             "validation_" + key: paper.validated.metrics[key]}}
+    if tracked.validated.metrics[key] <= paper.validated.metrics[key]:
         return replace(tracked, backoff=paper.backoff + tracked.backoff, extra=extra)
-    note = (f"tracking's gains gave ||{metric}||_inf = {tracked.run.metrics[key]:.5g} on the "
-            f"validation run, worse than its paper start ({paper.run.metrics[key]:.5g}); the "
-            "start is returned")
-    return Outcome(replace(sol_t, gains=paper.gains), paper.run, p, paper.backoff, extra,
+    note = (f"tracking's gains gave ||{metric}||_inf = {tracked.validated.metrics[key]:.5g} "
+            f"on the validation runs, worse than its paper start "
+            f"({paper.validated.metrics[key]:.5g}); the start is returned")
+    return Outcome(replace(sol_t, gains=paper.gains), paper.validated, p, paper.backoff, extra,
                    (note,))
 
 
@@ -179,7 +188,8 @@ def _solve(req: DesignRequest, p: DesignProblem, say: Progress,
     extra: dict[str, Any] = {}
     if req.objective == "bound":
         p, sol, extra = _bound_stage(p, sol, say, timings)
-    say(f"design: validating (fresh noisy simulation, seed {p.validation_seed})")
+    say(f"design: validating ({p.plan.runs} fresh noisy runs over {p.horizon:g} s, seeds "
+        f"from {p.validation_seed})")
     t0 = time.perf_counter()
     stage = "paper" if req.objective == "tracking" else req.objective
     out = _validated(p, sol, stage, say, extra)
@@ -190,7 +200,7 @@ def _solve(req: DesignRequest, p: DesignProblem, say: Progress,
 
 
 def _certify(p: DesignProblem, out: Outcome, sdp: bool, say: Progress,
-             timings: dict[str, float]) -> tuple[Any, ValidationRun]:
+             timings: dict[str, float]) -> tuple[Any, Validation]:
     """The certificate of the validated gains, and the run with its sound bounds checked."""
     from ..certify.certificate import certify
 
@@ -198,10 +208,10 @@ def _certify(p: DesignProblem, out: Outcome, sdp: bool, say: Progress,
     say("design: certifying (Theorems 1-2, SDPs, exact re-check, sound peak bounds)")
     cert = certify(out.gains, p.model, inertia_bounds=p.inertia, sdp=sdp, peak_sdp=sdp)
     timings["certify"] = time.perf_counter() - t0
-    return cert, out.run.with_bounds(cert)
+    return cert, out.validated.with_bounds(cert)
 
 
-def _near_limits(run: ValidationRun) -> list[ActiveConstraint]:
+def _near_limits(run: Validation) -> list[ActiveConstraint]:
     """Limits the validation run reaches within 5 % (reported as active, not imposed)."""
     return [ActiveConstraint(c.name, ConstraintKind.VALIDATION, value=c.value, limit=c.limit,
                              joint=c.joint)
@@ -210,9 +220,10 @@ def _near_limits(run: ValidationRun) -> list[ActiveConstraint]:
 
 def design(spec: PerformanceSpec | str | None = None, *, objective: str | None = None,
            progress: Progress | None = None, model: EulerLagrangeModel | None = None,
-           inertia: tuple[Any, Any] | None = None, confidence: float = 0.95,
+           inertia: tuple[Any, Any] | None = None, confidence: float = DEFAULT_CONFIDENCE,
            stability_factor: float = 2.0, validation_seed: int | None = None,
-           tracking_metric: str = "x", certify_sdp: bool = True) -> GainDesign:
+           tracking_metric: str = "x", certify_sdp: bool = True,
+           validation: ValidationPlan | None = None) -> GainDesign:
     """Design gains for a performance specification (see the module docstring).
 
     Parameters
@@ -229,15 +240,20 @@ def design(spec: PerformanceSpec | str | None = None, *, objective: str | None =
         Inertia bounds (numbers or ``Bound`` objects) instead of
         :func:`elgain_opt.model.properties.inertia_bounds`.
     confidence : float
-        Probability, under the torque model, that a fresh noise draw meets every limit.
+        Probability, under the torque model, that one run over the validation horizon (a
+        fresh noise draw) meets every limit (default 0.99).
     stability_factor : float
         f of the stability guard alpha K_P,i >= f m^* K_I,i.
     validation_seed : int, optional
-        Noise seed of the validation run (default ``spec.noise_seed + 1``).
+        Noise seed of the first validation run (default ``spec.noise_seed + 1``; the runs
+        take consecutive seeds).
     tracking_metric : {"x", "e"}
         What ``tracking`` minimises: ||x||_inf or ||e||_inf.
     certify_sdp : bool
         Include the SDP certificates (cvxpy + Clarabel) and the SDP peak bound.
+    validation : ValidationPlan, optional
+        Horizon factor, runs and confidence of the validation (default: T_v = 2 x duration,
+        20 runs, 95 %); ``validation_seed`` sets its first seed.
 
     Returns
     -------
@@ -257,8 +273,11 @@ def design(spec: PerformanceSpec | str | None = None, *, objective: str | None =
     t_all = time.perf_counter()
     req = _request(spec, objective, tracking_metric)
     say(f"design: loading {req.spec.model} and the torque the reference needs")
+    plan = ValidationPlan() if validation is None else validation
+    if validation_seed is not None:
+        plan = replace(plan, first_seed=validation_seed)
     p = prepare(req.spec, model=model, inertia=inertia, confidence=confidence,
-                stability_factor=stability_factor, validation_seed=validation_seed)
+                stability_factor=stability_factor, plan=plan)
     timings = dict(p.timings)
     notes: list[str] = []
     if not (p.inertia[0].certified and p.inertia[1].certified):
@@ -277,7 +296,8 @@ def design(spec: PerformanceSpec | str | None = None, *, objective: str | None =
     solution = {"objective": sol.objective, "objective_name": sol.objective_name,
                 "status": sol.status, "success": sol.success, "iterations": sol.iterations,
                 "time": sol.time, **sol.extra, **out.extra}
-    result = GainDesign(gains=out.gains, objective=req.objective, certificate=cert, run=run,
+    result = GainDesign(gains=out.gains, objective=req.objective, certificate=cert,
+                        validated=run,
                         active_constraints=tuple(sol.active) + tuple(_near_limits(run)),
                         solution=solution, backoff=list(out.backoff), notes=notes,
                         problem=out.problem, timings=timings)

@@ -32,8 +32,13 @@ from .torque_model import (
     reference_load,
     vector_peak_median,
 )
+from .validation_plan import ValidationPlan
 
-__all__ = ["DesignProblem", "prepare", "refine_load"]
+__all__ = ["DEFAULT_CONFIDENCE", "DesignProblem", "prepare", "refine_load"]
+
+#: Default design confidence: under the torque model, one run over the validation horizon meets
+#: every limit with at least this probability.
+DEFAULT_CONFIDENCE = 0.99
 
 
 @dataclass(frozen=True, eq=False)
@@ -63,7 +68,13 @@ class DesignProblem:
     S_tau, S_rate : ndarray (n,)
         Largest admissible noise-torque standard deviations per joint (torque model).
     stability_factor : float
-    validation_seed : int
+    plan : ValidationPlan
+        How designs are validated; its horizon T_v is the horizon of the torque model too.
+    horizon : float
+        T_v [s]: every limit is meant over this horizon (the torque model's peaks, the
+        validation runs).
+    disturbance_exprs : tuple of str
+        The simulated disturbance d(t), one expression per joint (empty: none).
     """
 
     spec: PerformanceSpec
@@ -81,7 +92,9 @@ class DesignProblem:
     S_tau: np.ndarray
     S_rate: np.ndarray
     stability_factor: float
-    validation_seed: int
+    plan: ValidationPlan
+    horizon: float
+    disturbance_exprs: tuple[str, ...] = ()
     timings: dict[str, float] = field(default_factory=dict)
     load_source: str = "inverse dynamics along the reference minus the disturbance"
 
@@ -96,6 +109,11 @@ class DesignProblem:
     @property
     def m_hi(self) -> float:
         return float(self.inertia[1].value)
+
+    @property
+    def validation_seed(self) -> int:
+        """Noise seed of the first validation run."""
+        return self.plan.seeds(self.spec.noise_seed)[0]
 
     @property
     def guards(self) -> LoopGuards:
@@ -164,8 +182,8 @@ def _representative_disturbance(bound: float, n: int) -> tuple[str, ...]:
 
 
 def prepare(spec: PerformanceSpec, *, model: EulerLagrangeModel | None = None,
-            inertia: tuple[Any, Any] | None = None, confidence: float = 0.95,
-            stability_factor: float = 2.0, validation_seed: int | None = None) -> DesignProblem:
+            inertia: tuple[Any, Any] | None = None, confidence: float = DEFAULT_CONFIDENCE,
+            stability_factor: float = 2.0, plan: ValidationPlan | None = None) -> DesignProblem:
     """Resolve a spec against its model, build the torque model and check the obvious limits.
 
     Raises
@@ -203,7 +221,9 @@ def prepare(spec: PerformanceSpec, *, model: EulerLagrangeModel | None = None,
     if dist_exprs:
         shown = ", ".join(f"d{i + 1}(t) = {e}" for i, e in enumerate(dist_exprs))
         dist_text = f"{shown} N m ({dist_text})"
-    load = reference_load(model, reference, disturbance, spec.duration, spec.period)
+    plan = ValidationPlan() if plan is None else plan
+    horizon = plan.horizon(spec.duration, spec.period)
+    load = reference_load(model, reference, disturbance, horizon, spec.period)
     if spec.disturbance is None and spec.disturbance_bound:
         # the bound, not the sample, is what the design must tolerate
         extra = spec.disturbance_bound
@@ -217,7 +237,7 @@ def prepare(spec: PerformanceSpec, *, model: EulerLagrangeModel | None = None,
     timings["inertia_bounds"] = time.perf_counter() - t0
 
     noise = NoiseLevels(spec.velocity_noise_std, spec.position_noise_std, spec.period,
-                        spec.duration)
+                        horizon)
     tl = np.array(spec.torque_limit, dtype=float)
     rl = np.array(spec.torque_rate_limit, dtype=float)
     beta = per_limit_beta(confidence, [*tl, *rl])
@@ -228,7 +248,7 @@ def prepare(spec: PerformanceSpec, *, model: EulerLagrangeModel | None = None,
         disturbance_text=dist_text, load=load, noise=noise, inertia=tuple(inertia),
         torque_limit=tl, rate_limit=rl, confidence=confidence, beta=beta, S_tau=S_tau,
         S_rate=S_rate, stability_factor=stability_factor,
-        validation_seed=spec.noise_seed + 1 if validation_seed is None else validation_seed,
+        plan=plan, horizon=horizon, disturbance_exprs=tuple(dist_exprs or ()),
         timings=timings)
     _check_reachable(problem)
     return problem
@@ -244,7 +264,7 @@ def refine_load(p: DesignProblem, gains: PIDGains) -> DesignProblem:
     from ..simulate.horizon import simulate
 
     s = p.spec
-    res = simulate(p.model, gains, p.reference, s.duration, s.period, disturbance=p.disturbance,
+    res = simulate(p.model, gains, p.reference, p.horizon, s.period, disturbance=p.disturbance,
                    bounds=False)
     tau = np.asarray(res.tau, dtype=float)
     if not np.all(np.isfinite(tau)):

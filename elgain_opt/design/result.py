@@ -12,7 +12,7 @@ from .constraints import ActiveConstraint
 from .limits import LimitCheck, LimitKind
 from .problem import DesignProblem
 from .spec import _DEFAULT_GAIN_BOX, PerformanceSpec
-from .validation import ValidationRun
+from .validation import Validation
 
 __all__ = ["GainDesign", "TargetNotMet", "gain_box", "gain_box_text"]
 
@@ -27,8 +27,8 @@ class GainDesign:
     objective : str
     certificate : Certificate
         :func:`elgain_opt.certify.certificate.certify` of the gains on the spec's model.
-    run : ValidationRun
-        The fresh noisy simulation: seed, peaks, per-joint limits met, sound bounds held.
+    validated : Validation
+        The out-of-sample validation: every run, the worst case per limit, the worst run.
     active_constraints : tuple of ActiveConstraint
         Limits and bounds tight at the solution (name, kind, value, limit).
     solution : dict
@@ -43,7 +43,7 @@ class GainDesign:
     gains: PIDGains
     objective: str
     certificate: Any
-    run: ValidationRun
+    validated: Validation
     active_constraints: tuple[ActiveConstraint, ...]
     solution: dict[str, Any]
     backoff: list[dict[str, Any]]
@@ -53,18 +53,20 @@ class GainDesign:
 
     @property
     def validation(self) -> dict[str, Any]:
-        """The validation record (JSON-ready): seed, peaks, ``limits``, ``all_limits_met``."""
-        return self.run.to_dict()
+        """The validation record (JSON-ready): the worst case over the runs, ``limits``,
+        ``all_limits_met``, ``guarantee``, ``replay``."""
+        return self.validated.to_dict(self.problem, self.gains)
 
     @property
     def result(self) -> Any:
-        """The validation run's :class:`~elgain_opt.simulate.horizon.SimulationResult`."""
-        return self.run.result
+        """The worst validation run's :class:`~elgain_opt.simulate.horizon.SimulationResult`."""
+        return self.validated.result
 
     @property
     def missed_targets(self) -> tuple[LimitCheck, ...]:
         """The [spec.targets] values the validation does not reach."""
-        return tuple(c for c in self.run.limits if c.kind is LimitKind.TARGET and not c.met)
+        return tuple(c for c in self.validated.limits
+                     if c.kind is LimitKind.TARGET and not c.met)
 
     @property
     def targets_met(self) -> bool:
@@ -116,7 +118,7 @@ class GainDesign:
             "solution": self.solution, "backoff": self.backoff, "notes": self.notes,
             "torque_model": self.problem.describe_model(),
             "predicted": self.problem.predicted_peaks(self.gains),
-            "seeds": {"validation": self.run.seed,
+            "seeds": {"validation": self.validated.settings["seeds"],
                       "design": self.solution.get("design_seed")},
             "gain_box": gain_box(self.problem.spec),
             "spec": self.problem.spec.to_dict(), "timings": self.timings,
@@ -124,7 +126,7 @@ class GainDesign:
 
     def summary(self) -> str:
         """Readable report."""
-        g, c, v = self.gains, self.certificate, self.run
+        g, c, v = self.gains, self.certificate, self.validated
         p = self.problem
         std = g.standard_pid()
 
@@ -147,16 +149,27 @@ class GainDesign:
                  f"{'yes' if c.iss else 'NO'}, exact re-check: "
                  f"{'verified' if c.exact_verified else 'NOT verified'}"]
         for b in v.x_bound or ():
-            lines.append(f"  sound ||x||_inf bound ({b['method']}) at W = {b['W']:.4g}: "
-                         f"{b['x']:.4g} -- {'held' if b['held'] else 'VIOLATED'}")
+            lines.append(f"  sound ||x||_inf bound ({b['method']}) at W = {b['W']:.4g} (the "
+                         f"worst run): {b['x']:.4g} -- {'held' if b['held'] else 'VIOLATED'}")
+        if v.bounds_held is not None:
+            lines.append(f"  sound bounds at each run's own W: "
+                         f"{'held on every run' if v.bounds_held else 'VIOLATED on a run'}")
         m = v.metrics
-        lines.append(f"validation run (fresh noise, seed {v.seed}; {v.settings['noise']}; "
-                     f"disturbance {v.settings['disturbance']}):")
-        lines.append(f"  ||x||_inf = {m['x_inf']:.5f} (eps {m['eps_inf']:.5f}, e "
-                     f"{m['e_inf']:.5f}, edot {m['edot_inf']:.5f})")
+        gu = v.guarantee(p)
+        lines.append(f"validation: {len(v.runs)} runs over T_v = {v.horizon:g} s "
+                     f"({v.horizon / p.spec.duration:g} x the design duration), "
+                     f"{', '.join(v.settings['scenarios'])}, fresh noise seeds "
+                     f"{v.settings['seeds'][0]}..{v.settings['seeds'][-1]} "
+                     f"({v.settings['noise']}; disturbance {v.settings['disturbance']}):")
+        lines.append(f"  worst ||x||_inf = {m['x_inf']:.5f} ({v.worst.scenario.name}; eps "
+                     f"{m['eps_inf']:.5f}, e {m['e_inf']:.5f}, edot {m['edot_inf']:.5f} over "
+                     "all runs)")
         for item in v.limits:
             lines.append(f"  {item.name:<28} {item.value:10.4f} <= {item.limit:<8.4g}"
-                         f" {'met' if item.met else 'BROKEN'} ({100 * item.ratio:.1f}%)")
+                         f" {'met' if item.met else 'BROKEN'} ({100 * item.ratio:.1f}%; worst: "
+                         f"{item.scenario})")
+        lines.append(f"  guarantee: {gu['statement']}")
+        lines.append(f"  replay the worst run: {v.replay(p, g)['command']}")
         lines.append("active constraints at the solution:")
         if not self.active_constraints:
             lines.append("  none []")

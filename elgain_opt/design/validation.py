@@ -1,133 +1,353 @@
-"""Validation of designed gains by fresh simulations, and the back-off of alpha1.
+"""Out-of-sample validation of designed gains, and the back-off of alpha1.
 
-The torque model the NLPs use is an approximation; the validation runs have the last word.
-:func:`validate` simulates the real nonlinear loop with fresh noise and checks every limit
-and target per joint (:class:`~elgain_opt.design.limits.LimitCheck`); :func:`back_off` scales
-alpha1 down until every actuator limit holds, or gives up naming the limit that still breaks.
+The NLPs see the plant only through the torque model and (``tracking``) through design runs;
+the validation has the last word. A design is accepted only if every limit holds on every run
+of a scenario set (:class:`ValidationPlan`): each scenario with a fresh noise seed (disjoint
+from any seed a design optimised on), over the validation horizon T_v = ``horizon_factor`` x the
+design duration (at least twice it by default), on the real nonlinear loop. The scenario set is
+built by :func:`scenario_set`, the one place that decides which plants are validated: today the
+nominal plant with ``runs`` fresh seeds.
+
+:func:`validate` returns a :class:`Validation`: per run its peaks (:class:`RunPeaks`), per limit
+the worst run (:class:`~elgain_opt.design.limits.LimitCheck` naming its scenario), the worst run
+simulated again with its time series (for the report's figure), and that run as a replayable
+command. :func:`back_off` scales alpha1 down until every actuator limit holds on every run.
+
+What a passed validation says (:meth:`Validation.guarantee`): with zero failures in R
+independent runs, the probability that a run over T_v breaks a limit is at most
+1 - (1 - c)^(1/R) at confidence c (the one-sided Clopper-Pearson bound); the torque model's own
+statement (per limit 1 - beta, every limit together >= the design confidence, over T_v) is
+reported beside it.
 """
 
 from __future__ import annotations
 
 import math
-from collections.abc import Callable
+import shlex
+from collections.abc import Callable, Sequence
 from dataclasses import dataclass, replace
+from enum import Enum
 from typing import Any
 
 import numpy as np
 
-from ..errors import SpecificationInfeasible
+from ..errors import SpecificationInfeasible, ValidationError
 from ..gains import PIDGains
 from .limits import LimitCheck, LimitKind
 from .problem import DesignProblem
+from .validation_plan import ValidationPlan
 
-__all__ = ["BackOff", "BackOffStep", "ValidationRun", "back_off", "validate"]
+__all__ = ["BackOff", "BackOffStep", "RunPeaks", "Scenario", "ScenarioKind", "Validation",
+           "back_off", "run_scenarios", "scenario_set", "simulate_scenario", "validate"]
 
 Progress = Callable[[str], None]
 
 #: Back-off steps of alpha1 before the design gives up.
 MAX_BACKOFF = 12
 
-_PEAKS = ("x_inf", "eps_inf", "e_inf", "edot_inf", "tau_inf", "dtau_inf", "w_inf",
-          "w_eff_inf", "w_eff_sup2")
+_COMPONENTS = ("eps", "e", "edot", "tau", "dtau")
 
 
-@dataclass(frozen=True, eq=False)
-class ValidationRun:
-    """One validation simulation and every limit and target checked on it.
+class ScenarioKind(Enum):
+    """Where a validation scenario's plant comes from."""
+
+    NOMINAL = "nominal"
+    CORNER = "corner"
+    MONTE_CARLO = "monte carlo"
+
+
+@dataclass(frozen=True)
+class Scenario:
+    """One validation run: a plant and a fresh noise seed.
 
     Attributes
     ----------
+    kind : ScenarioKind
     seed : int
         Noise seed of the run.
-    metrics : dict
-        The run's peaks (``x_inf``, ``tau_inf``, ..., ``w_eff_sup2``).
-    per_joint : dict
-        Peaks per joint (``eps``, ``e``, ``edot``, ``tau``, ``dtau``).
-    limits : tuple of LimitCheck
-    finite : bool
-        The run stayed finite.
-    settings : dict
-        What was simulated.
-    result : SimulationResult
-        The run itself (for plots and the sound-bound check).
-    x_bound : tuple of dict, optional
-        The certificate's sound bounds checked on the run (after certification).
+    label : str
+        What the plant is, e.g. ``"nominal plant"``.
     """
 
+    kind: ScenarioKind
     seed: int
-    metrics: dict[str, Any]
+    label: str = "nominal plant"
+
+    @property
+    def name(self) -> str:
+        return f"{self.label}, noise seed {self.seed}"
+
+
+def scenario_set(p: DesignProblem) -> tuple[Scenario, ...]:
+    """The scenarios every design is validated on: the nominal plant with fresh seeds.
+
+    The one place that decides which plants are validated (uncertain plants, corners of an
+    uncertainty set and Monte Carlo populations plug in here).
+    """
+    return tuple(Scenario(ScenarioKind.NOMINAL, seed)
+                 for seed in p.plan.seeds(p.spec.noise_seed))
+
+
+@dataclass(frozen=True)
+class RunPeaks:
+    """The peaks of one run (sup over the horizon) per joint and overall."""
+
+    scenario: Scenario
     per_joint: dict[str, list[float]]
-    limits: tuple[LimitCheck, ...]
+    w_eff_sup2: float
     finite: bool
-    settings: dict[str, Any]
+
+    @property
+    def x_inf(self) -> float:
+        return max(max(self.per_joint[c]) for c in ("eps", "e", "edot"))
+
+    def metric(self, key: str) -> float:
+        """``x_inf``, ``eps_inf``, ``e_inf``, ``edot_inf``, ``tau_inf``, ``dtau_inf``."""
+        if key == "x_inf":
+            return self.x_inf
+        return max(self.per_joint[key.removesuffix("_inf")])
+
+
+def _peaks(names: Sequence[str], values: np.ndarray, n: int) -> tuple[dict[str, list], float]:
+    by_name = dict(zip(names, np.asarray(values, dtype=float).ravel().tolist(), strict=True))
+    per = {c: [by_name[f"{c}[{i}]"] for i in range(n)] for c in _COMPONENTS}
+    return per, by_name.get("w_eff_2", math.nan)
+
+
+def validation_horizon(p: DesignProblem) -> Any:
+    """The compiled horizon over T_v with every series: the same function (memoized) that
+    :func:`simulate_scenario` and the torque-load refinement use, so it is built once."""
+    from ..simulate.horizon import build_horizon
+
+    return build_horizon(p.model, "pid", p.horizon, p.spec.period, outputs="series",
+                         compiled="auto")
+
+
+def run_scenarios(p: DesignProblem, gains: PIDGains, scenarios: Sequence[Scenario]
+                  ) -> tuple[RunPeaks, ...]:
+    """Each scenario over the validation horizon (compiled horizon, peaks only)."""
+    hz = validation_horizon(p)
+    r = hz.signal_samples(p.reference, p.disturbance)
+    s = p.spec
+    out = []
+    for sc in scenarios:
+        noise = hz.noise_samples(s.velocity_noise_std, s.position_noise_std, sc.seed)
+        pk = hz.evaluate(r=r, noise=noise, kp=gains.kp, ki=gains.ki,
+                         alpha=np.array([gains.alpha]))["peaks"]
+        per, W = _peaks(hz.peak_names, pk, p.n)
+        out.append(RunPeaks(sc, per, W, bool(np.all(np.isfinite(pk)))))
+    return tuple(out)
+
+
+def simulate_scenario(p: DesignProblem, gains: PIDGains, scenario: Scenario) -> Any:
+    """The scenario's run with its time series (:func:`elgain_opt.simulate.horizon.simulate`)."""
+    from ..simulate.horizon import simulate
+
+    s = p.spec
+    return simulate(p.model, gains, p.reference, p.horizon, s.period, disturbance=p.disturbance,
+                    noise_std=s.velocity_noise_std, position_noise_std=s.position_noise_std,
+                    seed=scenario.seed, bounds=False)
+
+
+def _checks(p: DesignProblem, runs: Sequence[RunPeaks]) -> tuple[LimitCheck, ...]:
+    """Per limit and target the worst run (ties: the first)."""
+    out = []
+    limits = [(LimitKind.TORQUE, "tau", p.torque_limit), (LimitKind.TORQUE_RATE, "dtau",
+                                                           p.rate_limit)]
+    for i in range(p.n):
+        for kind, comp, lim in limits:
+            if math.isfinite(lim[i]):
+                worst = max(runs, key=lambda r: _nan_high(r.per_joint[comp][i]))
+                out.append(LimitCheck(kind, float(worst.per_joint[comp][i]), float(lim[i]), i,
+                                      scenario=worst.scenario.name))
+    for key, target in p.spec.targets.items():
+        worst = max(runs, key=lambda r: _nan_high(r.metric(key)))
+        out.append(LimitCheck(LimitKind.TARGET, float(worst.metric(key)), float(target),
+                              metric=key, scenario=worst.scenario.name))
+    return tuple(out)
+
+
+def _nan_high(v: float) -> float:
+    return math.inf if not math.isfinite(v) else v
+
+
+@dataclass(frozen=True, eq=False)
+class Validation:
+    """Every validation run of a design, the worst case per limit, and the worst run.
+
+    Attributes
+    ----------
+    plan : ValidationPlan
+    horizon : float
+        T_v [s].
+    runs : tuple of RunPeaks
+    limits : tuple of LimitCheck
+        Per limit and target the worst run (its scenario named).
+    worst : RunPeaks
+        The run with the largest ||x||_inf.
+    result : SimulationResult
+        That run simulated again with its time series (for the report's figure).
+    settings : dict
+        What was simulated.
+    x_bound : tuple of dict, optional
+        The certificate's sound bounds on the worst run (after certification).
+    bounds_held : bool, optional
+        The sound bounds held on every run, each at its own W.
+    """
+
+    plan: ValidationPlan
+    horizon: float
+    runs: tuple[RunPeaks, ...]
+    limits: tuple[LimitCheck, ...]
+    worst: RunPeaks
     result: Any
+    settings: dict[str, Any]
     x_bound: tuple[dict[str, Any], ...] | None = None
+    bounds_held: bool | None = None
+
+    @property
+    def seed(self) -> int:
+        return self.worst.scenario.seed
+
+    @property
+    def finite(self) -> bool:
+        return all(r.finite for r in self.runs)
 
     @property
     def all_limits_met(self) -> bool:
         return bool(self.finite and all(c.met for c in self.limits))
 
+    @property
+    def metrics(self) -> dict[str, Any]:
+        """Peaks over every run (the worst case), and W of the worst run."""
+        out = {key: max(_nan_high(r.metric(key)) for r in self.runs)
+               for key in ("x_inf", "eps_inf", "e_inf", "edot_inf", "tau_inf", "dtau_inf")}
+        m = self.result.metrics
+        out.update(w_inf=m["w_inf"], w_eff_inf=m["w_eff_inf"],
+                   w_eff_sup2=max(_nan_high(r.w_eff_sup2) for r in self.runs))
+        return out
+
     def broken(self, *, actuator_only: bool = False) -> tuple[LimitCheck, ...]:
-        """The limits (optionally only the actuator limits) the run breaks."""
+        """The limits (optionally only the actuator limits) some run breaks."""
         return tuple(c for c in self.limits if not c.met and
                      (c.kind.is_actuator_limit or not actuator_only))
 
-    def with_bounds(self, certificate: Any) -> ValidationRun:
-        """The run with the certificate's sound bounds checked on it."""
+    def with_bounds(self, certificate: Any) -> Validation:
+        """The validation with the certificate's sound bounds checked on every run."""
         from ..simulate.horizon import check_bounds
 
         if certificate is None or certificate.peak is None or not self.finite:
             return self
-        res = self.result
-        x0 = [*res.eps[0], *res.e[0], *res.edot[0]]
-        checked = check_bounds(certificate.peak, self.metrics["w_eff_sup2"], res.per_joint, x0)
-        return replace(self, x_bound=tuple(checked))
+        held = all(all(b["held"] for b in check_bounds(certificate.peak, r.w_eff_sup2,
+                                                        r.per_joint))
+                   for r in self.runs)
+        shown = check_bounds(certificate.peak, self.worst.w_eff_sup2, self.worst.per_joint)
+        return replace(self, x_bound=tuple(shown), bounds_held=held)
 
-    def to_dict(self) -> dict[str, Any]:
-        """The report's ``validation`` record."""
-        out: dict[str, Any] = {"seed": self.seed}
-        out.update({k: self.metrics[k] for k in _PEAKS})
-        out.update({"per_joint": self.per_joint, "limits": [c.to_dict() for c in self.limits],
-                    "all_limits_met": self.all_limits_met, "finite": self.finite,
-                    "settings": self.settings})
+    def guarantee(self, p: DesignProblem) -> dict[str, Any]:
+        """Over what horizon and with what probability each limit holds, and why."""
+        R = len(self.runs)
+        failed = sum(1 for r in self.runs if not _run_meets(p, r))
+        c = self.plan.confidence
+        bound = 1 - (1 - c) ** (1 / R) if failed == 0 else None
+        return {
+            "horizon_s": self.horizon,
+            "model_per_limit": 1 - p.beta, "model_all_limits": p.confidence,
+            "runs": R, "runs_failed": failed, "empirical_confidence": c,
+            "empirical_failure_bound": bound,
+            "statement": (
+                f"under the torque model each limit holds over {self.horizon:g} s with "
+                f"probability >= {1 - p.beta:.4g} and all together >= {p.confidence:g} (union "
+                f"bound); {R - failed} of {R} validation runs over {self.horizon:g} s met every "
+                "limit" + ("" if bound is None else
+                           f", so with confidence {c:g} a run breaks a limit with probability "
+                           f"<= {bound:.3g} (Clopper-Pearson, no failure in {R} runs)"))}
+
+    def replay(self, p: DesignProblem, gains: PIDGains) -> dict[str, Any]:
+        """The worst run as a command that replays it, and its scenario as spec fields."""
+        s = p.spec
+        sc = self.worst.scenario
+        args = ["elgain", "simulate", "--model", s.model, "--kp", _csv(gains.kp), "--ki",
+                _csv(gains.ki), "--alpha0", repr(gains.alpha0), "--alpha1", repr(gains.alpha1),
+                "--duration", repr(self.horizon), "--dt", repr(s.period), "--noise-std",
+                repr(s.velocity_noise_std), "--position-noise-std",
+                repr(s.position_noise_std), "--seed", str(sc.seed)]
+        if isinstance(s.reference, tuple):
+            args += ["--reference", *s.reference]
+        if s.disturbance is not None or s.disturbance_bound:
+            args += ["--disturbance", *p.disturbance_exprs]
+        if s.locked_joints:
+            args += ["--locked-joints", ",".join(s.locked_joints)]
+        if s.armature is not None:
+            args += ["--armature", _csv(s.armature)]
+        return {"scenario": sc.name, "kind": sc.kind.value,
+                "spec": {"duration": self.horizon, "noise": {"seed": sc.seed}},
+                "command": shlex.join(args)}
+
+    def to_dict(self, p: DesignProblem, gains: PIDGains) -> dict[str, Any]:
+        """The report's ``validation`` record: the worst case over every run first."""
+        m = self.metrics
+        per = {c: [max(_nan_high(r.per_joint[c][i]) for r in self.runs) for i in range(p.n)]
+               for c in _COMPONENTS}
+        out: dict[str, Any] = {"seed": self.seed, **m, "per_joint": per,
+                               "limits": [c.to_dict() for c in self.limits],
+                               "all_limits_met": self.all_limits_met, "finite": self.finite,
+                               "settings": self.settings, "horizon": self.horizon,
+                               "runs": len(self.runs),
+                               "worst": {"scenario": self.worst.scenario.name,
+                                         "x_inf": self.worst.x_inf},
+                               "guarantee": self.guarantee(p),
+                               "replay": self.replay(p, gains),
+                               "per_run": [{"scenario": r.scenario.name, "seed": r.scenario.seed,
+                                            "x_inf": r.x_inf, "tau_inf": r.metric("tau_inf"),
+                                            "dtau_inf": r.metric("dtau_inf"),
+                                            "limits_met": _run_meets(p, r)}
+                                           for r in self.runs]}
         if self.x_bound is not None:
             out["x_bound"] = list(self.x_bound)
-            out["bounds_held"] = all(b["held"] for b in self.x_bound)
+            out["bounds_held"] = self.bounds_held
         return out
 
 
-def validate(p: DesignProblem, gains: PIDGains, seed: int | None = None) -> ValidationRun:
-    """A fresh simulation with noise; every limit and target checked per joint.
+def _csv(values: Sequence[float]) -> str:
+    return ",".join(repr(float(v)) for v in values)
+
+
+def _run_meets(p: DesignProblem, r: RunPeaks) -> bool:
+    """Every actuator limit met on one run."""
+    return r.finite and all(
+        r.per_joint[comp][i] <= lim[i] for i in range(p.n)
+        for comp, lim in (("tau", p.torque_limit), ("dtau", p.rate_limit)))
+
+
+def validate(p: DesignProblem, gains: PIDGains,
+             scenarios: Sequence[Scenario] | None = None) -> Validation:
+    """Every scenario of the validation set over T_v; every limit and target per joint.
 
     Parameters
     ----------
     p : DesignProblem
     gains : PIDGains
-    seed : int, optional
-        Noise seed (default the problem's validation seed).
+    scenarios : sequence of Scenario, optional
+        Default :func:`scenario_set` (fresh seeds on the nominal plant).
     """
-    from ..simulate.horizon import simulate
-
+    scenarios = scenario_set(p) if scenarios is None else tuple(scenarios)
+    if not scenarios:
+        raise ValidationError("scenarios", "at least one validation scenario", "none")
+    runs = run_scenarios(p, gains, scenarios)
+    worst = max(runs, key=lambda r: _nan_high(r.x_inf))
+    res = simulate_scenario(p, gains, worst.scenario)
     s = p.spec
-    seed = p.validation_seed if seed is None else seed
-    res = simulate(p.model, gains, p.reference, s.duration, s.period, disturbance=p.disturbance,
-                   noise_std=s.velocity_noise_std, position_noise_std=s.position_noise_std,
-                   seed=seed, bounds=False)
-    m = res.metrics
-    limits = []
-    for i in range(p.n):
-        for key, lim, kind in (("tau", p.torque_limit[i], LimitKind.TORQUE),
-                               ("dtau", p.rate_limit[i], LimitKind.TORQUE_RATE)):
-            if math.isfinite(lim):
-                limits.append(LimitCheck(kind, float(res.per_joint[key][i]), float(lim), i))
-    for key, target in s.targets.items():
-        limits.append(LimitCheck(LimitKind.TARGET, float(m[key]), float(target), metric=key))
-    finite = all(v is not None and math.isfinite(v) for v in
-                 (m["x_inf"], m["tau_inf"], m["dtau_inf"]))
-    settings = {"duration": s.duration, "dt": s.period, "noise": res.settings["noise"],
+    settings = {"duration": p.horizon, "design_duration": s.duration, "dt": s.period,
+                "runs": len(runs),
+                "noise": (f"velocity noise std {s.velocity_noise_std:.6g} rad/s, position noise "
+                          f"std {s.position_noise_std:.6g} rad, per controller sample, seen by "
+                          "the controller only"),
                 "disturbance": p.disturbance_text, "reference": res.settings["reference"],
-                "sampling": res.settings["sampling"]}
-    return ValidationRun(seed, dict(m), res.per_joint, tuple(limits), finite, settings, res)
+                "sampling": res.settings["sampling"],
+                "scenarios": sorted({sc.label for sc in scenarios}),
+                "seeds": [sc.seed for sc in scenarios]}
+    return Validation(p.plan, p.horizon, runs, _checks(p, runs), worst, res, settings)
 
 
 @dataclass(frozen=True)
@@ -146,15 +366,15 @@ class BackOffStep:
 
 @dataclass(frozen=True, eq=False)
 class BackOff:
-    """Gains that meet every actuator limit on the validation run, and how they were reached."""
+    """Gains that meet every actuator limit on every validation run, and how they were reached."""
 
     gains: PIDGains
-    run: ValidationRun
+    validation: Validation
     steps: tuple[BackOffStep, ...]
 
 
 def back_off(p: DesignProblem, gains: PIDGains, progress: Progress) -> BackOff:
-    """Scale alpha1 down until the validation run meets every actuator limit.
+    """Scale alpha1 down until every validation run meets every actuator limit.
 
     Noise torque scales with alpha = alpha0 + alpha1, so alpha is scaled by a little less than
     the worst limit / measured ratio; K_I follows where the loop guards need it.
@@ -165,13 +385,13 @@ def back_off(p: DesignProblem, gains: PIDGains, progress: Progress) -> BackOff:
         When alpha1 would leave its box, or after :data:`MAX_BACKOFF` steps.
     """
     steps: list[BackOffStep] = []
-    run = validate(p, gains)
+    val = validate(p, gains)
     s = p.spec
     for _ in range(MAX_BACKOFF):
-        broken = run.broken(actuator_only=True)
-        if run.finite and not broken:
-            return BackOff(gains, run, tuple(steps))
-        if run.finite:
+        broken = val.broken(actuator_only=True)
+        if val.finite and not broken:
+            return BackOff(gains, val, tuple(steps))
+        if val.finite:
             factor = 0.98 * min(c.limit / c.value for c in broken)
             new_a1 = gains.alpha * factor - s.alpha0
         else:
@@ -181,17 +401,17 @@ def back_off(p: DesignProblem, gains: PIDGains, progress: Progress) -> BackOff:
             raise SpecificationInfeasible(
                 worst.name if worst else "validation", worst.value if worst else math.inf,
                 worst.limit if worst else 0.0,
-                f"the validation run (seed {run.seed}) breaks it even after backing alpha1 "
-                f"off to {gains.alpha1:.4g}; the smallest alpha1 allowed is "
-                f"{s.alpha1_bounds[0]:g}")
+                f"a validation run ({worst.scenario if worst else val.worst.scenario.name}) "
+                f"breaks it even after backing alpha1 off to {gains.alpha1:.4g}; the smallest "
+                f"alpha1 allowed is {s.alpha1_bounds[0]:g}")
         ki = np.minimum(gains.ki, p.guards.ki_cap(s.alpha0 + new_a1, gains.kp))
         steps.append(BackOffStep(tuple(c.name for c in broken) or ("non-finite run",),
                                  tuple(c.value for c in broken), gains.alpha1, new_a1))
         progress(f"validation breaks {', '.join(steps[-1].reason)}: backing alpha1 off "
                  f"from {gains.alpha1:.4g} to {new_a1:.4g}")
         gains = PIDGains(gains.kp, ki, s.alpha0, new_a1)
-        run = validate(p, gains)
-    broken = run.broken(actuator_only=True)
+        val = validate(p, gains)
+    broken = val.broken(actuator_only=True)
     worst = max(broken, key=lambda c: c.ratio) if broken else None
     raise SpecificationInfeasible(
         worst.name if worst else "validation", worst.value if worst else math.inf,

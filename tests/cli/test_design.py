@@ -55,7 +55,8 @@ def test_tracking_on_a_short_horizon(tmp_path, capsys):
     assert data["validation"]["all_limits_met"]
     sol = data["solution"]
     assert sol["objective"] <= sol["start_metric"]
-    assert data["seeds"] == {"validation": 1, "design": 0}
+    assert data["seeds"]["validation"] == list(range(1, 21))
+    assert data["seeds"]["design"] not in data["seeds"]["validation"]
 
 
 def test_infeasible_spec_exits_3_naming_the_limit(tmp_path, capsys):

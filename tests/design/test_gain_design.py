@@ -8,6 +8,7 @@ import numpy as np
 import pytest
 
 from elgain_opt.design.gain_design import PAPER_HAND_PICKED, design
+from elgain_opt.design.validation_plan import ValidationPlan
 from elgain_opt.errors import SpecificationInfeasible
 from elgain_opt.gains import PIDGains
 from elgain_opt.simulate.horizon import simulate
@@ -25,9 +26,10 @@ def test_result_meets_every_limit_and_kp2_above_2ki(name, request):
     assert {item["name"] for item in v["limits"]} >= {
         "spec.limits.torque[0]", "spec.limits.torque[1]", "spec.limits.torque_rate[0]",
         "spec.limits.torque_rate[1]"}
-    # an independent run with the reported seed reproduces the validation peaks
+    # an independent run of the worst scenario (its seed, over T_v) reproduces its peaks
     s = d.problem.spec
-    res = simulate("paper_2dof", d.gains, "paper", s.duration, s.period,
+    assert v["horizon"] >= 2 * s.duration and v["runs"] >= 10
+    res = simulate("paper_2dof", d.gains, "paper", v["horizon"], s.period,
                    disturbance=list(s.disturbance), noise_std=s.velocity_noise_std,
                    seed=v["seed"], bounds=False)
     assert res.metrics["x_inf"] == pytest.approx(v["x_inf"], rel=1e-9)
@@ -56,11 +58,12 @@ def test_paper_design_beats_hand_picked_gains_on_the_same_run(paper, tracking):
 
 
 def _holding_torque(joint: int) -> float:
-    """max_t |tau_i| the reference needs: inverse dynamics along q_d minus d (recomputed)."""
+    """max_t |tau_i| the reference needs over the validation horizon: inverse dynamics along
+    q_d minus d (recomputed)."""
     from elgain_opt import load_model
     from elgain_opt.simulate.signals import PaperReference
 
-    t = np.arange(8000) * 1e-3
+    t = np.arange(round(ValidationPlan().horizon(8.0, 1e-3) / 1e-3)) * 1e-3  # over T_v
     q_d, qd_d, qdd_d = PaperReference().evaluate(t)
     d = np.stack([0.5 * np.sin(t), 0.5 * np.sin(2 * t)], axis=1)
     tau = load_model("paper_2dof").numeric().inverse_dynamics(q_d, qd_d, qdd_d) - d
@@ -90,7 +93,7 @@ def test_unreachable_target_raises_with_the_best_value(paper, spec_with):
     best = info.value.design  # the certified best gains come with the error, marked
     assert best.gains.kp.tolist() == paper.kp and not best.targets_met
     assert best.status.startswith("TARGET NOT MET") and best.certificate.holds
-    assert all(c.met for c in best.run.limits if c.kind.is_actuator_limit)
+    assert all(c.met for c in best.validated.limits if c.kind.is_actuator_limit)
 
 
 def test_reachable_target_is_reported_met(spec_with):

@@ -15,14 +15,14 @@ from elgain_opt.simulate.horizon import build_horizon
                                    PIDGains([50, 50], [10, 10], 2, 8)],
                          ids=["paper-design", "hand-picked", "low-alpha"])
 def test_torque_model_tracks_simulated_peaks(problem, gains):
-    """Over 10 noise seeds, the median predicted Delta tau peak is within 5% of the simulated
-    median; the tau peak within 15% with a_k from the reference alone (11% at alpha = 10, where
-    the tracking error adds most) and within 3% with a_k refined by one noise-free run at the
-    gains (as the design does); every simulated Delta tau peak is below the 1 - beta quantile
-    the design constrains."""
+    """Over the validation horizon (the model's) and 10 noise seeds, the median predicted
+    Delta tau peak is within 5% of the simulated median; the tau peak within 15% with a_k from
+    the reference alone (11% at alpha = 10, where the tracking error adds most) and within 3%
+    with a_k refined by one noise-free run at the gains (as the design does); every simulated
+    Delta tau peak is below the 1 - beta quantile the design constrains."""
     p, g = problem, gains
     s = p.spec
-    hz = build_horizon(p.model, "pid", s.duration, s.period, outputs="peaks", compiled="auto")
+    hz = build_horizon(p.model, "pid", p.horizon, s.period, outputs="peaks", compiled="auto")
     r = hz.signal_samples(p.reference, p.disturbance)
     sims = []
     for seed in range(10, 20):

@@ -2,8 +2,18 @@
 
 from __future__ import annotations
 
+import json
+import shlex
+
+import numpy as np
+import pytest
+
+from elgain_opt.cli import main
 from elgain_opt.design.validation import back_off
+from elgain_opt.design.validation_plan import ValidationPlan, design_seeds
+from elgain_opt.errors import ValidationError
 from elgain_opt.gains import PIDGains
+from elgain_opt.simulate.horizon import simulate
 
 
 def test_back_off_reduces_alpha1_until_the_validation_run_meets_the_limits(problem):
@@ -11,5 +21,77 @@ def test_back_off_reduces_alpha1_until_the_validation_run_meets_the_limits(probl
     bo = back_off(problem, too_fast, lambda _m: None)
     assert bo.steps and bo.steps[0].reason
     assert bo.gains.alpha1 < too_fast.alpha1
-    assert bo.run.all_limits_met
-    assert all(item.met for item in bo.run.limits)
+    assert bo.validation.all_limits_met
+    assert all(item.met for item in bo.validation.limits)
+
+
+
+
+
+
+def test_validation_is_out_of_sample_over_twice_the_design_horizon(paper):
+    """Issue 14: fresh seeds (none a design optimises on), T_v = 2 x duration, every run."""
+    v, p = paper.validated, paper.problem
+    assert v.horizon == pytest.approx(2 * p.spec.duration)
+    assert p.load.tau.shape[0] == round(v.horizon / p.spec.period)  # the torque model's too
+    seeds = [r.scenario.seed for r in v.runs]
+    assert len(set(seeds)) == len(seeds) == v.plan.runs == 20
+    assert not set(seeds) & set(design_seeds(p.spec.noise_seed, 50))
+    s = p.spec
+    worst = 0.0
+    for r in v.runs:  # each run, simulated independently, meets every limit
+        res = simulate(p.model, paper.gains, "paper", v.horizon, s.period,
+                       disturbance=list(s.disturbance), noise_std=s.velocity_noise_std,
+                       seed=r.scenario.seed, bounds=False)
+        assert res.metrics["x_inf"] == pytest.approx(r.x_inf, rel=1e-12)
+        assert all(np.array(res.per_joint["tau"]) <= p.torque_limit)
+        assert all(np.array(res.per_joint["dtau"]) <= p.rate_limit)
+        worst = max(worst, res.metrics["x_inf"])
+    assert paper.validation["x_inf"] == pytest.approx(worst, rel=1e-12)
+    for item in paper.validation["limits"]:
+        assert item["scenario"].startswith("nominal plant, noise seed ")
+
+
+def test_the_report_says_over_what_horizon_and_with_what_probability(paper):
+    g = paper.validation["guarantee"]
+    p = paper.problem
+    assert g["horizon_s"] == paper.validated.horizon
+    assert g["model_per_limit"] == pytest.approx(1 - (1 - p.confidence) / 4)
+    assert g["runs_failed"] == 0
+    assert g["empirical_failure_bound"] == pytest.approx(1 - 0.05 ** (1 / 20))
+    assert "16 s" in g["statement"] and "Clopper-Pearson" in g["statement"]
+
+
+def test_the_worst_run_replays_from_its_command(paper, capsys):
+    rep = paper.validation["replay"]
+    args = shlex.split(rep["command"])
+    assert args[:2] == ["elgain", "simulate"]
+    main([*args[1:], "--json"])
+    data = json.loads(capsys.readouterr().out)
+    assert data["x_inf"] == pytest.approx(paper.validation["x_inf"], rel=1e-9)
+    assert rep["scenario"] == paper.validation["worst"]["scenario"]
+
+
+def test_limits_hold_with_the_stated_probability_on_fresh_runs(paper):
+    """40 more fresh runs over T_v: under the torque model each breaks a limit with probability
+    <= 1 - confidence = 1 %; more than 3 failures would happen with probability < 0.1 %."""
+    p = paper.problem
+    from elgain_opt.design.validation import Scenario, ScenarioKind, run_scenarios
+
+    runs = run_scenarios(p, paper.gains, [Scenario(ScenarioKind.NOMINAL, 1000 + k)
+                                          for k in range(40)])
+    failed = [r for r in runs if any(r.per_joint["dtau"][i] > p.rate_limit[i] or
+                                     r.per_joint["tau"][i] > p.torque_limit[i]
+                                     for i in range(p.n))]
+    assert len(failed) <= 3
+
+
+@pytest.mark.parametrize(("kwargs", "field"), [
+    ({"horizon_factor": 0.5}, "validation.horizon_factor"),
+    ({"runs": 0}, "validation.runs"),
+    ({"confidence": 1.0}, "validation.confidence"),
+    ({"first_seed": -1}, "validation_seed"),
+])
+def test_a_bad_validation_plan_names_its_field(kwargs, field):
+    with pytest.raises(ValidationError, match=field.replace(".", r"\.")):
+        ValidationPlan(**kwargs)
