@@ -114,7 +114,7 @@ def test_design_runs_on_the_seven_joint_urdf_arm(capsys):
 
 def test_a_missed_target_still_writes_the_best_gains_marked_and_exits_3(tmp_path, capsys):
     """Issue 12: a missed [spec.targets] value used to write nothing."""
-    from elgain_opt.outputs.export import read_gains
+    from elgain_opt.gains import as_gains
 
     text = EXAMPLE + "\n[spec.targets]\nx_inf = 0.001\n"
     out_dir = tmp_path / "out"
@@ -132,4 +132,4 @@ def test_a_missed_target_still_writes_the_best_gains_marked_and_exits_3(tmp_path
     assert gains["provenance"]["validation"]["targets_met"] is False
     design_json = json.loads((out_dir / "design.json").read_text())
     assert design_json["targets_met"] is False and design_json["kp"] == data["kp"]
-    assert read_gains(out_dir / "gains.json").kp.tolist() == data["kp"]
+    assert as_gains(str(out_dir / "gains.json")).kp.tolist() == data["kp"]
