@@ -10,22 +10,27 @@ Specifications:
   w_i = 0.5 + 0.1 i rad/s (zero initial velocity), 8 s at 1 ms, the same noise, torque limits
   1.3 x (what the reference needs) + 5 N m, torque-rate limit 14 N m per period.
 
-Columns: "solve" is the objective's own NLP (model, IPOPT; for ``paper`` and ``bound`` the
-fixed-point step with one noise-free simulation included; for ``tracking`` the simulation-in-
-the-loop NLP, with the compiled tracking function already in the disk cache -- its cold compile
-is in the notes); "design" is the whole ``design()`` call (torque model, every solve,
-validation run, certificate with SDPs and exact re-checks). Targets (issue 6): paper < 1 s for 2
-joints and < 5 s for 7, tracking < 60 s for 2 joints.
+Columns: "solve" is the objective's own solver (model NLPs: IPOPT, for ``paper`` and ``bound``
+the fixed-point step with one noise-free simulation included; ``tracking``: the trust-region SLP
+over its design runs, compiled code in the disk cache); "design" is the whole ``design()`` call
+(torque model, every solve, the 20 validation runs over T_v = 2 x duration, certificate with
+SDPs and exact re-checks), cold / warm compile cache for ``tracking``. Targets: paper < 1 s for 2
+joints and < 5 s for 7 (issue 6); tracking under 2 s on the paper arm and 10 s on the 7-link
+arm, warm cache (issue 15).
 
 Baselines measured in the same run, on the same constraints:
 
 * ``paper``: scipy SLSQP over the same log variables with lambda_min(T) from numpy's
   ``eigvalsh`` and finite-difference gradients (what one writes without the exact minor
   formulation and CasADi's derivatives);
-* ``tracking``: scipy Nelder-Mead (derivative-free) on the true simulated ||x||_inf with a
-  penalty for broken limits, from the same start, 400 simulations of the compiled horizon;
+* ``tracking``: scipy Nelder-Mead (derivative-free) on the same objective (the mean true peak
+  over the same design runs) with the shared constraints as a penalty, from the same start,
+  given the same number of simulations as our SLP used; both judged out of sample (fresh seeds
+  at T_v and 2 T_v), beside the ``paper`` gains;
+* the cost of a forward difference (one simulation) against one forward-mode derivative
+  direction of the same compiled horizon (2-DOF);
 * quality: the paper's hand-picked gains (K_P = K_I = 15 I, alpha1 = 32) on the same validation
-  run (2-DOF).
+  runs (2-DOF).
 """
 
 from __future__ import annotations
@@ -41,7 +46,7 @@ import numpy as np
 sys.path.insert(0, str(Path(__file__).resolve().parent))
 
 from _table import markdown
-from _timing import best_of
+from _timing import best_of, per_call
 
 from elgain_opt.certify.joint_blocks import stack, t_block
 from elgain_opt.design.bound_nlp import solve_bound
@@ -49,8 +54,8 @@ from elgain_opt.design.gain_design import PAPER_HAND_PICKED, design
 from elgain_opt.design.paper_nlp import solve_paper
 from elgain_opt.design.problem import prepare, refine_load
 from elgain_opt.design.spec import PerformanceSpec
-from elgain_opt.design.tracking_nlp import _Tracker
 from elgain_opt.design.validation import validate
+from elgain_opt.design.validation_plan import ValidationPlan
 from elgain_opt.gains import PIDGains
 from elgain_opt.model.robots import planar_arm
 
@@ -120,48 +125,96 @@ def slsqp_paper(p):
     return a1 * lam, bool(res.success)
 
 
-def nelder_mead_tracking(p, start, evals: int = 400):
-    """Baseline: derivative-free minimisation of the true simulated ||x||_inf."""
+def out_of_sample(p, gains, factors=(2, 4), runs: int = 20, first_seed: int = 500):
+    """||x||_inf over fresh seeds (none a design or the validation used) at each horizon
+    factor: (worst, median) per factor, and whether every run met every actuator limit."""
+    from elgain_opt.design.validation import Scenario, ScenarioKind, run_scenarios
+
+    out = {}
+    for f in factors:
+        pf = prepare(p.spec, model=p.model, inertia=p.inertia,
+                     plan=ValidationPlan(horizon_factor=f))
+        scen = [Scenario(ScenarioKind.NOMINAL, first_seed + k) for k in range(runs)]
+        peaks = run_scenarios(pf, gains, scen)
+        xs = [r.x_inf for r in peaks]
+        met = all(max(r.per_joint["tau"][i] - pf.torque_limit[i],
+                      r.per_joint["dtau"][i] - pf.rate_limit[i]) <= 0
+                  for r in peaks for i in range(pf.n))
+        out[pf.horizon] = (max(xs), float(np.median(xs)), met)
+    return out
+
+
+def fmt_oos(o) -> str:
+    return "; ".join(f"{T:g} s: {w:.4g} / {m:.4g}{'' if ok else ' (limit broken)'}"
+                     for T, (w, m, ok) in o.items())
+
+
+def nelder_mead_tracking(p, start, sol_t):
+    """Baseline: Nelder-Mead (derivative-free) on the same objective as ``tracking`` (the mean
+    true peak over the same design runs), with the same shared constraints as a penalty
+    (torque model at the start's a_k), given the same number of simulations."""
+    import casadi as ca
     from scipy.optimize import minimize
 
-    tr = _Tracker.__new__(_Tracker)  # only the compiled evaluator is needed
-    from elgain_opt.simulate.horizon import build_horizon
+    from elgain_opt.design.nlp import GainVariables
+    from elgain_opt.design.tracking_slp import DesignRuns
 
-    s = p.spec
-    tr.p = p
-    tr.rows = ["eps", "e", "edot"]
-    tr.hz = build_horizon(p.model, "pid", s.duration, s.period, outputs="series",
-                          compiled="auto")
-    tr.r = tr.hz.signal_samples(p.reference, p.disturbance)
-    tr.noise = tr.hz.noise_samples(s.velocity_noise_std, s.position_noise_std, s.noise_seed)
-    n = p.n
-    margin = max(s.margin, 1e-9)
+    runs = DesignRuns(p, sol_t["design_seeds"], "x")
+    gv = GainVariables(p, extra=0)
+    gv.shared()
+    shared = ca.Function("shared", [gv.x], [ca.vertcat(*gv.g.exprs)])
+    lb, ub = np.array(gv.g.lb), np.array(gv.g.ub)
+    lbx, ubx = np.array(gv.lbx), np.array(gv.ubx)
+    budget = sol_t["simulations"]
+    per_eval = len(runs.noises)
+    best = [math.inf, None]
 
-    def cost(x):
-        kp, ki = np.exp(x[:n]), np.exp(x[n:2 * n])
-        a1 = math.exp(x[2 * n])
-        pen = 0.0
-        pen += np.maximum(0, (2 + margin) * ki / (kp * kp) - 1).sum()
-        alpha = s.alpha0 + a1
-        pen += np.maximum(0, p.stability_factor * p.m_hi * ki / (alpha * kp) - 1).sum()
-        for i in range(n):
-            pen += max(0.0, float(p.noise.rate_std(alpha, kp[i], ki[i])) / p.S_rate[i] - 1)
-            pen += max(0.0, float(p.noise.torque_std(alpha, kp[i], ki[i])) / p.S_tau[i] - 1)
-        box = np.all(kp >= s.kp_bounds[0]) and np.all(kp <= s.kp_bounds[1] * (1 + 1e-12))
-        if pen > 1e-6 or not box:  # IPOPT meets constraints to ~1e-8
-            return 1e3 + pen
-        ev = tr.evaluate(PIDGains(kp, ki, s.alpha0, a1))
-        if not ev["finite"]:
-            return 1e3
-        over = np.maximum(0, ev["per"]["tau"] - p.torque_limit).sum() + \
-            np.maximum(0, ev["per"]["dtau"] - p.rate_limit).sum()
-        return ev["metric"] + 10 * over
+    def cost(theta):
+        g = np.asarray(shared(theta)).ravel()
+        viol = float(np.maximum(lb - g, 0).sum() + np.maximum(g - ub, 0).sum()
+                     + np.maximum(lbx - theta, 0).sum() + np.maximum(theta - ubx, 0).sum())
+        if viol > 1e-9:
+            return 1.0 + viol  # infeasible: no simulation spent
+        if runs.simulations + per_eval > budget:
+            return best[0] + 1.0
+        f = float(np.mean([np.abs(X).max() for X in runs.states(theta)]))
+        if f < best[0]:
+            best[:] = [f, theta.copy()]
+        return f
 
     x0 = np.array([*np.log(start.kp), *np.log(start.ki), math.log(start.alpha1)])
     t0 = time.perf_counter()
-    res = minimize(cost, x0, method="Nelder-Mead", options={"maxfev": evals, "xatol": 1e-6,
-                                                            "fatol": 1e-9})
-    return time.perf_counter() - t0, float(res.fun)
+    minimize(cost, x0, method="Nelder-Mead",
+             options={"maxfev": 20 * budget, "xatol": 1e-8, "fatol": 1e-12})
+    elapsed = time.perf_counter() - t0
+    theta = best[1] if best[1] is not None else x0
+    n = p.n
+    gains = PIDGains(np.exp(theta[:n]), np.exp(theta[n:2 * n]), p.spec.alpha0,
+                     math.exp(theta[2 * n]))
+    return elapsed, best[0], gains, runs.simulations
+
+
+def derivative_cost(p, gains, repeat: int = 3):
+    """One simulation over T_v against one forward-derivative direction of the same compiled
+    horizon (CasADi's forward mode, generated and compiled): what a forward difference costs
+    (one simulation per gain) against forward sensitivities."""
+    from elgain_opt.simulate.horizon import build_horizon
+
+    hz = build_horizon(p.model, "pid", p.horizon, p.spec.period, outputs="series",
+                       compiled=True, derivatives=True)
+    r = hz.signal_samples(p.reference, p.disturbance)
+    args = {"r": r, "kp": gains.kp, "ki": gains.ki, "alpha": np.array([gains.alpha])}
+    t_sim = per_call(lambda: hz.evaluate(**args), 1, repeat)
+    F = hz.function
+    fwd = F.forward(1)
+    base = [hz.start_state(r), r.T, np.zeros((2 * p.n, hz.steps)), gains.kp, gains.ki,
+            np.array([gains.alpha])]
+    nominal = F(*base)
+    seeds = [np.zeros(F.size_in(i)) for i in range(F.n_in())]
+    seeds[3] = np.eye(p.n)[0]
+    t_call = per_call(lambda: F(*base), 1, repeat)  # the DM call's own overhead, subtracted
+    t_fwd = per_call(lambda: fwd(*base, *nominal, *seeds), 1, repeat)
+    return t_sim, t_fwd - t_call + t_sim
 
 
 def run() -> dict:
@@ -194,41 +247,55 @@ def run() -> dict:
         rows.append([label, "bound", f"{t_bound:.3f}", f"{t_design_b:.2f}", "--",
                      f"{bsol.objective:.5g}", f"{db.validation['x_inf']:.4g}",
                      db.validation["all_limits_met"], "--"])
-        # ---- tracking: the whole design() (paper stage, tracking NLP, validation, back-off)
-        runs = 2 if p.n == 2 else 1  # 2-DOF: the second run finds the compiled NLP cached
+        # ---- tracking: the whole design() twice (the second finds the compiled code cached)
         dts = []
-        for _ in range(runs):
+        for _ in range(2):
             t0 = time.perf_counter()
             dt_ = design(spec, objective="tracking", model=model)
             dts.append(time.perf_counter() - t0)
         sol_t = dt_.solution
         t_track = sol_t["time"]
-        nm_time, nm_val = nelder_mead_tracking(dt_.problem, d.gains)
-        extra = (f"Nelder-Mead, 400 sims: {nm_time:.2f} s, sim. ||x||_inf {nm_val:.4g} (ours "
-                 f"{sol_t['objective']:.4g}, same seed)")
+        start = PIDGains(**{k: sol_t["paper_start"]["gains"][k]
+                            for k in ("kp", "ki", "alpha0", "alpha1")})
+        nm_time, nm_val, nm_gains, nm_sims = nelder_mead_tracking(dt_.problem, start, sol_t)
+        oos_paper = out_of_sample(dt_.problem, d.gains)
+        oos_track = out_of_sample(dt_.problem, dt_.gains)
+        oos_nm = out_of_sample(dt_.problem, nm_gains)
+        target_s = 2.0 if p.n == 2 else 10.0
+        extra = (f"{sol_t['simulations']} simulations; Nelder-Mead, the same "
+                 f"{nm_sims} simulations: {nm_time:.2f} s, design-run objective "
+                 f"{nm_val:.4g} (ours {sol_t['objective']:.4g}); out of sample, ||x||_inf "
+                 f"worst / median of 20 fresh seeds -- tracking {fmt_oos(oos_track)}; "
+                 f"Nelder-Mead {fmt_oos(oos_nm)}; paper {fmt_oos(oos_paper)}")
         if p.n == 2:
             hp = PAPER_HAND_PICKED
             g_hp = PIDGains([hp["kp"]] * 2, [hp["ki"]] * 2, hp["alpha0"], hp["alpha1"])
-            val_hp = validate(dt_.problem, g_hp).metrics
-            ratio = dt_.validation["x_inf"] / val_hp["x_inf"]
-            extra += (f"; hand-picked gains: ||x||_inf {val_hp['x_inf']:.4g} on the same "
-                      f"validation run, ratio {ratio:.2f} (check <= 0.75: "
-                      f"{'met' if ratio <= 0.75 else 'MISSED'})")
-        target = ("< 60 s: " + ("met" if t_track < 60 else "MISSED")) if p.n == 2 else "--"
+            val_hp = validate(dt_.problem, g_hp)
+            ratio = dt_.validation["x_inf"] / val_hp.metrics["x_inf"]
+            extra += (f"; hand-picked gains: worst ||x||_inf {val_hp.metrics['x_inf']:.4g} "
+                      f"on the same validation runs (limits met: {val_hp.all_limits_met}), "
+                      f"ratio {ratio:.2f}")
+            t_sim, t_fwd = derivative_cost(dt_.problem, dt_.gains)
+            notes.append(f"Sensitivities ({label}, {dt_.problem.horizon:g} s): one simulation "
+                         f"{t_sim * 1e3:.1f} ms, one forward-mode derivative direction of the "
+                         f"same compiled horizon {t_fwd * 1e3:.1f} ms ({t_fwd / t_sim:.1f} "
+                         "simulations): a forward difference per gain costs one simulation.")
         rows.append([label, "tracking", f"{t_track:.2f}", " / ".join(f"{v:.1f}" for v in dts),
-                     target, f"{sol_t['objective']:.5g}", f"{dt_.validation['x_inf']:.4g}",
+                     f"< {target_s:g} s: {'met' if t_track < target_s else 'MISSED'}",
+                     f"{sol_t['objective']:.5g}", f"{dt_.validation['x_inf']:.4g}",
                      dt_.validation["all_limits_met"], extra])
-        notes.append(f"{label}: tracking IPOPT iterations {sol_t['iterations']}, back-off "
-                     f"steps {len(dt_.backoff)}, design times "
-                     + ("cold / warm compile cache" if runs == 2 else "cold compile cache")
-                     + f"; paper stage validation ||x||_inf {d.validation['x_inf']:.4g}.")
+        notes.append(f"{label}: tracking {sol_t['iterations']} LPs, back-off steps "
+                     f"{len(dt_.backoff)}, design times cold / warm compile cache; paper "
+                     f"design's validation ||x||_inf {d.validation['x_inf']:.4g}.")
     load = os.getloadavg()[0] if hasattr(os, "getloadavg") else float("nan")
     notes.append(f"Times: best of 3 (paper, bound solves), best of 2 (paper design); load average "
                  f"{load:.2f} on {os.cpu_count()} cores. 'objective': alpha1 lambda_min(T) "
-                 "(paper), the level-set bound on ||x||_inf at the modelled W (bound), the "
-                 "simulated ||x||_inf on the design noise seed (tracking). ||x||_inf: "
-                 "validation run (seed + 1). The SLSQP baseline solves the paper NLP once; our "
-                 "'solve' includes the second solve after the noise-free simulation.")
+                 "(paper), the level-set bound on ||x||_inf at the modelled W (bound), the mean "
+                 "simulated ||x||_inf of the design runs (tracking: noise-free and one design "
+                 "seed over T_v). 'validation ||x||_inf': the worst of the 20 validation runs "
+                 "(fresh seeds, T_v = 2 x duration). Out of sample: 20 more fresh seeds at T_v "
+                 "and at 2 T_v. The SLSQP baseline solves the paper NLP once; our 'solve' "
+                 "includes the second solve after the noise-free simulation.")
     return {"title": "design(): solve time per objective (2-DOF paper arm, 7-link planar arm)",
             "columns": ["model (joints)", "objective", "solve [s]", "design [s]", "target",
                         "objective value", "validation ||x||_inf", "limits met",

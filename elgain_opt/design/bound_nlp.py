@@ -79,4 +79,5 @@ def solve_bound(p: DesignProblem, start: PIDGains | None = None, w_offset: float
     return Solution(gains, bound, "level-set bound on ||x||_inf at the modelled W (float; the "
                     "certificate re-proves it exactly)", res.status, res.success,
                     res.iterations, res.time, tuple(act),
-                    {"W_model": Wf, "at_box_bounds": list(sv.at_box)})
+                    {"W_model": Wf, "at_box_bounds": list(sv.at_box),
+                     "solver": "IPOPT"})

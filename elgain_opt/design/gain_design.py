@@ -8,9 +8,10 @@ Three objectives, each a CasADi NLP solved by IPOPT over the diagonals of K_P, K
     sqrt(1 / (alpha1 lambda_min(T))), with lambda_min(T) through an exact epigraph.
 ``bound`` (:mod:`~elgain_opt.design.bound_nlp`)
     minimise the sound level-set bound on ||x||_inf at the modelled W.
-``tracking`` (:mod:`~elgain_opt.design.tracking_nlp`)
-    minimise the simulated ||x||_inf (or ||e||_inf) of the nonlinear closed loop, started from
-    the ``paper`` solution.
+``tracking`` (:mod:`~elgain_opt.design.tracking_slp`)
+    minimise the mean simulated ||x||_inf (or ||e||_inf) of the nonlinear closed loop over
+    design runs (their own noise seeds, the validation horizon), started from the ``paper``
+    solution.
 
 Constraints shared by all objectives (:meth:`~elgain_opt.design.nlp.GainVariables.shared`):
 K_P,i^2 >= (2 + margin) K_I,i (the condition of (4.2), with room); the torque model of
@@ -24,8 +25,9 @@ solution, :func:`~elgain_opt.design.problem.refine_load`); and the loop guards o
 objective's stages (:class:`Outcome`: solution, gains after the back-off, validation run), the
 certificate, the targets check, and the :class:`~elgain_opt.design.result.GainDesign`. Every
 result is certified (:func:`elgain_opt.certify.certificate.certify`) and validated by a fresh
-simulation with noise (seed ``noise_seed + 1``; ``tracking`` optimises on ``noise_seed``). If
-the validation run breaks a limit -- the torque model is an approximation -- alpha1 is scaled
+simulations on fresh noise seeds over the validation horizon
+(:mod:`~elgain_opt.design.validation`; ``tracking`` optimises on seeds no validation run uses).
+If a validation run breaks a limit -- the torque model is an approximation -- alpha1 is scaled
 down until the run meets every limit (:func:`~elgain_opt.design.validation.back_off`). A
 specification that cannot be met raises :class:`~elgain_opt.errors.SpecificationInfeasible`
 naming the binding limit and the best value reached; gains that break a limit in the validation
@@ -158,11 +160,11 @@ def _bound_stage(p: DesignProblem, start: Solution, say: Progress, timings: dict
 def _tracking_stage(p: DesignProblem, paper: Outcome, metric: str, say: Progress,
                     timings: dict[str, float]) -> Outcome:
     """``tracking`` from the validated paper gains; the paper gains stay if it validates worse."""
-    from .tracking_nlp import solve_tracking
+    from .tracking_slp import solve_tracking
 
     t0 = time.perf_counter()
-    say(f"design: tracking objective from the paper solution (noise seed {p.spec.noise_seed}, "
-        "gradients through the CasADi simulation)")
+    say(f"design: tracking objective from the paper solution (design runs over {p.horizon:g} s "
+        "on their own noise seeds; SLP with sensitivities of the compiled simulation)")
     sol_t = solve_tracking(p, paper.gains, metric=metric, progress=say)
     timings["solve_tracking"] = time.perf_counter() - t0
     t0 = time.perf_counter()

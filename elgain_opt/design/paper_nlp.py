@@ -51,7 +51,8 @@ def solve_paper(p: DesignProblem) -> Solution:
     return Solution(gains, gains.alpha1 * lam, "alpha1 lambda_min(T)", res.status, res.success,
                     res.iterations, res.time, tuple(act),
                     {"lambda_min_T": lam, "t": float(math.exp(res.x[-1])),
-                     "at_box_bounds": list(sv.at_box)})
+                     "at_box_bounds": list(sv.at_box),
+                     "solver": "IPOPT"})
 
 
 def _epigraph_summary(act: list[ActiveConstraint]) -> list[ActiveConstraint]:

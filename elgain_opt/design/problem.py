@@ -34,7 +34,8 @@ from .torque_model import (
 )
 from .validation_plan import ValidationPlan
 
-__all__ = ["DEFAULT_CONFIDENCE", "DesignProblem", "prepare", "refine_load"]
+__all__ = ["DEFAULT_CONFIDENCE", "DesignProblem", "prepare", "refine_load",
+           "with_simulated_load"]
 
 #: Default design confidence: under the torque model, one run over the validation horizon meets
 #: every limit with at least this probability.
@@ -266,7 +267,13 @@ def refine_load(p: DesignProblem, gains: PIDGains) -> DesignProblem:
     s = p.spec
     res = simulate(p.model, gains, p.reference, p.horizon, s.period, disturbance=p.disturbance,
                    bounds=False)
-    tau = np.asarray(res.tau, dtype=float)
+    return with_simulated_load(p, np.asarray(res.tau, dtype=float), gains)
+
+
+def with_simulated_load(p: DesignProblem, tau: np.ndarray, gains: PIDGains) -> DesignProblem:
+    """The problem with a_k = ``tau`` (N x n, a noise-free run at ``gains`` over T_v) and the
+    torque model's admissible noise levels recomputed from it (unchanged if not finite)."""
+    s = p.spec
     if not np.all(np.isfinite(tau)):
         return p
     if s.disturbance is None and s.disturbance_bound:

@@ -141,7 +141,8 @@ class GainDesign:
                  f"  standard PID per joint: p = {vec(std.p)}, i = {vec(std.i)}, "
                  f"d = {vec(std.d)}",
                  f"  solver: {self.solution['objective_name']} = "
-                 f"{self.solution['objective']:.6g} (IPOPT {self.solution['status']}, "
+                 f"{self.solution['objective']:.6g} ({self.solution['solver']} "
+                 f"{self.solution['status']}, "
                  f"{self.solution['iterations']} iterations, {self.solution['time']:.3g} s)",
                  "certificate:",
                  f"  lambda_min(T) = {c.lambda_min_T:.6g}, paper's measure "
