@@ -303,5 +303,46 @@ def run() -> dict:
             "rows": rows, "notes": " ".join(notes)}
 
 
+#: The former ``tracking`` formulation's result on the shipped example (IPOPT on a log-sum-exp
+#: surrogate of one 8-s run on noise seed 0, before out-of-sample validation): its gains, for
+#: comparison only.
+FORMER_TRACKING = PIDGains([100.0, 100.0], [31.0032, 4.56546], 2.0, 27.1555)
+
+
+def generalisation() -> dict:
+    """In- and out-of-sample ||x||_inf on the shipped example (no timings: deterministic)."""
+    spec = PerformanceSpec.from_toml()
+    paper = design(spec, objective="paper")
+    tracking = design(spec, objective="tracking")
+    p, sol_t = tracking.problem, tracking.solution
+    start = PIDGains(**{k: sol_t["paper_start"]["gains"][k]
+                        for k in ("kp", "ki", "alpha0", "alpha1")})
+    _, _, nm_gains, nm_sims = nelder_mead_tracking(p, start, sol_t)
+    from elgain_opt.design.tracking_slp import DesignRuns
+
+    runs = DesignRuns(p, sol_t["design_seeds"], "x")
+
+    def in_sample(g):
+        th = np.r_[np.log(g.kp), np.log(g.ki), math.log(g.alpha1)]
+        return float(np.mean([np.abs(X).max() for X in runs.states(th)]))
+
+    rows = []
+    for label, g in (("paper", paper.gains), ("tracking", tracking.gains),
+                     (f"Nelder-Mead ({nm_sims} simulations, as tracking)", nm_gains),
+                     ("former tracking (8 s, one seed; not validated)", FORMER_TRACKING)):
+        val = validate(p, g)
+        o = out_of_sample(p, g, factors=(4,))
+        (w32, m32, ok32), = o.values()
+        rows.append([label, f"{in_sample(g):.4f}", f"{val.metrics['x_inf']:.4f}",
+                     f"{float(np.median([r.x_inf for r in val.runs])):.4f}",
+                     str(val.all_limits_met), f"{w32:.4f}", f"{m32:.4f}", str(ok32)])
+    return {"title": "tracking in and out of sample (shipped example)",
+            "columns": ["gains", "in sample: mean of the design runs (16 s)",
+                        "validation worst (20 fresh seeds, 16 s)", "validation median",
+                        "limits met", "worst, 20 more fresh seeds, 32 s", "median, 32 s",
+                        "limits met (32 s)"],
+            "rows": rows, "notes": ""}
+
+
 if __name__ == "__main__":
-    print(markdown(run()))
+    print(markdown(generalisation() if "--generalisation" in sys.argv else run()))

@@ -44,14 +44,16 @@ P(max <= L_i) >= 1 - beta (:func:`max_noise_std`); with beta = (1 - p) / (number
 every limit holds together with probability >= p (union bound), p the design ``confidence``.
 
 With velocity noise only (Section 5) both constraints bound alpha alone: the torque-rate limit
-14 N m per period with s_v = sqrt(5e-3) over 8 s at 1 ms allows alpha = 29.2 at p = 0.95 (the
-model's median peak there is 11.5 N m) -- the paper's alpha = 34 meets it on a typical noise
-draw (median peak 13.3 N m; its own reported 14.00 "just meets" it) but not at that
-confidence. The model *closely tracks* the simulated peaks (the median of the model's peak
-is within a few per cent of simulated runs, tests/test_design.py) and its 1 - beta quantile bounds
-them for all but a fraction beta of noise draws; it is not a worst-case bound. The magnitude part
-takes a_k from the reference, so tracking errors (a few per cent of tau at moderate gains) are
-not in it: the validation run checks them.
+14 N m per period with s_v = sqrt(5e-3) at 1 ms allowed alpha = 29.2 over 8 s at p = 0.95, and
+allows alpha = 26.7 over the validation horizon of 16 s at p = 0.99 (the design's defaults: a
+limit is meant over T_v, and a run of 32 s at alpha = 29.2 reached 14.45). The paper's
+alpha = 34 meets it on a typical 8-s noise draw (its own reported 14.00 "just meets" it) but
+not at any such confidence. The model *closely tracks* the simulated peaks (the median of the
+model's peak is within a few per cent of simulated runs, tests/design/test_torque_model.py) and
+its 1 - beta quantile bounds them for all but a fraction beta of noise draws; it is not a
+worst-case bound. The magnitude part takes a_k from the reference (or from a noise-free run at
+the gains), so what noise adds through the tracking error is not in it: the validation runs
+check it.
 
 The exogenous input w of (4.3) -- for the ``bound`` objective's W = sup_t |w_eff(t)|_2 -- is
 modelled the same way: W(alpha) ~ sup_k |a_k|_2 + (median of sup_k |noise torque_k|_2), refined
