@@ -30,17 +30,21 @@ def register(sub: argparse._SubParsersAction) -> None:
             "(see examples/paper_2dof.toml; with no argument the shipped paper example is used). "
             "Objectives (CasADi + IPOPT): 'paper' maximises alpha1 lambda_min(T) (Section 4.2); "
             "'bound' minimises the sound level-set bound on ||x||_inf; 'tracking' minimises the "
-            "simulated ||x||_inf on the spec's trajectory with gradients through the CasADi "
-            "simulation, starting from the 'paper' solution. Torque limits enter through a "
-            "stated torque model (inverse dynamics along the reference plus the measurement "
-            "noise times alpha, at a design confidence). Every result is certified (Theorems "
-            "1-2, SDPs, exact re-check, sound peak bounds) and validated by a fresh noisy "
-            "simulation; if that run breaks a limit alpha1 is backed off until it does not. "
-            "--out DIR writes the validation-run plot, gains.json and gains.yaml (standard "
+            "mean simulated ||x||_inf of design runs over the validation horizon (noise-free "
+            "and on a design seed), starting from the 'paper' solution. Torque limits enter "
+            "through a stated torque model (inverse dynamics along the reference plus the "
+            "measurement noise times alpha, over the validation horizon, at a design "
+            "confidence). Every result is certified (Theorems 1-2, SDPs, exact re-check, sound "
+            "peak bounds) and validated out of sample: 20 runs with fresh noise seeds over "
+            "twice the spec's duration; if a run breaks a limit alpha1 is backed off until "
+            "none does. The report names each limit's worst run, the command that replays it "
+            "and what is guaranteed over what horizon. "
+            "--out DIR writes the worst validation run's plot, gains.json and gains.yaml (standard "
             "per-joint PID gains p = alpha K_P, i = alpha K_I, d = alpha) and design.json. "
             "Progress goes to stderr. Exit code 3 when the specification cannot be met (the "
-            "message names the binding limit and the best value reached), 2 for a malformed "
-            "specification."
+            "message names the binding limit and the best value reached; when only a "
+            "[spec.targets] value is missed, the certified best gains are still printed and "
+            "written, marked 'TARGET NOT MET'), 2 for a malformed specification."
         ),
     )
     p.add_argument("spec", nargs="?", metavar="SPEC.toml",
@@ -49,11 +53,12 @@ def register(sub: argparse._SubParsersAction) -> None:
                    help="override the spec's objective")
     p.add_argument("--out", metavar="DIR",
                    help="write validation.png, gains.json, gains.yaml and design.json here")
-    p.add_argument("--confidence", default="0.95", metavar="P",
-                   help="probability (torque model) that a fresh noise draw meets every limit "
-                        "(default 0.95)")
+    p.add_argument("--confidence", default="0.99", metavar="P",
+                   help="probability (torque model) that one run over the validation horizon "
+                        "(a fresh noise draw) meets every limit (default 0.99)")
     p.add_argument("--validation-seed", metavar="K",
-                   help="noise seed of the validation run (default: the spec's seed + 1)")
+                   help="noise seed of the first validation run (default: the spec's seed + 1; "
+                        "the runs take consecutive seeds)")
     p.add_argument("--metric", choices=("x", "e"), default="x",
                    help="what 'tracking' minimises: ||x||_inf (default) or ||e||_inf")
     p.add_argument("--quiet", action="store_true", help="no progress lines on stderr")
@@ -73,6 +78,7 @@ def _progress(quiet: bool):
 
 def run(args: argparse.Namespace) -> Output:
     from ..design.gain_design import design  # the stages load when the command runs
+    from ..design.result import TargetNotMet
     from ..design.spec import PerformanceSpec
 
     confidence = number(args.confidence, "--confidence")
@@ -82,14 +88,20 @@ def run(args: argparse.Namespace) -> Output:
             else whole(args.validation_seed, "--validation-seed"))
     spec = PerformanceSpec.from_toml(args.spec)
     out = output_directory(args.out)  # before the work, not after it
-    result = design(spec, objective=args.objective, progress=_progress(args.quiet),
-                    confidence=confidence, validation_seed=seed, tracking_metric=args.metric)
+    missed = None
+    try:
+        result = design(spec, objective=args.objective, progress=_progress(args.quiet),
+                        confidence=confidence, validation_seed=seed, tracking_metric=args.metric)
+    except TargetNotMet as exc:  # the best gains are certified and meet every limit: keep them
+        result, missed = exc.design, exc
     data = result.to_dict()
     text = result.summary()
     if out is not None:
         files = _write(result, data, out)
         data["files"] = files
         text += "\nwrote " + ", ".join(files)
+    if missed is not None:
+        return Output(data=data, text=text, exit_code=3, message=str(missed))
     return Output(data=data, text=text)
 
 
@@ -100,9 +112,11 @@ def _write(result, data: dict, out: Path) -> list[str]:
     files = [str(f) for f in write_gains(result, out)]
     if result.result is not None:
         v = result.validation
-        title = (f"{result.problem.model.name}: {result.objective} design, validation run "
-                 f"(seed {v['seed']}): ||x||_inf = {v['x_inf']:.4g}, ||tau||_inf = "
-                 f"{v['tau_inf']:.4g} N m, ||Delta tau||_inf = {v['dtau_inf']:.4g} N m")
+        res = result.result.metrics
+        title = (f"{result.problem.model.name}: {result.objective} design, worst of "
+                 f"{v['runs']} validation runs ({v['worst']['scenario']}): ||x||_inf = "
+                 f"{res['x_inf']:.4g}, ||tau||_inf = {res['tau_inf']:.4g} N m, "
+                 f"||Delta tau||_inf = {res['dtau_inf']:.4g} N m")
         files.append(str(run_figure(result.result, out / "validation.png", title)))
     path = out / "design.json"
     try:
