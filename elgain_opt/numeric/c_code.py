@@ -238,6 +238,27 @@ def _silence_unused_parameters(source: str) -> str:
     return "\n".join(out)
 
 
+def _numbers(values: Any) -> str:
+    """Shortest round-trip decimals, comma separated (``repr`` of a numpy scalar would print
+    ``np.float64(15.0)`` into the C sources)."""
+    return ", ".join(repr(float(v)) for v in values)
+
+
+_HELPER_DEFINITION = re.compile(r"^(?=(?:casadi_real|casadi_int|int|void)\b[\w\s\*]*\bcasadi_\w+\()",
+                                re.MULTILINE)
+
+
+def _static_helpers(source: str) -> str:
+    """Make CasADi's auxiliary functions (``casadi_sq``, ``casadi_fmax``, ...) static.
+
+    CasADi (before its ``static_aux`` option) defines them with external linkage, under a
+    prefixed name: ``PREFIX.c`` would export ``PREFIX_api_sq`` and the two files of the
+    generated code would each define one global helper per auxiliary. Its API functions start
+    with ``CASADI_SYMBOL_EXPORT`` and its constant tables are already ``static``.
+    """
+    return _HELPER_DEFINITION.sub("static ", source)
+
+
 def _header(prefix: str, nm: NumericModel, funcs: list[GeneratedFunction], build: str,
             gains, dt) -> str:
     n = nm.n
@@ -259,13 +280,13 @@ def _header(prefix: str, nm: NumericModel, funcs: list[GeneratedFunction], build
     ]
     if gains is not None:
         lines += [" *", " * Controller gains baked in:",
-                  f" *   kp = {list(gains[0])}", f" *   ki = {list(gains[1])}",
-                  f" *   alpha = {gains[2]!r}"]
+                  f" *   kp = [{_numbers(gains[0])}]", f" *   ki = [{_numbers(gains[1])}]",
+                  f" *   alpha = {_numbers([gains[2]])}"]
     if dt is not None:
-        lines += [f" * Controller period baked in: dt = {dt!r} s"]
+        lines += [f" * Controller period baked in: dt = {_numbers([dt])} s"]
     if nm.parametric:
         lines += [" *", f" * Parameter vector p ({len(nm.parameter_names)} entries, in order):"]
-        lines += [f" *   p[{i}] = {name} (model value {v!r})"
+        lines += [f" *   p[{i}] = {name} (model value {_numbers([v])})"
                   for i, (name, v) in enumerate(zip(nm.parameter_names, nm.p0, strict=True))]
     lines += [" */", f"#ifndef {guard}", f"#define {guard}", "",
               "#ifdef __cplusplus", 'extern "C" {', "#endif", "",
@@ -474,7 +495,7 @@ def generate_c(model: EulerLagrangeModel | NumericModel, out_dir: str | Path, *,
         cg.generate(str(out) + os.sep)  # the only way to get CasADi's header as well
     except RuntimeError as exc:
         raise ValidationError("out", "a writable directory", str(out), hint=str(exc)) from None
-    c_text = _silence_unused_parameters((out / f"{cg_name}.c").read_text())
+    c_text = _static_helpers(_silence_unused_parameters((out / f"{cg_name}.c").read_text()))
     h_text = (out / f"{cg_name}.h").read_text()
     build = f"gcc {' '.join(CFLAGS)} -o example_main example_main.c {prefix}.c -lm"
     files = {

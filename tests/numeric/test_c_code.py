@@ -241,3 +241,46 @@ def test_cli_bad_input_exit_2_one_line(tmp_path, capsys, argv, message):
     err = capsys.readouterr().err.strip()
     assert code == 2
     assert len(err.splitlines()) == 1 and re.search(message, err), err
+
+
+def test_header_prints_baked_gains_and_parameters_as_plain_numbers(tmp_path):
+    # numpy scalars repr as np.float64(15.0): C readers want 15.0
+    r = generate_c(paper_2dof(), tmp_path / "baked", gains=(15, [15, 16], 34), dt=0.001)
+    header = (r.out_dir / "paper_2dof.h").read_text()
+    assert " *   kp = [15.0, 15.0]\n" in header
+    assert " *   ki = [15.0, 16.0]\n" in header
+    assert " *   alpha = 34.0\n" in header
+    model = planar_arm([1.0, 0.7], [0.5, 0.4])
+    rp = generate_c(model, tmp_path / "par", parametric=True)
+    text = "".join((rp.out_dir / f).read_text() for f in rp.files)
+    assert "np." not in text and "float64" not in text
+    assert re.search(r"p\[0\] = \w+ \(model value [0-9.e+-]+\)", text)
+
+
+def _global_symbols(obj) -> set[str]:
+    out = subprocess.run([shutil.which("nm"), "-g", "--defined-only", str(obj)],
+                         capture_output=True, text=True, check=True).stdout
+    return {line.split()[-1] for line in out.splitlines() if line.strip()}
+
+
+@needs_cc
+def test_only_the_documented_functions_are_global_symbols(paper_result, tmp_path):
+    # README: CasADi's symbols are static inside PREFIX.c; its helpers (casadi_sq, ...) too,
+    # in both files (so the two link together without clashes)
+    if shutil.which("nm") is None:
+        pytest.skip("needs nm")
+    out = paper_result.out_dir
+    cc = find_compiler()
+    api, raw = tmp_path / "api.o", tmp_path / "raw.o"
+    subprocess.run([cc, *CFLAGS, "-c", "paper_2dof.c", "-o", str(api)], cwd=out, check=True)
+    subprocess.run([cc, *CFLAGS, "-c", "paper_2dof_casadi.c", "-o", str(raw)], cwd=out,
+                   check=True)
+    assert _global_symbols(api) == {f.c_name for f in paper_result.functions}
+    raw_symbols = _global_symbols(raw)
+    # CasADi's own API of each function (paper_2dof_casadi_M, ..._M_work, ...) and of the file
+    # (paper_2dof_casadi_casadi_version, ...), nothing else
+    names = [f.casadi_name for f in paper_result.functions] + ["paper_2dof_casadi_casadi"]
+    stray = [s for s in raw_symbols if not any(s == nm_ or s.startswith(nm_ + "_")
+                                               for nm_ in names)]
+    assert not stray, stray
+    assert not any(s.endswith(("_sq", "_fmax", "_sign", "_copy", "_fill")) for s in raw_symbols)
