@@ -244,8 +244,8 @@ def _numbers(values: Any) -> str:
     return ", ".join(repr(float(v)) for v in values)
 
 
-_HELPER_DEFINITION = re.compile(r"^(?=(?:casadi_real|casadi_int|int|void)\b[\w\s\*]*\bcasadi_\w+\()",
-                                re.MULTILINE)
+_HELPER_DEFINITION = re.compile(
+    r"^(?=(?:casadi_real|casadi_int|int|void)\b[\w\s\*]*\bcasadi_\w+\()", re.MULTILINE)
 
 
 def _static_helpers(source: str) -> str:
