@@ -43,6 +43,8 @@ masses and lengths without re-deriving anything.
 from __future__ import annotations
 
 import ctypes
+import math
+import threading
 from collections import OrderedDict
 from dataclasses import dataclass
 from typing import TYPE_CHECKING, Any
@@ -52,7 +54,7 @@ import numpy as np
 import sympy as sp
 
 from ..errors import ValidationError
-from ..gains import as_gains
+from ..gains import PIDGains, as_gains
 from .cache import memoized
 from .recursions import ChainDynamics
 from .sx import to_sx
@@ -150,7 +152,7 @@ def _finite_array(value: Any, name: str) -> np.ndarray:
         arr = np.asarray(value, dtype=float)
     except (TypeError, ValueError):
         raise ValidationError(name, "numbers", value) from None
-    if not np.all(np.isfinite(arr)):
+    if not _all_finite(arr):
         if arr.ndim == 0:
             raise ValidationError(name, "a finite number", float(arr))
         idx = tuple(int(i) for i in np.argwhere(~np.isfinite(arr))[0])
@@ -282,6 +284,10 @@ class NumericModel:
         self._steps: dict[Any, ca.Function] = {}
         self._compiled: NumericModel | None = None
         self._native: dict[int, Any] = {}
+        self._tls = threading.local()  # per-thread evaluation buffers (_one_state)
+        # the compiled twin's extension module (one-state calls), see compiled()
+        self._fast: Any = None
+        self._gains_memo: tuple[Any, ...] = (None,)
 
     def compiled(self) -> NumericModel:
         """The same numeric model with its Functions compiled to native code.
@@ -290,9 +296,12 @@ class NumericModel:
         cache (:func:`elgain_opt.numeric.cache.compiled_library`) and loaded with
         :func:`casadi.external`; they keep their names, inputs and outputs and work
         numerically, mapped and on MX symbols (not on SX: compiled code has no SX graph).
-        The numpy methods of the returned model call the compiled code through
-        :mod:`ctypes`, with a C loop over the states of a batch, so a call costs a few
-        microseconds plus the arithmetic (no CasADi conversion of the arrays).
+        The numpy methods of the returned model call the compiled code directly
+        (:mod:`elgain_opt.numeric.native`): one state through a generated CPython extension
+        module that reads the numpy arrays in place and checks them (a call costs a few
+        hundred nanoseconds, as a compiled binding's does; anything it does not take, such
+        as lists or bad values, goes the general validating way), a batch through
+        :mod:`ctypes` with a C loop over the states.
 
         Raises
         ------
@@ -301,31 +310,26 @@ class NumericModel:
         """
         if self._compiled is not None:
             return self._compiled
-        from .cache import compiled_library  # local: only needed on request
+        from .native import FastEntry, build_native  # local: only needed on request
 
         fns = self.fn.as_dict()
+        step = self.controller_step()  # kp, ki, alpha and dt as inputs
+        p0 = tuple(self.p0.tolist()) if self.parametric else None
+        fast = {name: FastEntry(name, optional=("d",) if name == "forward_dynamics" else (),
+                                p0=p0, matrix=name in ("M", "C"))
+                for name in ("M", "C", "g", "forward_dynamics", "inverse_dynamics")}
+        fast["pid_step"] = FastEntry("pid_step")
         tag = f"elgain_{self.model.fingerprint[:16]}_{'p' if self.parametric else 'c'}"
-        # casadi_int stays CasADi's own (long long): casadi.external checks its size
-        cg = ca.CodeGenerator(f"{tag}.c", {"with_header": False, "verbose": False})
-        for f in fns.values():
-            cg.add(f)
-        loops = [_batch_loop_c(f) for f in fns.values()]
-        lib = compiled_library({f"{tag}.c": cg.dump() + "\n".join(loops)}, name=tag,
-                               flags=("-std=c99", "-O2"))
+        lib = build_native([*fns.values(), step], fast, tag)
         twin = object.__new__(NumericModel)
         twin.__dict__.update(self.__dict__)
-        twin.fn = DynamicsFunctions(**{name: ca.external(name, str(lib)) for name in fns})
+        twin.fn = DynamicsFunctions(**{name: ca.external(name, str(lib.path)) for name in fns})
         twin._maps = OrderedDict()
+        twin._tls = threading.local()
         twin._compiled = twin
-        handle = ctypes.CDLL(str(lib))
-        twin._native = {}
-        for name in fns:
-            cfun = getattr(handle, f"elgain_batch_{name}")
-            cfun.argtypes = [ctypes.c_int, ctypes.POINTER(ctypes.c_void_p),
-                             ctypes.POINTER(ctypes.c_int), ctypes.POINTER(ctypes.c_void_p)]
-            cfun.restype = ctypes.c_int
-            twin._native[id(twin.fn.as_dict()[name])] = (cfun, twin.fn.as_dict()[name])
-        twin._lib = handle
+        twin._native = {id(f): (lib.batch[name], f) for name, f in twin.fn.as_dict().items()}
+        twin._fast = lib.fast
+        twin._lib = lib
         self._compiled = twin
         return twin
 
@@ -393,21 +397,40 @@ class NumericModel:
         return f
 
     # ---- numpy evaluation -------------------------------------------------------------------
+    # The compiled twin's ``_fast`` module answers one-state calls whose inputs are float64
+    # vectors of the right length with finite entries, and returns None for anything else;
+    # those go the general way below, which validates (and raises) as documented.
     def M(self, q: ArrayLike, p: ArrayLike | None = None) -> np.ndarray:
         """Inertia matrix M(q): (n, n), or (N, n, n) for a batch of N states."""
+        if self._fast is not None:
+            out = self._fast.M(q, p)
+            if out is not None:
+                return out
         return self._eval("M", [("q", q, self.n)], p, matrix=True)
 
     def C(self, q: ArrayLike, qd: ArrayLike, p: ArrayLike | None = None) -> np.ndarray:
         """Coriolis/centrifugal matrix C(q, qd): (n, n) or (N, n, n)."""
+        if self._fast is not None:
+            out = self._fast.C(q, qd, p)
+            if out is not None:
+                return out
         return self._eval("C", [("q", q, self.n), ("qd", qd, self.n)], p, matrix=True)
 
     def g(self, q: ArrayLike, p: ArrayLike | None = None) -> np.ndarray:
         """Gravity vector g(q): (n,) or (N, n)."""
+        if self._fast is not None:
+            out = self._fast.g(q, p)
+            if out is not None:
+                return out
         return self._eval("g", [("q", q, self.n)], p)
 
     def forward_dynamics(self, q: ArrayLike, qd: ArrayLike, tau: ArrayLike,
                          d: ArrayLike | None = None, p: ArrayLike | None = None) -> np.ndarray:
         """qdd = M(q)^-1 (tau + d - C(q, qd) qd - g(q))  (3.1); d defaults to zero."""
+        if self._fast is not None:
+            out = self._fast.forward_dynamics(q, qd, tau, d, p)
+            if out is not None:
+                return out
         n = self.n
         d = np.zeros(n) if d is None else d
         return self._eval("forward_dynamics",
@@ -416,6 +439,10 @@ class NumericModel:
     def inverse_dynamics(self, q: ArrayLike, qd: ArrayLike, qdd: ArrayLike,
                          p: ArrayLike | None = None) -> np.ndarray:
         """tau = M(q) qdd + C(q, qd) qd + g(q)  (3.1 with d = 0)."""
+        if self._fast is not None:
+            out = self._fast.inverse_dynamics(q, qd, qdd, p)
+            if out is not None:
+                return out
         n = self.n
         return self._eval("inverse_dynamics", [("q", q, n), ("qd", qd, n), ("qdd", qdd, n)], p)
 
@@ -434,8 +461,17 @@ class NumericModel:
                  eps: ArrayLike, gains: Any, dt: float) -> tuple[np.ndarray, np.ndarray]:
         """One period of the sampled PID: returns (tau, eps_next); see :meth:`controller_step`."""
         n = self.n
-        g = as_gains(gains, n)
-        kp, ki, alpha = g.kp, g.ki, g.alpha
+        memo = self._gains_memo
+        if memo[0] is not gains:
+            g = as_gains(gains, n)
+            memo = (gains, g.kp, g.ki, g.alpha)
+            if isinstance(gains, PIDGains):  # immutable: its vectors can be kept
+                self._gains_memo = memo
+        _, kp, ki, alpha = memo
+        if self._fast is not None:
+            out = self._fast.pid_step(q, qd, q_d, qd_d, eps, kp, ki, alpha, dt, None)
+            if out is not None:
+                return out
         f = self.controller_step(dt=dt)
         args = [("q", q, n), ("qd", qd, n), ("q_d", q_d, n), ("qd_d", qd_d, n),
                 ("eps", eps, n), ("kp", kp, n), ("ki", ki, n), ("alpha", alpha, 1)]
@@ -463,14 +499,11 @@ class NumericModel:
                               zip(args, arrays, strict=True) if a.ndim == 2)
             raise ValidationError("batch", "the same number of states N in every (N, k) input",
                                   sizes)
+        if not batch:
+            return self._one_state(f, arrays, matrix)
         native = self._native.get(id(f))
         if native is not None:
-            return _call_native(native[0], f, arrays, batch.pop() if batch else None, matrix)
-        if not batch:
-            # one packed vector in and out: CasADi's Python layer costs ~15 us per argument
-            packed, out_shapes = self._packed(f)
-            flat = packed(np.concatenate([a.ravel() for a in arrays]))
-            return [_squeeze(o, matrix) for o in _unpack(flat.full().ravel(), out_shapes)]
+            return _call_native(native[0], f, arrays, batch.pop(), matrix)
         N = batch.pop()
         # (N, k) C-ordered is the column-major storage of the (k, N) DM; passing it as a list
         # halves the cost of CasADi's numpy conversion (~35 ns per element otherwise)
@@ -488,12 +521,34 @@ class NumericModel:
                 result.append(arr.reshape(rows, N, width).transpose(1, 0, 2).copy())
         return result
 
+    def _one_state(self, f: ca.Function, arrays: list[np.ndarray], matrix: bool
+                   ) -> list[np.ndarray]:
+        """Evaluate ``f`` at one state through CasADi's low-overhead interface.
+
+        One packed vector in and out (:meth:`_packed`), evaluated with
+        :meth:`casadi.Function.buffer` into numpy arrays bound once per thread: no DM
+        conversion (CasADi's Python layer costs ~15 us per argument and output otherwise).
+        """
+        slots = getattr(self._tls, "slots", None)
+        if slots is None:
+            slots = self._tls.slots = {}
+        slot = slots.get(id(f))
+        if slot is None or slot[0] is not f:
+            packed, shapes = self._packed(f)
+            buf, run = packed.buffer()
+            inbuf, outbuf = np.empty(packed.numel_in(0)), np.empty(packed.numel_out(0))
+            buf.set_arg(0, memoryview(inbuf))
+            buf.set_res(0, memoryview(outbuf))
+            slot = slots[id(f)] = (f, (buf, packed), run, inbuf, outbuf, shapes)
+        _, _, run, inbuf, outbuf, shapes = slot
+        np.concatenate(arrays, out=inbuf)  # one state: every array is a vector
+        run()  # SX and compiled functions do not fail on finite input
+        if len(shapes) == 1 and not matrix:
+            return [outbuf.copy()]
+        return [_squeeze(o, matrix) for o in _unpack(outbuf.copy(), shapes)]
+
     def _packed(self, f: ca.Function) -> tuple[ca.Function, list[tuple[int, int]]]:
         """``f`` with all inputs stacked into one vector and all outputs into one."""
-        key = ("packed", f.name(), id(f))
-        hit = self._maps.get(key)
-        if hit is not None:
-            return hit
         sym = ca.SX if f.is_a("SXFunction") else ca.MX  # compiled externals need MX
         sizes = [f.numel_in(i) for i in range(f.n_in())]
         v = sym.sym("v", sum(sizes))
@@ -504,7 +559,6 @@ class NumericModel:
         outs = f.call(pieces)
         packed = ca.Function(f"{f.name()}_packed", [v], [ca.vertcat(*[ca.vec(o) for o in outs])])
         shapes = [(f.size1_out(i), f.size2_out(i)) for i in range(f.n_out())]
-        self._maps[key] = (packed, shapes)
         return packed, shapes
 
     def _mapped(self, f: ca.Function, N: int) -> ca.Function:
@@ -518,26 +572,6 @@ class NumericModel:
         else:
             self._maps.move_to_end(key)
         return fmap
-
-
-def _batch_loop_c(f: ca.Function) -> str:
-    """C loop evaluating CasADi-generated ``f`` at N states (input stride 0 = broadcast)."""
-    name = f.name()
-    n_in, n_out = f.n_in(), f.n_out()
-    lines = [
-        f"int elgain_batch_{name}(int N, const double** in, const int* stride, double** out) {{",
-        f"  const casadi_real* arg[{max(1, f.sz_arg())}];",
-        f"  casadi_real* res[{max(1, f.sz_res())}];",
-        f"  casadi_int iw[{max(1, f.sz_iw())}];",
-        f"  casadi_real w[{max(1, f.sz_w())}];",
-        "  int k, status;",
-        "  for (k = 0; k < N; ++k) {",
-    ]
-    lines += [f"    arg[{i}] = in[{i}] + (long)k * stride[{i}];" for i in range(n_in)]
-    lines += [f"    res[{i}] = out[{i}] + (long)k * {f.numel_out(i)};" for i in range(n_out)]
-    lines += [f"    status = {name}(arg, res, iw, w, 0);", "    if (status) return status;",
-              "  }", "  return 0;", "}", ""]
-    return "\n".join(lines)
 
 
 def _call_native(cfun: Any, f: ca.Function, arrays: list[np.ndarray], N: int | None,
@@ -570,6 +604,15 @@ def _unpack(flat: np.ndarray, shapes: list[tuple[int, int]]) -> list[np.ndarray]
     return out
 
 
+def _all_finite(arr: np.ndarray) -> bool:
+    # a few numbers are checked faster in Python than by a numpy reduction (~1 us)
+    if arr.ndim == 0:
+        return math.isfinite(arr)
+    if arr.ndim == 1 and arr.shape[0] <= 64:
+        return all(map(math.isfinite, arr.tolist()))
+    return bool(np.isfinite(arr).all())
+
+
 def _validated(name: str, value: Any, width: int) -> np.ndarray:
     try:
         arr = np.asarray(value, dtype=float)
@@ -587,7 +630,7 @@ def _validated(name: str, value: Any, width: int) -> np.ndarray:
     if not ok:
         got = f"length {arr.shape[0]}" if arr.ndim == 1 else f"shape {arr.shape}"
         raise ValidationError(name, f"a vector of length {width} or an (N, {width}) array", got)
-    if not np.all(np.isfinite(arr)):
+    if not _all_finite(arr):
         idx = tuple(int(i) for i in np.argwhere(~np.isfinite(arr))[0])
         raise ValidationError(name, "finite numbers",
                               f"{arr[idx]} at index {idx[0] if len(idx) == 1 else idx}")
