@@ -50,6 +50,7 @@ from ..errors import ValidationError
 from ..gains import PIDGains, as_gains
 from ..model.chain import reference_terms
 from .cache import CompilerError, compiled_library, find_compiler
+from .csource import static_helpers
 from .functions import NumericModel, numeric_model
 
 if TYPE_CHECKING:  # pragma: no cover
@@ -242,21 +243,6 @@ def _numbers(values: Any) -> str:
     """Shortest round-trip decimals, comma separated (``repr`` of a numpy scalar would print
     ``np.float64(15.0)`` into the C sources)."""
     return ", ".join(repr(float(v)) for v in values)
-
-
-_HELPER_DEFINITION = re.compile(
-    r"^(?=(?:casadi_real|casadi_int|int|void)\b[\w\s\*]*\bcasadi_\w+\()", re.MULTILINE)
-
-
-def _static_helpers(source: str) -> str:
-    """Make CasADi's auxiliary functions (``casadi_sq``, ``casadi_fmax``, ...) static.
-
-    CasADi (before its ``static_aux`` option) defines them with external linkage, under a
-    prefixed name: ``PREFIX.c`` would export ``PREFIX_api_sq`` and the two files of the
-    generated code would each define one global helper per auxiliary. Its API functions start
-    with ``CASADI_SYMBOL_EXPORT`` and its constant tables are already ``static``.
-    """
-    return _HELPER_DEFINITION.sub("static ", source)
 
 
 def _header(prefix: str, nm: NumericModel, funcs: list[GeneratedFunction], build: str,
@@ -495,7 +481,7 @@ def generate_c(model: EulerLagrangeModel | NumericModel, out_dir: str | Path, *,
         cg.generate(str(out) + os.sep)  # the only way to get CasADi's header as well
     except RuntimeError as exc:
         raise ValidationError("out", "a writable directory", str(out), hint=str(exc)) from None
-    c_text = _static_helpers(_silence_unused_parameters((out / f"{cg_name}.c").read_text()))
+    c_text = static_helpers(_silence_unused_parameters((out / f"{cg_name}.c").read_text()))
     h_text = (out / f"{cg_name}.h").read_text()
     build = f"gcc {' '.join(CFLAGS)} -o example_main example_main.c {prefix}.c -lm"
     files = {

@@ -7,7 +7,10 @@ Deriving a model's CasADi functions takes from milliseconds (2 DOF) to a fractio
   ``fingerprint`` and its options) for the life of the process.
 * On disk: :func:`compiled_library` compiles C sources into a shared library stored under
   ``cache_dir() / <sha256 of sources + compiler + flags>``, so the same content is compiled
-  once per machine.
+  once per machine. :func:`compile_in_background` starts the same build in a separate
+  process and returns at once (a :class:`BuildJob`): the caller keeps working (the simulation
+  horizon evaluates on CasADi's virtual machine meanwhile) and the library lands in the cache
+  even if the calling process ends first.
 
 The disk cache lives in ``$ELGAIN_CACHE_DIR`` if set, else ``$XDG_CACHE_HOME/elgain_opt``
 (``~/.cache/elgain_opt`` by default). :func:`clear_cache` empties both; ``elgain cache --clear``
@@ -16,23 +19,29 @@ does the same from the shell.
 
 from __future__ import annotations
 
+import functools
 import hashlib
+import json
 import os
 import shutil
 import subprocess
+import sys
 import tempfile
 import threading
 from collections.abc import Callable, Mapping, Sequence
+from dataclasses import dataclass
 from pathlib import Path
 from typing import Any, TypeVar
 
 from ..errors import ValidationError
 
 __all__ = [
+    "BuildJob",
     "CompilerError",
     "cache_dir",
     "cache_info",
     "clear_cache",
+    "compile_in_background",
     "compiled_library",
     "find_compiler",
     "memoized",
@@ -83,12 +92,73 @@ def find_compiler() -> str | None:
     return None
 
 
+@functools.lru_cache(maxsize=8)
 def _compiler_identity(cc: str) -> str:
+    # one ``cc --version`` per process (a few milliseconds each), not one per library looked up
     try:
         out = subprocess.run([cc, "--version"], capture_output=True, text=True, timeout=30)
         return out.stdout.splitlines()[0] if out.stdout else cc
     except (OSError, subprocess.SubprocessError):
         return cc
+
+
+@dataclass(frozen=True)
+class _Build:
+    """What one library build needs: where it goes and how it is made."""
+
+    cc: str
+    key: str
+    final: Path
+    lib: Path
+    flags: tuple[str, ...]
+    c_files: tuple[str, ...]
+
+    def command(self, work: Path) -> list[str]:
+        return [self.cc, *self.flags, "-shared", "-fPIC", "-o", str(work / self.lib.name),
+                *self.c_files, "-lm"]
+
+
+def _build_spec(sources: Mapping[str, str], name: str, flags: Sequence[str],
+                compiler: str | None, compile: Sequence[str] | None) -> _Build:
+    cc = compiler or find_compiler()
+    if cc is None:
+        raise ValidationError("compiler", "a C compiler (gcc, cc or clang, or $CC)",
+                              "none found on PATH", hint="install gcc")
+    h = hashlib.sha256()
+    h.update(_compiler_identity(cc).encode())
+    h.update("\0".join(flags).encode())
+    c_files = sorted(f for f in sources if f.endswith(".c")) if compile is None else list(compile)
+    missing = [f for f in c_files if f not in sources]
+    if missing:
+        raise ValidationError("compile", "names of files among the sources", str(missing))
+    h.update(("\0compile\0" + "\0".join(c_files)).encode())
+    for fname in sorted(sources):
+        h.update(b"\0" + fname.encode() + b"\0" + sources[fname].encode())
+    key = h.hexdigest()[:32]
+    final = cache_dir() / key
+    return _Build(cc=cc, key=key, final=final, lib=final / f"lib{name}.so", flags=tuple(flags),
+                  c_files=tuple(c_files))
+
+
+def _workdir(build: _Build, sources: Mapping[str, str]) -> Path:
+    root = build.final.parent
+    try:
+        root.mkdir(parents=True, exist_ok=True)
+        work = Path(tempfile.mkdtemp(prefix=f".{build.key}-", dir=root))
+        for fname, text in sources.items():
+            (work / fname).write_text(text)
+    except OSError as exc:
+        raise ValidationError("ELGAIN_CACHE_DIR", "a writable cache directory", str(root),
+                              hint=str(exc)) from exc
+    return work
+
+
+def _publish(work: Path, build: _Build) -> None:
+    try:
+        work.rename(build.final)  # atomic publish; a concurrent winner is as good as ours
+    except OSError:
+        if not build.lib.exists():
+            raise
 
 
 def compiled_library(sources: Mapping[str, str], *, name: str,
@@ -114,7 +184,8 @@ def compiled_library(sources: Mapping[str, str], *, name: str,
     Returns
     -------
     pathlib.Path
-        The shared library inside :func:`cache_dir`.
+        The shared library inside :func:`cache_dir`. If a background build of the same
+        library (:func:`compile_in_background`) runs in this process, it is waited for.
 
     Raises
     ------
@@ -123,48 +194,106 @@ def compiled_library(sources: Mapping[str, str], *, name: str,
     CompilerError
         If the compiler rejects the sources.
     """
-    cc = compiler or find_compiler()
-    if cc is None:
-        raise ValidationError("compiler", "a C compiler (gcc, cc or clang, or $CC)",
-                              "none found on PATH", hint="install gcc")
-    h = hashlib.sha256()
-    h.update(_compiler_identity(cc).encode())
-    h.update("\0".join(flags).encode())
-    c_files = sorted(f for f in sources if f.endswith(".c")) if compile is None else list(compile)
-    missing = [f for f in c_files if f not in sources]
-    if missing:
-        raise ValidationError("compile", "names of files among the sources", str(missing))
-    h.update(("\0compile\0" + "\0".join(c_files)).encode())
-    for fname in sorted(sources):
-        h.update(b"\0" + fname.encode() + b"\0" + sources[fname].encode())
-    key = h.hexdigest()[:32]
-    root = cache_dir()
-    final = root / key
-    lib = final / f"lib{name}.so"
-    if lib.exists():
-        return lib
+    build = _build_spec(sources, name, flags, compiler, compile)
+    if build.lib.exists():
+        return build.lib
+    job = _JOBS.get(build.key)
+    if job is not None:
+        job.wait()
+        if build.lib.exists():
+            return build.lib
+    work = _workdir(build, sources)
     try:
-        root.mkdir(parents=True, exist_ok=True)
-        work = Path(tempfile.mkdtemp(prefix=f".{key}-", dir=root))
-    except OSError as exc:
-        raise ValidationError("ELGAIN_CACHE_DIR", "a writable cache directory", str(root),
-                              hint=str(exc)) from exc
-    try:
-        for fname, text in sources.items():
-            (work / fname).write_text(text)
-        cmd = [cc, *flags, "-shared", "-fPIC", "-o", str(work / lib.name), *c_files, "-lm"]
+        cmd = build.command(work)
         proc = subprocess.run(cmd, cwd=work, capture_output=True, text=True, timeout=600)
         if proc.returncode != 0:
             raise CompilerError(f"{' '.join(cmd)} failed:\n{proc.stderr.strip()}")
-        try:
-            work.rename(final)  # atomic publish; a concurrent winner is as good as ours
-        except OSError:
-            if not lib.exists():
-                raise
+        _publish(work, build)
     finally:
         if work.exists():
             shutil.rmtree(work, ignore_errors=True)
-    return lib
+    return build.lib
+
+
+#: The background builder: compile in the work directory, publish it by one rename, clean up.
+#: Plain standard library, so the process starts in milliseconds and imports nothing of ours.
+_WORKER = """
+import json, os, shutil, subprocess, sys
+job = json.loads(sys.argv[1])
+try:
+    ok = subprocess.run(job["cmd"], cwd=job["work"], stdout=subprocess.DEVNULL,
+                        stderr=subprocess.DEVNULL).returncode == 0
+    if ok:
+        try:
+            os.rename(job["work"], job["final"])
+        except OSError:
+            ok = os.path.exists(job["lib"])
+finally:
+    shutil.rmtree(job["work"], ignore_errors=True)
+sys.exit(0 if ok else 1)
+"""
+
+_JOBS: dict[str, BuildJob] = {}
+
+
+class BuildJob:
+    """A library being compiled by a separate process (:func:`compile_in_background`).
+
+    Attributes
+    ----------
+    library : pathlib.Path
+        Where the library appears once built.
+    """
+
+    def __init__(self, library: Path, process: subprocess.Popen):
+        self.library = library
+        self._process = process
+
+    def done(self) -> bool:
+        """True once the library exists or the build has ended (without it: it failed)."""
+        return self.library.exists() or self._process.poll() is not None
+
+    def wait(self, timeout: float | None = 600) -> Path | None:
+        """Wait for the build; the library, or None if the build failed."""
+        if not self.library.exists():
+            try:
+                self._process.wait(timeout)
+            except subprocess.TimeoutExpired:
+                return None
+        return self.library if self.library.exists() else None
+
+
+def compile_in_background(sources: Mapping[str, str], *, name: str,
+                          flags: Sequence[str] = ("-std=c99", "-O2"),
+                          compiler: str | None = None) -> Path | BuildJob:
+    """The cached library (a :class:`~pathlib.Path`) if it exists, else a :class:`BuildJob`
+    that builds it in a separate process, exactly as :func:`compiled_library` would.
+
+    The process is started in its own session and outlives this one if need be (the library
+    is then there for the next run); a build that fails leaves nothing behind, and a later
+    :func:`compiled_library` of the same sources reports the compiler's message. One build per
+    library runs at a time in a process.
+
+    Raises
+    ------
+    ValidationError
+        If no C compiler is available or the cache directory cannot be written.
+    """
+    build = _build_spec(sources, name, flags, compiler, None)
+    if build.lib.exists():
+        return build.lib
+    with _LOCK:
+        job = _JOBS.get(build.key)
+        if job is not None and not job.done():
+            return job
+        work = _workdir(build, sources)
+        args = json.dumps({"cmd": build.command(work), "work": str(work),
+                           "final": str(build.final), "lib": str(build.lib)})
+        proc = subprocess.Popen([sys.executable, "-c", _WORKER, args], cwd=work,
+                                stdin=subprocess.DEVNULL, stdout=subprocess.DEVNULL,
+                                stderr=subprocess.DEVNULL, start_new_session=True)
+        job = _JOBS[build.key] = BuildJob(build.lib, proc)
+    return job
 
 
 def clear_cache(*, memory: bool = True, disk: bool = True) -> dict[str, Any]:

@@ -62,7 +62,7 @@ import hashlib
 import math
 import threading
 from collections.abc import Mapping, Sequence
-from dataclasses import dataclass, field
+from dataclasses import dataclass, field, replace
 from typing import Any
 
 import casadi as ca
@@ -71,7 +71,14 @@ import numpy as np
 from ..errors import Problems, ValidationError
 from ..gains import as_gains
 from ..model.euler_lagrange import EulerLagrangeModel
-from ..numeric.cache import find_compiler, memoized
+from ..numeric.cache import (
+    BuildJob,
+    compile_in_background,
+    compiled_library,
+    find_compiler,
+    memoized,
+)
+from ..numeric.csource import static_helpers
 from ..numeric.functions import numeric_model
 from ..parsing import number
 from .controllers import Controller, ModelFreePID
@@ -440,6 +447,8 @@ class Horizon:
 
     _signal_cache: dict = field(default_factory=dict, repr=False, compare=False)
     _local: threading.local = field(default_factory=threading.local, repr=False, compare=False)
+    # a library still compiling (compiled="background"): evaluate() runs the graph until then
+    _pending: BuildJob | None = field(default=None, repr=False, compare=False)
 
     @property
     def duration(self) -> float:
@@ -524,6 +533,8 @@ class Horizon:
         -- and matrix outputs come back time-major, (N, n). ``x0``, ``noise`` and ``p``
         default to zeros, zeros and ``p0``.
         """
+        if self._pending is not None:
+            self._load_compiled()
         f = self.function
         args = dict(inputs)
         if "x0" not in args:
@@ -536,9 +547,9 @@ class Horizon:
             raise ValidationError("inputs", "names among " + ", ".join(f.name_in()), unknown)
         # one evaluation buffer per thread (it sizes the work memory once)
         cached = getattr(self._local, "buffer", None)
-        if cached is None:
-            cached = self._local.buffer = f.buffer()
-        buf, run = cached
+        if cached is None or cached[0] is not f:
+            cached = self._local.buffer = (f, *f.buffer())
+        _, buf, run = cached
         keep = []
         for i, name in enumerate(f.name_in()):
             if name not in args:
@@ -557,6 +568,30 @@ class Horizon:
         if buf.ret() != 0:  # pragma: no cover - generated code does not fail on finite input
             raise RuntimeError(f"evaluation of {f.name()} failed (code {buf.ret()})")
         return outs
+
+
+    def compiled_ready(self, wait: bool = False) -> bool:
+        """Whether evaluations run compiled code; ``wait``: first wait for a background build.
+
+        Only horizons built with ``compiled="background"`` (the default of :func:`simulate`)
+        can be not ready: their library compiles in a separate process while
+        :meth:`evaluate` runs the CasADi graph (the same operations in the same order, so the
+        same numbers), and :meth:`evaluate` switches to the library once it is there.
+        """
+        if self._pending is not None:
+            if wait:
+                self._pending.wait()
+            self._load_compiled()
+        return self.compiled and self._pending is None and not self.function.is_a("MXFunction")
+
+    def _load_compiled(self) -> None:
+        job = self._pending
+        if job is None or not job.done():
+            return
+        lib = job.wait(0)
+        if lib is not None:
+            object.__setattr__(self, "function", ca.external(self.function.name(), str(lib)))
+        object.__setattr__(self, "_pending", None)  # a failed build: the graph goes on
 
 
 def _time_major(value: Any, rows: int, cols: int, name: str) -> np.ndarray:
@@ -607,9 +642,14 @@ def build_horizon(model: EulerLagrangeModel, controller: Controller | str, durat
     outputs : {"series", "peaks"}
         All time series (plots, trajectory objectives) or only ``peaks`` and ``xf`` (Monte
         Carlo; nothing of size N leaves the function).
-    compiled : bool or "auto"
+    compiled : bool, "auto" or "background"
         Code-generate and compile (disk cache) for speed; ``"auto"`` does so if a C compiler
         is found. The uncompiled function is a plain CasADi MX graph (embeddable in NLPs).
+        ``"background"`` (if a compiler is found): a library already in the disk cache is
+        loaded; otherwise it is compiled in a separate process and, until it is there,
+        :meth:`Horizon.evaluate` runs the graph on CasADi's virtual machine (a few times
+        slower per call, but no wait for the C compiler; ``.function`` is the graph until
+        then, see :meth:`Horizon.compiled_ready`).
     derivatives : bool
         With ``compiled``, also generate the forward and reverse derivatives so the compiled
         function stays differentiable (gain tuning with IPOPT).
@@ -645,7 +685,8 @@ def build_horizon(model: EulerLagrangeModel, controller: Controller | str, durat
     sub = _substeps(substeps)
     sampling = _choice(sampling, "sampling", SAMPLINGS)
     outputs = _choice(outputs, "outputs", OUTPUT_SETS)
-    if compiled == "auto":
+    background = compiled == "background"
+    if compiled in ("auto", "background"):
         compiled = find_compiler() is not None
     compiled = bool(compiled)
     effects = _effects(effects, model.n, sampling)
@@ -662,6 +703,13 @@ def build_horizon(model: EulerLagrangeModel, controller: Controller | str, durat
            compiled, bool(derivatives))
     if not effects.ideal or plant is not None:
         key += (effects.structure(), None if plant is None else plant.fingerprint)
+    if background and compiled:  # the graph (shared with compiled=False), then its library
+        graph_key = (*key[:10], False, False, *key[12:])
+        return memoized((*key, "background"), lambda: _in_background(memoized(
+            graph_key, lambda: _build(model, controller, steps, dtf, sub, sampling,
+                                      bool(parametric), outputs, False, False, effects,
+                                      plant)),
+            bool(derivatives)))
     return memoized(key, lambda: _build(model, controller, steps, dtf, sub, sampling,
                                         bool(parametric), outputs, compiled, bool(derivatives),
                                         effects, plant))
@@ -728,7 +776,7 @@ def _build(model: EulerLagrangeModel, controller: Controller, steps: int, dt: fl
     extra = [ca.MX.sym("p", len(p0))] if parametric else []
     fx = {name: ca.MX.sym(name, size) for name, size in effects.input_sizes(n)}
     S0 = parts.start(x0, fx)
-    S_all, SER, PK = step.mapaccum("steps", steps)(S0, R, NZ, *gains, *extra, *fx.values())
+    S_all, SER, PK = _accumulate(step, steps)(S0, R, NZ, *gains, *extra, *fx.values())
     xf = S_all[:3 * n, steps - 1]
     rows = parts.rows()
 
@@ -789,17 +837,91 @@ def _build(model: EulerLagrangeModel, controller: Controller, steps: int, dt: fl
                    layout=layout, series_names=rows if outputs == "series" else ())
 
 
-def _compile(fun: ca.Function, tag: str, derivatives: bool) -> ca.Function:
-    """Code-generate ``fun`` (and its first derivatives), compile once per content, load."""
-    from ..numeric.cache import compiled_library
+#: Inputs of the step that change from step to step; the others (gains, parameters, ...) are
+#: the same at every step and are handed to each call as they are.
+_PER_STEP = ("r", "noise")
+#: Calls per level of the accumulated step (see :func:`_accumulate`).
+_ACCUMULATE_BASE = 16
 
+
+def _accumulate(step: ca.Function, steps: int, base: int = _ACCUMULATE_BASE) -> ca.Function:
+    """``step.mapaccum("steps", steps)`` for the horizon, built faster and leaner.
+
+    The same Function (S accumulated, every output stacked column by column), built as
+    CasADi's mapaccum builds it -- levels of ``base`` calls of the level below, and one chain
+    of those for ``steps`` in base ``base`` -- but (i) without the level above the last one,
+    which CasADi's builder makes and throws away (for 16 000 steps in base 10 a function over
+    100 000 columns: 0.7 s of the 0.8 s it takes), and (ii) with the inputs other than
+    :data:`_PER_STEP` (gains, parameters) passed to every call once, instead of repeated to
+    one column per step and split again at every level (copies that cost a third of the
+    compiled horizon's run time). Callers pass those inputs as one column, as before.
+    """
+    levels, size = [step], base
+    while size <= steps:
+        levels.append(_chain(step, [levels[-1]] * base, f"{step.name()}_{size}"))
+        size *= base
+    chain, rest = [], steps
+    for k in range(len(levels) - 1, -1, -1):
+        count, rest = divmod(rest, base ** k)
+        chain += [levels[k]] * count
+    return chain[0] if len(chain) == 1 else _chain(step, chain, "steps")
+
+
+def _chain(step: ca.Function, chain: list[ca.Function], name: str) -> ca.Function:
+    """Call ``chain`` in turn, each on the previous one's last state; stack the outputs."""
+    args = step.mx_in()
+    ins: list[list[Any]] = [[arg] for arg in args]
+    outs: list[list[Any]] = [[] for _ in range(step.n_out())]
+    mapped = [step.name_in(i) in _PER_STEP for i in range(step.n_in())]
+    width0 = step.size2_in(0)
+    for i, f in enumerate(chain):
+        for j in range(1, step.n_in()):
+            if mapped[j] and i > 0:
+                args[j] = ca.MX.sym(f"{step.name_in(j)}_{i}", f.sparsity_in(j))
+                ins[j].append(args[j])
+            elif mapped[j]:
+                args[j] = ins[j][0] = ca.MX.sym(f"{step.name_in(j)}_0", f.sparsity_in(j))
+        res = f.call(args)
+        for j, r in enumerate(res):
+            outs[j].append(r)
+        state = res[0]
+        args[0] = state[:, state.shape[1] - width0:] if state.shape[1] > width0 else state
+    return ca.Function(name, [ca.horzcat(*v) if mapped[j] else v[0]
+                              for j, v in enumerate(ins)],
+                       [ca.horzcat(*v) for v in outs], step.name_in(), step.name_out())
+
+
+#: Flags of the horizon's library: -O2 (the documented level of the generated code).
+_FLAGS = ("-std=c99", "-O2")
+
+
+def _sources(fun: ca.Function, tag: str, derivatives: bool) -> dict[str, str]:
+    """The C file of ``fun`` (and its first derivatives), CasADi's helpers made static."""
     cg = ca.CodeGenerator(f"{tag}.c", {"with_header": False, "verbose": False})
     cg.add(fun)
     if derivatives:
         cg.add(fun.forward(1))
         cg.add(fun.reverse(1))
-    lib = compiled_library({f"{tag}.c": cg.dump()}, name=tag, flags=("-std=c99", "-O2"))
+    return {f"{tag}.c": static_helpers(cg.dump())}
+
+
+def _compile(fun: ca.Function, tag: str, derivatives: bool) -> ca.Function:
+    """Code-generate ``fun`` (and its first derivatives), compile once per content, load."""
+    lib = compiled_library(_sources(fun, tag, derivatives), name=tag, flags=_FLAGS)
     return ca.external(tag, str(lib))
+
+
+def _in_background(hz: Horizon, derivatives: bool) -> Horizon:
+    """The uncompiled horizon ``hz`` as a compiled one: its library from the disk cache, or
+    evaluated on CasADi's VM while the library compiles in a separate process (see
+    :meth:`Horizon.evaluate`)."""
+    tag = hz.function.name()
+    job = compile_in_background(_sources(hz.function, tag, derivatives), name=tag,
+                                flags=_FLAGS)
+    if isinstance(job, BuildJob):
+        return replace(hz, compiled=True, _pending=job, _local=threading.local())
+    return replace(hz, function=ca.external(tag, str(job)), compiled=True,
+                   _local=threading.local())
 
 
 # --------------------------------------------------------------------------------------------
@@ -1008,7 +1130,10 @@ def simulate(model: EulerLagrangeModel | str, controller: Any, reference: Any = 
         Physical parameter values (order ``model.parametric.symbols``, or ``plant``'s
         ``parameter_names``): runs the parametric form of the model with them.
     compiled : bool or "auto"
-        Use the compiled horizon (default where a C compiler is found).
+        Use the compiled horizon. ``"auto"`` (default, where a C compiler is found): a
+        horizon not yet in the disk cache runs on CasADi's virtual machine while its library
+        compiles in the background, for the next calls and the next runs (``build_horizon``'s
+        ``compiled="background"``); True waits for the compiler first.
     bounds : bool
         For the model-free PID, evaluate the certificate's sound ||x||_inf bounds at this run's
         W = sup_t |w_eff(t)|_2 and record whether they held.
@@ -1036,7 +1161,8 @@ def simulate(model: EulerLagrangeModel | str, controller: Any, reference: Any = 
                       position_noise_std, seed, x0, actuator, friction, plant, p)
     hz = build_horizon(run.model, run.controller, run.duration, run.dt, substeps=substeps,
                        sampling=sampling, parametric=run.p is not None, outputs="series",
-                       compiled=compiled, effects=run.effects, plant=run.plant)
+                       compiled="background" if compiled == "auto" else compiled,
+                       effects=run.effects, plant=run.plant)
     noise_arr, noise_text = _noise_input(hz, run, noise)
     r = hz.signal_samples(run.reference, run.disturbance)
     args = _horizon_args(hz, run, r, noise_arr)

@@ -109,3 +109,24 @@ def test_cli_cache_info_and_clear(capsys, _tmp_cache):
     cleared = json.loads(capsys.readouterr().out)
     assert cleared["cleared"] is True and cleared["disk_entries"] == 1
     assert cache.cache_info()["disk_entries"] == 0
+
+
+@needs_cc
+def test_compile_in_background_builds_the_same_library(_tmp_cache):
+    job = cache.compile_in_background(SOURCE, name="twice")
+    assert isinstance(job, cache.BuildJob)
+    # a blocking request for the same library waits for that build instead of a second one
+    lib = cache.compiled_library(SOURCE, name="twice")
+    assert job.wait() == lib and job.done()
+    assert cache.compile_in_background(SOURCE, name="twice") == lib  # cached: the path
+    assert [e.name for e in _tmp_cache.iterdir()] == [lib.parent.name]
+
+
+@needs_cc
+def test_a_failed_background_build_leaves_nothing_and_reports_later(_tmp_cache):
+    bad = {"lib.c": "double twice(double x) { return 2.0 * ; }\n"}
+    job = cache.compile_in_background(bad, name="bad")
+    assert job.wait() is None and job.done()
+    assert not _tmp_cache.exists() or list(_tmp_cache.iterdir()) == []
+    with pytest.raises(cache.CompilerError, match="error"):
+        cache.compiled_library(bad, name="bad")

@@ -1,0 +1,102 @@
+"""How the simulation horizon is built, compiled and loaded (elgain_opt.simulate.horizon):
+the accumulated step, the background build and its switch to compiled code."""
+
+from __future__ import annotations
+
+import re
+
+import numpy as np
+import pytest
+
+from elgain_opt.gains import PIDGains
+from elgain_opt.model.robots import paper_2dof
+from elgain_opt.numeric.cache import clear_cache, find_compiler
+from elgain_opt.simulate import horizon as H
+from elgain_opt.simulate.controllers import ModelFreePID
+
+PAPER = paper_2dof()
+GAINS = PIDGains([15, 15], [15, 15], 2, 32)
+needs_cc = pytest.mark.skipif(find_compiler() is None, reason="no C compiler")
+
+
+@pytest.fixture
+def fresh_cache(tmp_path, monkeypatch):
+    """An empty disk cache and no horizons in memory."""
+    monkeypatch.setenv("ELGAIN_CACHE_DIR", str(tmp_path / "cache"))
+    clear_cache(disk=False)
+    yield tmp_path / "cache"
+    clear_cache(disk=False)
+
+
+def _step():
+    parts = H._Parts(PAPER, ModelFreePID(GAINS), 1e-3, 1, "zoh", False)
+    return parts.step()
+
+
+@pytest.mark.parametrize("steps", [1, 2, 15, 16, 17, 33, 257, 1000])
+@pytest.mark.parametrize("base", [2, 3, 16])
+def test_accumulated_step_equals_casadis_mapaccum(steps, base):
+    step = _step()
+    ours, theirs = H._accumulate(step, steps, base), step.mapaccum("steps", steps)
+    rng = np.random.default_rng(steps)
+    args = [rng.normal(size=(8, 1)) * 0.1, rng.normal(size=(24, steps)) * 0.1,
+            rng.normal(size=(4, steps)) * 0.01, np.array([15.0, 15.0]), np.array([15.0, 12.0]),
+            34.0]
+    for a, b in zip(ours.call(args), theirs.call(args)):
+        assert a.shape == b.shape
+        np.testing.assert_array_equal(np.array(a), np.array(b))  # same operations, same order
+    assert ours.name_in() == step.name_in() and ours.name_out() == step.name_out()
+
+
+def test_horizon_source_keeps_casadis_helpers_static():
+    hz = H.build_horizon(PAPER, "pid", 0.05, 1e-3)
+    text = H._sources(hz.function, "hz", derivatives=False)["hz.c"]
+    helpers = re.findall(r"^(?:\w+ )*\w+\s+\**casadi_\w+\(", text, re.MULTILINE)
+    assert helpers and all(h.startswith("static ") for h in helpers), helpers
+
+
+def _run(hz):
+    r = hz.signal_samples(H.make_reference("paper", 2), H.expression_signal(None, 2))
+    noise = hz.noise_samples(0.05, 0.0, 3)
+    return hz.evaluate(r=r, noise=noise, kp=np.array([15.0, 15.0]), ki=np.array([15.0, 15.0]),
+                       alpha=34.0)
+
+
+@needs_cc
+def test_background_horizon_runs_the_graph_then_the_library(fresh_cache):
+    graph = H.build_horizon(PAPER, "pid", 0.2, 1e-3)
+    hz = H.build_horizon(PAPER, "pid", 0.2, 1e-3, compiled="background")
+    assert hz.compiled and hz is H.build_horizon(PAPER, "pid", 0.2, 1e-3,
+                                                 compiled="background")
+    assert hz._pending is not None and hz.function.is_a("MXFunction")  # nothing cached yet
+    before = _run(hz)
+    ref = _run(graph)
+    for k in ref:
+        np.testing.assert_array_equal(before[k], ref[k])
+    assert hz.compiled_ready(wait=True)
+    assert not hz.function.is_a("MXFunction") and hz._pending is None
+    after = _run(hz)
+    for k in ref:
+        np.testing.assert_allclose(after[k], ref[k], rtol=1e-13, atol=1e-15)
+    # the library was published in the cache by the separate process, nothing else was left
+    entries = list(fresh_cache.iterdir())
+    assert len(entries) == 1 and not entries[0].name.startswith(".")
+    # a new process (here: an empty memory cache) loads it instead of compiling again
+    clear_cache(disk=False)
+    again = H.build_horizon(PAPER, "pid", 0.2, 1e-3, compiled="background")
+    assert again._pending is None and again.compiled_ready()
+
+
+@needs_cc
+def test_simulate_by_default_does_not_wait_for_the_compiler(fresh_cache):
+    kw = dict(disturbance=["0.5*sin(t)", "0.5*sin(2*t)"], noise_std=0.07, seed=1,
+              bounds=False)
+    first = H.simulate(PAPER, GAINS, "paper", 0.3, 1e-3, **kw)
+    assert first.settings["compiled"]
+    graph = H.simulate(PAPER, GAINS, "paper", 0.3, 1e-3, compiled=False, **kw)
+    np.testing.assert_array_equal(first.q, graph.q)
+    hz = H.build_horizon(PAPER, ModelFreePID(GAINS), 0.3, 1e-3, compiled="background")
+    assert hz.compiled_ready(wait=True)
+    later = H.simulate(PAPER, GAINS, "paper", 0.3, 1e-3, **kw)
+    np.testing.assert_allclose(later.q, graph.q, rtol=1e-13, atol=1e-15)
+    assert later.metrics == pytest.approx(graph.metrics, rel=1e-12)
