@@ -46,7 +46,7 @@ from sympy.polys.rings import ring
 from ..errors import ValidationError
 from .euler_lagrange import EulerLagrangeModel
 from .identities import exact_number
-from .vec3 import add, cross, dot, mm, mv, rotation, scale, sub, transpose
+from .vec3 import Vec, add, cross, dot, mm, mtv, mv, rotation, scale, sub, transpose
 
 __all__ = [
     "GRAVITY",
@@ -515,16 +515,13 @@ def trace_bound(data: Sequence[dict[str, Any]], strokes: Sequence[float]) -> flo
 # --------------------------------------------------------------------------------------------
 # The Jacobian formula (SymPy ring and mpmath share it)
 # --------------------------------------------------------------------------------------------
-def _jacobian_formula(data: list[dict[str, Any]], motion: Sequence[Any], g0: Any,
-                      zero: Any, one: Any) -> tuple[list[list[Any]], Any]:
-    """M (n x n lists) and V from world-frame kinematics and body Jacobians.
-
-    ``motion[i]`` is (c_i, s_i) for a revolute joint and q_i for a prismatic one.
-    """
-    n = len(data)
+def _kinematics(data: list[dict[str, Any]], motion: Sequence[Any], zero: Any, one: Any
+                ) -> tuple[list[Vec], list[Vec], list[Vec], list[Any]]:
+    """World-frame joint axes z_j, joint origins o_j, centres of mass c_i and body rotations
+    R_i. ``motion[i]`` is (c_i, s_i) for a revolute joint and q_i for a prismatic one."""
     R = [[one if r == c else zero for c in range(3)] for r in range(3)]
     p = [zero, zero, zero]
-    axes, origins, coms, inertias = [], [], [], []
+    axes, origins, coms, rotations = [], [], [], []
     for d, mo in zip(data, motion, strict=True):
         R0 = mm(R, d["rot"])
         o = add(p, mv(R, d["trans"]))
@@ -536,18 +533,37 @@ def _jacobian_formula(data: list[dict[str, Any]], motion: Sequence[Any], g0: Any
         axes.append(z)
         origins.append(o)
         coms.append(add(p, mv(R, d["com"])))
-        inertias.append(mm(mm(R, d["inertia"]), transpose(R)))
+        rotations.append(R)
+    return axes, origins, coms, rotations
+
+
+def _body_jacobians(data: list[dict[str, Any]], kin: tuple, i: int
+                    ) -> tuple[list[Vec], list[Vec | None]]:
+    """Columns j <= i of body i's linear (at its centre of mass) and angular Jacobians."""
+    axes, origins, coms, _ = kin
+    Jv, Jw = [], []
+    for j in range(i + 1):
+        if data[j]["revolute"]:
+            Jv.append(cross(axes[j], sub(coms[i], origins[j])))
+            Jw.append(axes[j])
+        else:
+            Jv.append(axes[j])
+            Jw.append(None)
+    return Jv, Jw
+
+
+def _jacobian_formula(data: list[dict[str, Any]], motion: Sequence[Any], g0: Any,
+                      zero: Any, one: Any) -> tuple[list[list[Any]], Any]:
+    """M (n x n lists) and V from world-frame kinematics and body Jacobians:
+    M = sum_i m_i Jv_i^T Jv_i + Jw_i^T R_i I_i R_i^T Jw_i, V = g0 sum_i m_i z_ci."""
+    n = len(data)
+    kin = _kinematics(data, motion, zero, one)
+    coms = kin[2]
+    inertias = [mm(mm(R, d["inertia"]), transpose(R)) for R, d in zip(kin[3], data, strict=True)]
     M = [[zero] * n for _ in range(n)]
     V = zero
     for i, d in enumerate(data):
-        Jv, Jw = [], []
-        for j in range(i + 1):
-            if data[j]["revolute"]:
-                Jv.append(cross(axes[j], sub(coms[i], origins[j])))
-                Jw.append(axes[j])
-            else:
-                Jv.append(axes[j])
-                Jw.append(None)
+        Jv, Jw = _body_jacobians(data, kin, i)
         IJw = [None if w is None else mv(inertias[i], w) for w in Jw]
         for j in range(i + 1):
             for k in range(j, i + 1):
@@ -560,6 +576,44 @@ def _jacobian_formula(data: list[dict[str, Any]], motion: Sequence[Any], g0: Any
         for k in range(j):
             M[j][k] = M[k][j]
     return M, V
+
+
+def _momentum(data: list[dict[str, Any]], motion: Sequence[Any], qd: Sequence[Any],
+              zero: Any, one: Any) -> list[Any]:
+    """M(q) qd of the Jacobian formula (armature left out) without forming M.
+
+    (M qd)_j = sum_{i >= j} m_i Jv_ij . v_i + Jw_ij . I_i w_i with v_i = Jv_i qd, w_i = Jw_i qd
+    (world frame, I_i = R_i I R_i^T). For a revolute j, Jv_ij = z_j x (c_i - o_j) and
+    Jw_ij = z_j, so the sum is z_j . (L_j - o_j x P_j) with L_j = sum_{i >= j} (m_i c_i x v_i +
+    I_i w_i) and P_j = sum_{i >= j} m_i v_i (the momenta of the bodies beyond joint j); for a
+    prismatic j it is z_j . P_j. With v_i = w_i x c_i - s_i, s_i = sum_{j <= i} qd_j z_j x o_j
+    (revolute) or -qd_j z_j (prismatic), the whole vector costs n steps where M costs n^3.
+    """
+    axes, origins, coms, rotations = _kinematics(data, motion, zero, one)
+    n = len(data)
+    w, s = [zero] * 3, [zero] * 3
+    ws, vs = [], []
+    for j in range(n):
+        if data[j]["revolute"]:
+            w = add(w, scale(qd[j], axes[j]))
+            s = add(s, scale(qd[j], cross(axes[j], origins[j])))
+        else:
+            s = sub(s, scale(qd[j], axes[j]))
+        ws.append(w)
+        vs.append(sub(cross(w, coms[j]), s))
+    out = [zero] * n
+    L, P = [zero] * 3, [zero] * 3
+    for j in range(n - 1, -1, -1):
+        d, R = data[j], rotations[j]
+        m, v = d["mass"], vs[j]
+        Iw = mv(R, mv(d["inertia"], mtv(R, ws[j])))
+        L = add(L, add(scale(m, cross(coms[j], v)), Iw))
+        P = add(P, scale(m, v))
+        if d["revolute"]:
+            out[j] = dot(axes[j], sub(L, cross(origins[j], P)))
+        else:
+            out[j] = dot(axes[j], P)
+    return out
 
 
 # --------------------------------------------------------------------------------------------
@@ -626,9 +680,12 @@ def reference_terms(chain: SerialChain, q: Sequence[float], qd: Sequence[float],
                     dps: int = 40):
     """M, C, g at one state in ``dps``-digit arithmetic (mpmath matrices).
 
-    The Jacobian formula (not the recursions used for the CasADi terms); C is the
-    Christoffel form from central differences of M with step 10^-(dps+5) computed at
-    2 dps + 20 digits, whose error (~10^-2(dps+5)) is far below 10^-dps.
+    The Jacobian formula (not the recursions used for the CasADi terms). C is the Christoffel
+    form C = (Mdot + J - J^T) / 2, with Mdot = sum_i dM/dq_i qd_i and J_kj = d(M qd)_k/dq_j
+    (C_kj = 1/2 sum_i (dM_kj/dq_i + dM_ki/dq_j - dM_ij/dq_k) qd_i, M symmetric), and g = dV/dq,
+    all by central differences with step 10^-(dps+5) computed at 2 dps + 20 digits, whose
+    error (~10^-2(dps+5)) is far below 10^-dps: Mdot from two evaluations of M along qd, J
+    from 2n of the momentum M qd (:func:`_momentum`, n steps each), g from 2n of V.
     """
     n = chain.n
     work = 2 * dps + 20
@@ -636,31 +693,38 @@ def reference_terms(chain: SerialChain, q: Sequence[float], qd: Sequence[float],
         data = chain._numbers(lambda v: mpmath.mpf(sp.Rational(v).p)
                               / mpmath.mpf(sp.Rational(v).q))
         g0 = mpmath.mpf(chain.gravity.p) / chain.gravity.q
+        zero, one = mpmath.mpf(0), mpmath.mpf(1)
         qv = [mpmath.mpf(float(v)) for v in q]
         vv = [mpmath.mpf(float(v)) for v in qd]
 
-        def mass(qs):
-            motion = [(mpmath.cos(x), mpmath.sin(x)) if d["revolute"] else x
-                      for d, x in zip(data, qs, strict=True)]
-            return _jacobian_formula(data, motion, g0, mpmath.mpf(0), mpmath.mpf(1))
+        def motion(qs):
+            return [(mpmath.cos(x), mpmath.sin(x)) if d["revolute"] else x
+                    for d, x in zip(data, qs, strict=True)]
 
-        M, _ = mass(qv)
+        def potential(qs):
+            coms = _kinematics(data, motion(qs), zero, one)[2]
+            return sum((g0 * d["mass"] * c[2] for d, c in zip(data, coms, strict=True)), zero)
+
+        h = mpmath.mpf(10) ** (-(dps + 5))
+        M, _ = _jacobian_formula(data, motion(qv), g0, zero, one)
         M = [[M[i][j] + (data[i]["armature"] if i == j else 0) for j in range(n)]
              for i in range(n)]
-        h = mpmath.mpf(10) ** (-(dps + 5))
-        dM = []
+        along = [(x + h * v, x - h * v) for x, v in zip(qv, vv, strict=True)]
+        Mu, _ = _jacobian_formula(data, motion([u for u, _ in along]), g0, zero, one)
+        Md, _ = _jacobian_formula(data, motion([d for _, d in along]), g0, zero, one)
+        Mdot = [[(Mu[i][j] - Md[i][j]) / (2 * h) for j in range(n)] for i in range(n)]
+        J = [[zero] * n for _ in range(n)]
+        g = []
         for k in range(n):
-            up = list(qv)
-            dn = list(qv)
+            up, dn = list(qv), list(qv)
             up[k] += h
             dn[k] -= h
-            Mu, Vu = mass(up)
-            Md, Vd = mass(dn)
-            dM.append(([[(Mu[i][j] - Md[i][j]) / (2 * h) for j in range(n)]
-                        for i in range(n)], (Vu - Vd) / (2 * h)))
-        C = [[sum((dM[i][0][k][j] + dM[j][0][k][i] - dM[k][0][i][j]) * vv[i]
-                  for i in range(n)) / 2 for j in range(n)] for k in range(n)]
-        g = [dM[k][1] for k in range(n)]
+            pu = _momentum(data, motion(up), vv, zero, one)
+            pd = _momentum(data, motion(dn), vv, zero, one)
+            for i in range(n):
+                J[i][k] = (pu[i] - pd[i]) / (2 * h)
+            g.append((potential(up) - potential(dn)) / (2 * h))
+        C = [[(Mdot[k][j] + J[k][j] - J[j][k]) / 2 for j in range(n)] for k in range(n)]
     with mpmath.workdps(dps):
         return (mpmath.matrix(M) * 1, mpmath.matrix(C) * 1, mpmath.matrix(g) * 1)
 

@@ -201,6 +201,9 @@ def c_prefix(name: str) -> str:
 
 
 def _renamed(f: ca.Function, name: str) -> ca.Function:
+    if not f.is_a("SXFunction"):  # the loops of long chains (chain_loops): one call of f
+        ins = f.mx_in()
+        return ca.Function(name, ins, f.call(ins), f.name_in(), f.name_out())
     ins = f.sx_in()
     return ca.Function(name, ins, f.call(ins), f.name_in(), f.name_out(), {"cse": True})
 
@@ -460,7 +463,7 @@ def generate_c(model: EulerLagrangeModel | NumericModel, out_dir: str | Path, *,
     pid = None if gains is None else as_gains(gains, nm.n)
     baked = None if pid is None else (pid.kp, pid.ki, pid.alpha)
     step = nm.controller_step(gains=pid, dt=dt)
-    sources = {"pid_step": step, **nm.fn.as_dict()}
+    sources = {"pid_step": step, **nm.codegen_functions().as_dict()}
     order = ["M", "C", "g", "forward_dynamics", "inverse_dynamics", "closed_loop", "pid_step"]
     cg_name = f"{prefix}_casadi"
     cg = ca.CodeGenerator(f"{cg_name}.c", {"with_header": True, "with_mem": False,
@@ -520,6 +523,7 @@ class _Reference:
         model = nm.model
         self.n = model.n
         self.label = "SymPy (mpmath, 40 digits)"
+        self._memo: dict[tuple, list] = {}
         # chains too large for SymPy (URDF) have their own independent high-precision
         # evaluation of M, C, g: the Jacobian formula, not the recursions the code comes from
         self._chain = model.chain if not nm.parametric else None
@@ -535,6 +539,13 @@ class _Reference:
         self._f = [sp.lambdify(args, sp.Matrix(e), modules="mpmath") for e in exprs]
 
     def mats(self, q, qd, p):
+        key = tuple(float(v) for v in (*q, *qd, *p))
+        if key not in self._memo:  # every function of one state shares its M, C, g
+            self._memo.clear()
+            self._memo[key] = self._mats(q, qd, p)
+        return self._memo[key]
+
+    def _mats(self, q, qd, p):
         if self._chain is not None:
             return list(reference_terms(self._chain, q, qd, dps=self.DPS))
         with mpmath.workdps(self.DPS):
@@ -598,33 +609,62 @@ def _rel_error(got: np.ndarray, ref: Sequence[Any]) -> float:
         return float(diff / scale) if scale > 0 else float(max(abs(float(v)) for v in got))
 
 
-def _random_inputs(f: GeneratedFunction, nm: NumericModel, rng: np.random.Generator,
-                   q: np.ndarray, baked, dt) -> dict[str, np.ndarray]:
+def _state_inputs(nm: NumericModel, rng: np.random.Generator, q: np.ndarray, baked, dt
+                  ) -> dict[str, np.ndarray]:
+    """Values of every input name at one random state (each function takes its own); the
+    functions share q and qd, so the reference's M, C, g serve all of them."""
     n = nm.n
-    vals: dict[str, np.ndarray] = {}
-    for a, s in f.inputs:
-        if a == "q":
-            vals[a] = q
-        elif a == "x":
-            vals[a] = np.concatenate([q, rng.normal(size=n), rng.normal(size=n)])
-        elif a in ("kp", "ki"):
-            vals[a] = rng.uniform(1, 30, size=s)
-        elif a == "alpha":
-            vals[a] = np.array([rng.uniform(1, 40)])
-        elif a == "dt":
-            vals[a] = np.array([rng.uniform(1e-4, 1e-2)])
-        elif a == "p":
-            vals[a] = nm.p0 * rng.uniform(0.8, 1.2, size=s)
-        else:
-            vals[a] = rng.normal(size=s)
-    if f.name == "pid_step":  # complete baked-in values for the reference
-        if baked is not None:
-            vals.setdefault("kp", np.asarray(baked[0], float))
-            vals.setdefault("ki", np.asarray(baked[1], float))
-            vals.setdefault("alpha", np.array([baked[2]]))
-        if dt is not None:
-            vals.setdefault("dt", np.array([dt]))
+    vals = {name: rng.normal(size=n) for name in ("qd", "tau", "d", "qdd", "q_d", "qd_d", "eps")}
+    vals["q"] = q
+    vals["x"] = np.concatenate([q, vals["qd"], vals["eps"]])
+    vals["kp"], vals["ki"] = rng.uniform(1, 30, size=n), rng.uniform(1, 30, size=n)
+    vals["alpha"] = np.array([rng.uniform(1, 40)])
+    vals["dt"] = np.array([rng.uniform(1e-4, 1e-2)])
+    if nm.parametric:
+        vals["p"] = nm.p0 * rng.uniform(0.8, 1.2, size=nm.p0.size)
     return vals
+
+
+def _baked_step_inputs(vals: dict[str, np.ndarray], baked, dt) -> dict[str, np.ndarray]:
+    """The values pid_step computes with: baked-in gains and period replace the random ones."""
+    out = dict(vals)
+    if baked is not None:
+        out["kp"], out["ki"] = np.asarray(baked[0], float), np.asarray(baked[1], float)
+        out["alpha"] = np.array([baked[2]])
+    if dt is not None:
+        out["dt"] = np.array([dt])
+    return out
+
+
+def _build_and_run(result: CodegenResult, cc: str, flags: Sequence[str], run_example: bool
+                   ) -> ctypes.CDLL | None:
+    """Compile the sources once (a shared library with ``flags``, cached by content), link the
+    example against it (or build it with :data:`CFLAGS` when ``flags`` differ), run it."""
+    out = result.out_dir
+    sources = {fn: (out / fn).read_text() for fn in result.files
+               if fn.endswith((".c", ".h")) and fn != "example_main.c"}
+    try:
+        path = compiled_library(sources, name=result.prefix, flags=tuple(flags), compiler=cc,
+                                compile=[f"{result.prefix}.c"])
+    except CompilerError as exc:
+        result.notes.append(f"compile failed: {str(exc)[:2000]}")
+        return None
+    if tuple(flags) == CFLAGS:  # the library is the documented build: link the example to it
+        cmd = [cc, *CFLAGS, "-o", "example_main", "example_main.c", str(path),
+               f"-Wl,-rpath,{path.parent}", "-lm"]
+    else:
+        cmd = [cc, *CFLAGS, "-o", "example_main", "example_main.c", f"{result.prefix}.c", "-lm"]
+    proc = subprocess.run(cmd, cwd=out, capture_output=True, text=True, timeout=600)
+    result.compiled = proc.returncode == 0
+    if not result.compiled:
+        result.notes.append(f"compile failed: {proc.stderr.strip()[:2000]}")
+        return None
+    if run_example:
+        run = subprocess.run([str(out / "example_main")], capture_output=True, text=True,
+                             timeout=60)
+        result.example_ran = run.returncode == 0
+        result.example_output = run.stdout.strip()
+    return ctypes.CDLL(str(path))
 
 
 def verify_c(result: CodegenResult, model: EulerLagrangeModel | NumericModel, *,
@@ -640,46 +680,26 @@ def verify_c(result: CodegenResult, model: EulerLagrangeModel | NumericModel, *,
     meets the tolerance.
     """
     nm = model if isinstance(model, NumericModel) else numeric_model(model, result.parametric)
-    out = result.out_dir
     cc = find_compiler()
     lib = None
     if cc is None:
         result.notes.append("no C compiler found: the CasADi SX functions were verified "
                             "instead of the generated C")
     else:
-        cmd = [cc, *CFLAGS, "-o", "example_main", "example_main.c", f"{result.prefix}.c", "-lm"]
-        proc = subprocess.run(cmd, cwd=out, capture_output=True, text=True, timeout=600)
-        result.compiled = proc.returncode == 0
-        if not result.compiled:
-            result.notes.append(f"compile failed: {proc.stderr.strip()[:2000]}")
-        elif run_example:
-            run = subprocess.run([str(out / "example_main")], capture_output=True, text=True,
-                                 timeout=60)
-            result.example_ran = run.returncode == 0
-            result.example_output = run.stdout.strip()
-        if result.compiled:
-            sources = {fn: (out / fn).read_text() for fn in result.files
-                       if fn.endswith((".c", ".h")) and fn != "example_main.c"}
-            try:
-                lib = ctypes.CDLL(str(compiled_library(sources, name=result.prefix,
-                                                       flags=tuple(flags), compiler=cc,
-                                                       compile=[f"{result.prefix}.c"])))
-            except CompilerError as exc:
-                result.compiled = False
-                result.notes.append(str(exc)[:2000])
+        lib = _build_and_run(result, cc, flags, run_example)
     ref = _Reference(nm)
     rng = np.random.default_rng(seed)
     qs = nm.model.sample_states(states, seed=seed)
     g = result.gains
     baked = None if g is None else (g.kp, g.ki, g.alpha)
-    errors: dict[str, float] = {}
     step = nm.controller_step(gains=g, dt=result.dt)
     casadi_fns = {"pid_step": step, **nm.fn.as_dict()}
-    for f in result.functions:
-        worst = 0.0
-        for q in qs:
-            vals = _random_inputs(f, nm, rng, q, baked, result.dt)
-            p = vals.get("p", np.zeros(0))
+    errors = {f.name: 0.0 for f in result.functions}
+    for q in qs:
+        state = _state_inputs(nm, rng, q, baked, result.dt)
+        p = state.get("p", np.zeros(0))
+        for f in result.functions:
+            vals = _baked_step_inputs(state, baked, result.dt) if f.name == "pid_step" else state
             expected = ref.evaluate(f.name, vals, p)
             if lib is not None:
                 got = _call_c(lib, f, vals)
@@ -688,8 +708,7 @@ def verify_c(result: CodegenResult, model: EulerLagrangeModel | NumericModel, *,
                 outs = fn.call([ca.DM(vals[a]) for a, _ in f.inputs])
                 got = [np.asarray(o).ravel(order="F") for o in outs]
             for g_, r_ in zip(got, expected, strict=True):
-                worst = max(worst, _rel_error(g_, r_))
-        errors[f.name] = worst
+                errors[f.name] = max(errors[f.name], _rel_error(g_, r_))
     result.errors = errors
     result.max_error = max(errors.values())
     result.states_checked = states

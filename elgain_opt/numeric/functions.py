@@ -240,12 +240,14 @@ class NumericModel:
             exprs = None if model.chain is not None else (model.M, model.C, model.g)
             extra, extra_names = [], []
         bias = None
+        tau, d, qdd = ca.SX.sym("tau", n), ca.SX.sym("d", n), ca.SX.sym("qdd", n)
         if model.chain is not None and not self.parametric:
             # many-joint chains build their terms by the recursions; the Newton-Euler bias
-            # C qd + g is cheaper than forming C @ qd + g
+            # C qd + g and inverse dynamics are cheaper than forming C @ qd + g and M @ qdd
             dyn = ChainDynamics(model.chain)
             M, C, g = dyn(q, qd)
             bias = dyn.bias(q, qd)
+            inverse = dyn.inverse_dynamics(q, qd, qdd)
         else:
             M, C, g = to_sx(exprs, table, expand_trig=expand_trig)
         self._extra, self._extra_names = extra, extra_names
@@ -257,8 +259,9 @@ class NumericModel:
             return ca.Function(name, [*ins, *extra], [ca.densify(o) for o in outs],
                                [*in_names, *extra_names], out_names, opts)
 
-        tau, d, qdd = ca.SX.sym("tau", n), ca.SX.sym("d", n), ca.SX.sym("qdd", n)
-        bias = C @ qd + g if bias is None else bias
+        if bias is None:
+            bias = C @ qd + g
+            inverse = M @ qdd + bias
         qdd_expr = ldl_solve(M, tau + d - bias)
         x = ca.SX.sym("x", 3 * n)
         q_d, qd_d = ca.SX.sym("q_d", n), ca.SX.sym("qd_d", n)
@@ -275,7 +278,7 @@ class NumericModel:
             g=fun("g", [q], ["q"], [g], ["g"]),
             forward_dynamics=fd,
             inverse_dynamics=fun("inverse_dynamics", [q, qd, qdd], ["q", "qd", "qdd"],
-                                 [M @ qdd + bias], ["tau"]),
+                                 [inverse], ["tau"]),
             closed_loop=fun("closed_loop", [x, q_d, qd_d, d, kp, ki, alpha],
                             ["x", "q_d", "qd_d", "d", "kp", "ki", "alpha"],
                             [ca.vertcat(xqd, qdd_cl, e), tau_cl], ["xdot", "tau"]),
@@ -284,10 +287,26 @@ class NumericModel:
         self._steps: dict[Any, ca.Function] = {}
         self._compiled: NumericModel | None = None
         self._native: dict[int, Any] = {}
+        self._codegen: DynamicsFunctions | None = None
         self._tls = threading.local()  # per-thread evaluation buffers (_one_state)
         # the compiled twin's extension module (one-state calls), see compiled()
         self._fast: Any = None
         self._gains_memo: tuple[Any, ...] = (None,)
+
+    def codegen_functions(self) -> DynamicsFunctions:
+        """The Functions that are compiled to C: :attr:`fn`, except for serial chains of
+        :data:`~elgain_opt.numeric.chain_loops.LOOP_MIN_JOINTS` or more joints, whose
+        dynamics are compiled as loops of joint steps (:mod:`elgain_opt.numeric.chain_loops`:
+        the same quantities, with code size and compile time nearly independent of n)."""
+        if self._codegen is None:
+            from .chain_loops import LOOP_MIN_JOINTS, ChainLoops
+
+            chain = self.model.chain
+            if chain is not None and not self.parametric and self.n >= LOOP_MIN_JOINTS:
+                self._codegen = DynamicsFunctions(**ChainLoops(chain).functions())
+            else:
+                self._codegen = self.fn
+        return self._codegen
 
     def compiled(self) -> NumericModel:
         """The same numeric model with its Functions compiled to native code.
@@ -312,7 +331,7 @@ class NumericModel:
             return self._compiled
         from .native import FastEntry, build_native  # local: only needed on request
 
-        fns = self.fn.as_dict()
+        fns = self.codegen_functions().as_dict()
         step = self.controller_step()  # kp, ki, alpha and dt as inputs
         p0 = tuple(self.p0.tolist()) if self.parametric else None
         fast = {name: FastEntry(name, optional=("d",) if name == "forward_dynamics" else (),

@@ -1,23 +1,143 @@
 """CasADi SX recursions of a serial chain's dynamics (any number of joints).
 
 The composite-rigid-body algorithm for M, the recursive Newton-Euler algorithm for the bias
-C(q, qd) qd + g(q) (and inverse dynamics), the Christoffel C by automatic differentiation of M
-(C = (Mdot + J - J^T) / 2 with J = d(M qd)/dq, the first-kind Christoffel form, so that
-Mdot = C + C^T, property (iv)), and g by automatic differentiation of V. The numeric stage uses
-them for models that carry a :class:`~elgain_opt.model.chain.SerialChain` instead of
-translating (large) SymPy terms.
+C(q, qd) qd + g(q) and inverse dynamics, the Christoffel C by automatic differentiation of the
+Newton-Euler velocity terms (C = 1/2 d(C(q, qd) qd)/dqd, see :meth:`ChainDynamics.coriolis`),
+and g by automatic differentiation of V. The numeric stage uses them for models that carry a
+:class:`~elgain_opt.model.chain.SerialChain` instead of translating (large) SymPy terms.
+
+Each algorithm is written once, joint by joint, in the functions ``joint_transform``,
+``composite_to_parent``, ``column_start``, ``column_step``, ``newton_euler_out`` and
+``newton_euler_in``: functions of one joint's data (a dict of numbers, or of SX symbols) and of
+the state passed from joint to joint. :class:`ChainDynamics` runs them over the chain with the
+numbers in place (one unrolled SX graph, constants folded);
+:mod:`elgain_opt.numeric.chain_loops` makes each an SX Function of symbolic joint data and
+calls it once per joint from an MX graph (generated C that is a sequence of calls, for long
+chains).
 """
 
 from __future__ import annotations
+
+from typing import Any
 
 import casadi as ca
 
 from ..model.chain import SerialChain
 from ..model.vec3 import Mat, Vec, add, cross, dot, mm, mtv, mv, rotation, scale
 
-__all__ = ["ChainDynamics"]
+__all__ = [
+    "ChainDynamics",
+    "column_start",
+    "column_step",
+    "composite",
+    "composite_to_parent",
+    "joint_transform",
+    "newton_euler_in",
+    "newton_euler_out",
+]
+
+Joint = dict  # one joint's data: see SerialChain._numbers (numbers or SX symbols)
 
 
+# ---- one joint at a time ---------------------------------------------------------------------
+def joint_transform(d: Joint, q: Any) -> tuple[Mat, Vec]:
+    """(R, p): joint i's frame in body i-1's frame at q_i."""
+    if d["revolute"]:
+        R = mm(d["rot"], rotation(d["axis"], ca.cos(q), ca.sin(q)))
+        return R, list(d["trans"])
+    return d["rot"], add(d["trans"], scale(q, mv(d["rot"], d["axis"])))
+
+
+def composite(d: Joint) -> list:
+    """A body's own (mass, first moment h = m c, inertia about the frame origin)."""
+    m, c, Ic = d["mass"], d["com"], d["inertia"]
+    cc = dot(c, c)
+    IO = [[Ic[r][k] + m * ((cc if r == k else 0.0) - c[r] * c[k]) for k in range(3)]
+          for r in range(3)]
+    return [m, scale(m, c), IO]
+
+
+def composite_to_parent(parent: list, child: list, R: Mat, p: Vec) -> list:
+    """The parent's composite plus the child's, moved into the parent's frame by (R, p).
+
+    (m, h, I) moves to (m, R h + m p, R I R^T + m(|p|^2 E - p p^T) + 2(p . Rh) E - p Rh^T -
+    Rh p^T).
+    """
+    m, h, IO = child
+    Rh = mv(R, h)
+    RI = mm(R, IO)
+    RIRt = [[dot(RI[r], R[k]) for k in range(3)] for r in range(3)]
+    pp, pRh = dot(p, p), dot(p, Rh)
+    pm, ph, pI = parent
+    return [
+        pm + m,
+        add(ph, add(Rh, scale(m, p))),
+        [[pI[r][k] + RIRt[r][k] + m * ((pp if r == k else 0.0) - p[r] * p[k])
+          + ((2 * pRh) if r == k else 0.0) - p[r] * Rh[k] - Rh[r] * p[k]
+          for k in range(3)] for r in range(3)],
+    ]
+
+
+def column_start(d: Joint, comp: list) -> tuple[Vec, Vec, Any]:
+    """The force (moment nf, force ff) that unit motion of joint i needs from its composite
+    body, in body i's frame, and M_ii."""
+    m, h, IO = comp
+    a = d["axis"]
+    if d["revolute"]:
+        nf, ff = mv(IO, a), cross(a, h)
+        return nf, ff, dot(a, nf) + d["armature"]
+    nf, ff = cross(h, a), scale(m, a)
+    return nf, ff, dot(a, ff) + d["armature"]
+
+
+def column_step(d: Joint, nf: Vec, ff: Vec, R: Mat, p: Vec) -> tuple[Vec, Vec, Any]:
+    """That force moved into body j's frame across joint j + 1 (R, p), and M_ij."""
+    ff = mv(R, ff)
+    nf = add(mv(R, nf), cross(p, ff))
+    return nf, ff, dot(d["axis"], nf) if d["revolute"] else dot(d["axis"], ff)
+
+
+def newton_euler_out(d: Joint, R: Mat, p: Vec, w: Vec, wd: Vec, a: Vec, qd: Any, qdd: Any
+                     ) -> tuple[Vec, Vec, Vec, Vec, Vec]:
+    """Outward pass of Newton-Euler: body i's angular velocity and acceleration and the
+    acceleration of its frame origin from body i-1's, and the force (F) and moment (N) body i
+    needs (qdd None: zero)."""
+    ax = d["axis"]
+    w_in, wd_in = mtv(R, w), mtv(R, wd)
+    a_in = mtv(R, add(a, add(cross(wd, p), cross(w, cross(w, p)))))
+    qdd_i = 0.0 if qdd is None else qdd
+    if d["revolute"]:
+        w = add(w_in, scale(qd, ax))
+        wd = add(wd_in, add(scale(qdd_i, ax), cross(w_in, scale(qd, ax))))
+        a = a_in
+    else:
+        w, wd = w_in, wd_in
+        a = add(a_in, add(scale(2.0, cross(w_in, scale(qd, ax))), scale(qdd_i, ax)))
+    c, m, Ic = d["com"], d["mass"], d["inertia"]
+    ac = add(a, add(cross(wd, c), cross(w, cross(w, c))))
+    F = scale(m, ac)
+    N = add(mv(Ic, wd), cross(w, mv(Ic, w)))
+    return w, wd, a, F, N
+
+
+def newton_euler_in(d: Joint, f: Vec, nm: Vec, F: Vec, N: Vec, child: tuple[Mat, Vec] | None,
+                    qdd: Any) -> tuple[Vec, Vec, Any]:
+    """Inward pass of Newton-Euler: the force and moment joint i transmits, from the child's
+    (f, nm) across joint i + 1 (``child`` = its (R, p); None for the last body), and tau_i."""
+    if child is not None:
+        R, p = child
+        Rf = mv(R, f)
+        nm = add(mv(R, nm), cross(p, Rf))
+        f = Rf
+    nm = add(nm, add(N, cross(d["com"], F)))
+    f = add(f, F)
+    tau = dot(d["axis"], nm if d["revolute"] else f)
+    if qdd is not None:
+        tau = tau + d["armature"] * qdd
+    return f, nm, tau
+
+
+# ---- the chain -------------------------------------------------------------------------------
 class ChainDynamics:
     """CasADi SX builders of a chain's dynamics (for models with ``model.chain``).
 
@@ -41,115 +161,52 @@ class ChainDynamics:
         self._data = chain._numbers(float) if data is None else data
         self._g0 = float(chain.gravity)
 
-    # ---- joint transforms ----------------------------------------------------------------
     def _relative(self, q: ca.SX) -> list[tuple[Mat, Vec]]:
         """(R_i, p_i): joint i's frame in body i-1's frame at q."""
-        out = []
-        for i, d in enumerate(self._data):
-            if d["revolute"]:
-                c, s = ca.cos(q[i]), ca.sin(q[i])
-                R = mm(d["rot"], rotation(d["axis"], c, s))
-                p = list(d["trans"])
-            else:
-                R = d["rot"]
-                p = add(d["trans"], scale(q[i], mv(d["rot"], d["axis"])))
-            out.append((R, p))
-        return out
+        return [joint_transform(d, q[i]) for i, d in enumerate(self._data)]
 
     # ---- M by the composite-rigid-body algorithm -----------------------------------------
     def mass_matrix(self, q: ca.SX) -> ca.SX:
         """M(q) by the composite-rigid-body algorithm (Featherstone 2008, ch. 6).
 
         Composite inertias are kept as (mass, first moment h = m c, inertia about the frame
-        origin) in body coordinates; moving one into its parent's frame by (R, p) gives
-        (m, R h + m p, R I R^T + m(|p|^2 E - p p^T) + 2(p . Rh) E - p Rh^T - Rh p^T).
+        origin) in body coordinates (:func:`composite_to_parent`).
         """
         n, data = self.n, self._data
         rel = self._relative(q)
-        comp = []
-        for d in data:
-            m, c, Ic = d["mass"], d["com"], d["inertia"]
-            cc = dot(c, c)
-            IO = [[Ic[r][k] + m * ((cc if r == k else 0.0) - c[r] * c[k]) for k in range(3)]
-                  for r in range(3)]
-            comp.append([m, scale(m, c), IO])
+        comp = [composite(d) for d in data]
         for i in range(n - 1, 0, -1):
-            m, h, IO = comp[i]
-            R, p = rel[i]
-            Rh = mv(R, h)
-            RI = mm(R, IO)
-            RIRt = [[dot(RI[r], R[k]) for k in range(3)] for r in range(3)]
-            pp, pRh = dot(p, p), dot(p, Rh)
-            pm, ph, pI = comp[i - 1]
-            comp[i - 1] = [
-                pm + m,
-                add(ph, add(Rh, scale(m, p))),
-                [[pI[r][k] + RIRt[r][k] + m * ((pp if r == k else 0.0) - p[r] * p[k])
-                  + ((2 * pRh) if r == k else 0.0) - p[r] * Rh[k] - Rh[r] * p[k]
-                  for k in range(3)] for r in range(3)],
-            ]
-        Mrows = [[None] * n for _ in range(n)]
+            comp[i - 1] = composite_to_parent(comp[i - 1], comp[i], *rel[i])
+        Mrows: list[list[Any]] = [[None] * n for _ in range(n)]
         for i in range(n):
-            m, h, IO = comp[i]
-            a = data[i]["axis"]
-            if data[i]["revolute"]:
-                nf, ff = mv(IO, a), cross(a, h)
-            else:
-                nf, ff = cross(h, a), scale(m, a)
-            Mrows[i][i] = (dot(a, nf) if data[i]["revolute"] else dot(a, ff)) + data[i][
-                "armature"]
+            nf, ff, Mrows[i][i] = column_start(data[i], comp[i])
             for j in range(i - 1, -1, -1):
-                R, p = rel[j + 1]
-                ff = mv(R, ff)
-                nf = add(mv(R, nf), cross(p, ff))
-                aj = data[j]["axis"]
-                Mrows[i][j] = Mrows[j][i] = dot(aj, nf) if data[j]["revolute"] else dot(aj, ff)
+                nf, ff, Mrows[i][j] = column_step(data[j], nf, ff, *rel[j + 1])
+                Mrows[j][i] = Mrows[i][j]
         return ca.blockcat([[ca.SX(e) for e in row] for row in Mrows])
 
     # ---- Newton-Euler ---------------------------------------------------------------------
-    def inverse_dynamics(self, q: ca.SX, qd: ca.SX, qdd: ca.SX | None) -> ca.SX:
-        """tau = M qdd + C qd + g by the recursive Newton-Euler algorithm (qdd None: zero).
+    def inverse_dynamics(self, q: ca.SX, qd: ca.SX, qdd: ca.SX | None, *,
+                         gravity: bool = True) -> ca.SX:
+        """tau = M qdd + C qd + g by the recursive Newton-Euler algorithm (qdd None: zero;
+        ``gravity=False``: without g).
 
         Gravity enters as an upward acceleration g0 e_z of the base (Luh, Walker and Paul 1980).
         """
         n, data = self.n, self._data
         rel = self._relative(q)
-        w, wd, a = [0.0] * 3, [0.0] * 3, [0.0, 0.0, self._g0]
+        w, wd, a = [0.0] * 3, [0.0] * 3, [0.0, 0.0, self._g0 if gravity else 0.0]
         forces = []
         for i, d in enumerate(data):
-            R, p = rel[i]
-            ax = d["axis"]
-            w_in, wd_in = mtv(R, w), mtv(R, wd)
-            a_in = mtv(R, add(a, add(cross(wd, p), cross(w, cross(w, p)))))
-            qdd_i = 0.0 if qdd is None else qdd[i]
-            if d["revolute"]:
-                w = add(w_in, scale(qd[i], ax))
-                wd = add(wd_in, add(scale(qdd_i, ax), cross(w_in, scale(qd[i], ax))))
-                a = a_in
-            else:
-                w, wd = w_in, wd_in
-                a = add(a_in, add(scale(2.0, cross(w_in, scale(qd[i], ax))),
-                                    scale(qdd_i, ax)))
-            c, m, Ic = d["com"], d["mass"], d["inertia"]
-            ac = add(a, add(cross(wd, c), cross(w, cross(w, c))))
-            F = scale(m, ac)
-            N = add(mv(Ic, wd), cross(w, mv(Ic, w)))
+            w, wd, a, F, N = newton_euler_out(d, *rel[i], w, wd, a, qd[i],
+                                              None if qdd is None else qdd[i])
             forces.append((F, N))
-        tau = [None] * n
+        tau: list[Any] = [None] * n
         f, nm = [0.0] * 3, [0.0] * 3
         for i in range(n - 1, -1, -1):
-            F, N = forces[i]
-            if i + 1 < n:
-                R, p = rel[i + 1]
-                Rf = mv(R, f)
-                nm = add(mv(R, nm), cross(p, Rf))
-                f = Rf
-            c = data[i]["com"]
-            nm = add(nm, add(N, cross(c, F)))
-            f = add(f, F)
-            tau[i] = dot(data[i]["axis"], nm if data[i]["revolute"] else f)
-            if qdd is not None:
-                tau[i] = tau[i] + data[i]["armature"] * qdd[i]
+            f, nm, tau[i] = newton_euler_in(data[i], f, nm, *forces[i],
+                                            rel[i + 1] if i + 1 < n else None,
+                                            None if qdd is None else qdd[i])
         return ca.vertcat(*[ca.SX(t) for t in tau])
 
     def bias(self, q: ca.SX, qd: ca.SX) -> ca.SX:
@@ -173,18 +230,16 @@ class ChainDynamics:
         return ca.gradient(self.potential(q), q)
 
     def coriolis(self, q: ca.SX, qd: ca.SX, M: ca.SX | None = None) -> ca.SX:
-        """The Christoffel C(q, qd) from dM/dq by automatic differentiation.
+        """The Christoffel C(q, qd) = 1/2 d h / d qd, h = C(q, qd) qd by Newton-Euler.
 
-        C_kj = 1/2 sum_i (dM_kj/dq_i + dM_ki/dq_j - dM_ij/dq_k) qd_i, i.e.
-        C = (Mdot + J - J^T) / 2 with Mdot = sum_i dM/dq_i qd_i and J = d(M qd)/dq (M symmetric),
-        so that Mdot = C + C^T (property (iv)).
+        With Christoffel symbols of the first kind, Gamma_kij = 1/2 (dM_kj/dq_i + dM_ki/dq_j -
+        dM_ij/dq_k), symmetric in i and j, h_k = sum_ij Gamma_kij qd_i qd_j is quadratic in qd
+        and dh_k/dqd_j = 2 sum_i Gamma_kij qd_i = 2 C_kj: the C with Mdot = C + C^T (property
+        (iv)). h is Newton-Euler's velocity terms (no gravity, no acceleration), so C costs
+        about n Newton-Euler passes -- a third of differentiating M (``M`` is not needed; the
+        argument is kept for callers that pass it).
         """
-        M = self.mass_matrix(q) if M is None else M
-        n = self.n
-        Mdot = ca.reshape(ca.jtimes(ca.vec(M), q, qd), n, n)
-        J = ca.jacobian(M @ qd, q)
-        return 0.5 * (Mdot + J - J.T)
+        return 0.5 * ca.jacobian(self.inverse_dynamics(q, qd, None, gravity=False), qd)
 
     def __call__(self, q: ca.SX, qd: ca.SX) -> tuple[ca.SX, ca.SX, ca.SX]:
-        M = self.mass_matrix(q)
-        return M, self.coriolis(q, qd, M), self.gravity(q)
+        return self.mass_matrix(q), self.coriolis(q, qd), self.gravity(q)
