@@ -578,8 +578,8 @@ def _jacobian_formula(data: list[dict[str, Any]], motion: Sequence[Any], g0: Any
     return M, V
 
 
-def _momentum(data: list[dict[str, Any]], motion: Sequence[Any], qd: Sequence[Any],
-              zero: Any, one: Any) -> list[Any]:
+def _momentum(data: list[dict[str, Any]], kin: tuple, qd: Sequence[Any], zero: Any
+              ) -> list[Any]:
     """M(q) qd of the Jacobian formula (armature left out) without forming M.
 
     (M qd)_j = sum_{i >= j} m_i Jv_ij . v_i + Jw_ij . I_i w_i with v_i = Jv_i qd, w_i = Jw_i qd
@@ -588,8 +588,9 @@ def _momentum(data: list[dict[str, Any]], motion: Sequence[Any], qd: Sequence[An
     I_i w_i) and P_j = sum_{i >= j} m_i v_i (the momenta of the bodies beyond joint j); for a
     prismatic j it is z_j . P_j. With v_i = w_i x c_i - s_i, s_i = sum_{j <= i} qd_j z_j x o_j
     (revolute) or -qd_j z_j (prismatic), the whole vector costs n steps where M costs n^3.
+    ``kin`` is :func:`_kinematics` at q.
     """
-    axes, origins, coms, rotations = _kinematics(data, motion, zero, one)
+    axes, origins, coms, rotations = kin
     n = len(data)
     w, s = [zero] * 3, [zero] * 3
     ws, vs = [], []
@@ -680,12 +681,14 @@ def reference_terms(chain: SerialChain, q: Sequence[float], qd: Sequence[float],
                     dps: int = 40):
     """M, C, g at one state in ``dps``-digit arithmetic (mpmath matrices).
 
-    The Jacobian formula (not the recursions used for the CasADi terms). C is the Christoffel
-    form C = (Mdot + J - J^T) / 2, with Mdot = sum_i dM/dq_i qd_i and J_kj = d(M qd)_k/dq_j
-    (C_kj = 1/2 sum_i (dM_kj/dq_i + dM_ki/dq_j - dM_ij/dq_k) qd_i, M symmetric), and g = dV/dq,
-    all by central differences with step 10^-(dps+5) computed at 2 dps + 20 digits, whose
-    error (~10^-2(dps+5)) is far below 10^-dps: Mdot from two evaluations of M along qd, J
-    from 2n of the momentum M qd (:func:`_momentum`, n steps each), g from 2n of V.
+    The Jacobian formula (not the recursions used for the CasADi terms) for M. C is the
+    Christoffel form C = (Mdot + J - J^T) / 2, with Mdot = sum_i dM/dq_i qd_i and
+    J_kj = d(M qd)_k/dq_j (C_kj = 1/2 sum_i (dM_kj/dq_i + dM_ki/dq_j - dM_ij/dq_k) qd_i, M
+    symmetric), and g = dV/dq, all by central differences with step 10^-(dps+5) computed at
+    2 dps + 20 digits, whose error (~10^-2(dps+5)) is far below 10^-dps. The differences are
+    taken of the momenta M u of the same formula (:func:`_momentum`, n steps each): column j
+    of Mdot from M e_j at q +- h qd, column j of J from M qd at q +- h e_j (where V is
+    differenced too), so C and g cost O(n^2) where M costs O(n^3).
     """
     n = chain.n
     work = 2 * dps + 20
@@ -696,31 +699,33 @@ def reference_terms(chain: SerialChain, q: Sequence[float], qd: Sequence[float],
         zero, one = mpmath.mpf(0), mpmath.mpf(1)
         qv = [mpmath.mpf(float(v)) for v in q]
         vv = [mpmath.mpf(float(v)) for v in qd]
+        unit = [[one if i == j else zero for i in range(n)] for j in range(n)]
 
-        def motion(qs):
-            return [(mpmath.cos(x), mpmath.sin(x)) if d["revolute"] else x
-                    for d, x in zip(data, qs, strict=True)]
+        def kinematics(qs):
+            motion = [(mpmath.cos(x), mpmath.sin(x)) if d["revolute"] else x
+                      for d, x in zip(data, qs, strict=True)]
+            return _kinematics(data, motion, zero, one), motion
 
-        def potential(qs):
-            coms = _kinematics(data, motion(qs), zero, one)[2]
-            return sum((g0 * d["mass"] * c[2] for d, c in zip(data, coms, strict=True)), zero)
+        def potential(kin):
+            return sum((g0 * d["mass"] * c[2] for d, c in zip(data, kin[2], strict=True)), zero)
 
         h = mpmath.mpf(10) ** (-(dps + 5))
-        M, _ = _jacobian_formula(data, motion(qv), g0, zero, one)
+        M, _ = _jacobian_formula(data, kinematics(qv)[1], g0, zero, one)
         M = [[M[i][j] + (data[i]["armature"] if i == j else 0) for j in range(n)]
              for i in range(n)]
-        along = [(x + h * v, x - h * v) for x, v in zip(qv, vv, strict=True)]
-        Mu, _ = _jacobian_formula(data, motion([u for u, _ in along]), g0, zero, one)
-        Md, _ = _jacobian_formula(data, motion([d for _, d in along]), g0, zero, one)
-        Mdot = [[(Mu[i][j] - Md[i][j]) / (2 * h) for j in range(n)] for i in range(n)]
+        up = kinematics([x + h * v for x, v in zip(qv, vv, strict=True)])[0]
+        dn = kinematics([x - h * v for x, v in zip(qv, vv, strict=True)])[0]
+        Mdot = [[zero] * n for _ in range(n)]
+        for j in range(n):
+            pu, pd = _momentum(data, up, unit[j], zero), _momentum(data, dn, unit[j], zero)
+            for i in range(n):
+                Mdot[i][j] = (pu[i] - pd[i]) / (2 * h)
         J = [[zero] * n for _ in range(n)]
         g = []
         for k in range(n):
-            up, dn = list(qv), list(qv)
-            up[k] += h
-            dn[k] -= h
-            pu = _momentum(data, motion(up), vv, zero, one)
-            pd = _momentum(data, motion(dn), vv, zero, one)
+            up = kinematics([x + h * unit[k][i] for i, x in enumerate(qv)])[0]
+            dn = kinematics([x - h * unit[k][i] for i, x in enumerate(qv)])[0]
+            pu, pd = _momentum(data, up, vv, zero), _momentum(data, dn, vv, zero)
             for i in range(n):
                 J[i][k] = (pu[i] - pd[i]) / (2 * h)
             g.append((potential(up) - potential(dn)) / (2 * h))

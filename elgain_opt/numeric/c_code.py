@@ -36,6 +36,7 @@ import ctypes
 import os
 import re
 import subprocess
+import threading
 from collections.abc import Sequence
 from dataclasses import dataclass, field
 from pathlib import Path
@@ -677,16 +678,23 @@ def verify_c(result: CodegenResult, model: EulerLagrangeModel | NumericModel, *,
     compiler the CasADi SX functions are compared instead, and ``compiled`` stays False.
     ``flags`` are those of the library that is loaded back and compared (the example is always
     built with :data:`CFLAGS`); pass e.g. ``-O3 -ffast-math`` to check that such a build still
-    meets the tolerance.
+    meets the tolerance. The sources are compiled once (with :data:`CFLAGS`, the example is
+    linked against that library), while the 40-digit reference is evaluated -- once per state
+    for every function, which all read the same q and qd.
     """
     nm = model if isinstance(model, NumericModel) else numeric_model(model, result.parametric)
     cc = find_compiler()
-    lib = None
+    built: list[ctypes.CDLL | None] = [None]
+    build = None
     if cc is None:
         result.notes.append("no C compiler found: the CasADi SX functions were verified "
                             "instead of the generated C")
-    else:
-        lib = _build_and_run(result, cc, flags, run_example)
+    else:  # the compiler runs while the reference is evaluated (it waits in a subprocess)
+        def compile_and_run() -> None:
+            built[0] = _build_and_run(result, cc, flags, run_example)
+
+        build = threading.Thread(target=compile_and_run, name="verify_c-build")
+        build.start()
     ref = _Reference(nm)
     rng = np.random.default_rng(seed)
     qs = nm.model.sample_states(states, seed=seed)
@@ -694,21 +702,29 @@ def verify_c(result: CodegenResult, model: EulerLagrangeModel | NumericModel, *,
     baked = None if g is None else (g.kp, g.ki, g.alpha)
     step = nm.controller_step(gains=g, dt=result.dt)
     casadi_fns = {"pid_step": step, **nm.fn.as_dict()}
+    cases = []
+    try:
+        for q in qs:
+            state = _state_inputs(nm, rng, q, baked, result.dt)
+            p = state.get("p", np.zeros(0))
+            for f in result.functions:
+                vals = (_baked_step_inputs(state, baked, result.dt) if f.name == "pid_step"
+                        else state)
+                cases.append((f, vals, ref.evaluate(f.name, vals, p)))
+    finally:
+        if build is not None:
+            build.join()
+    lib = built[0]
     errors = {f.name: 0.0 for f in result.functions}
-    for q in qs:
-        state = _state_inputs(nm, rng, q, baked, result.dt)
-        p = state.get("p", np.zeros(0))
-        for f in result.functions:
-            vals = _baked_step_inputs(state, baked, result.dt) if f.name == "pid_step" else state
-            expected = ref.evaluate(f.name, vals, p)
-            if lib is not None:
-                got = _call_c(lib, f, vals)
-            else:
-                fn = casadi_fns[f.name]
-                outs = fn.call([ca.DM(vals[a]) for a, _ in f.inputs])
-                got = [np.asarray(o).ravel(order="F") for o in outs]
-            for g_, r_ in zip(got, expected, strict=True):
-                errors[f.name] = max(errors[f.name], _rel_error(g_, r_))
+    for f, vals, expected in cases:
+        if lib is not None:
+            got = _call_c(lib, f, vals)
+        else:
+            fn = casadi_fns[f.name]
+            outs = fn.call([ca.DM(vals[a]) for a, _ in f.inputs])
+            got = [np.asarray(o).ravel(order="F") for o in outs]
+        for g_, r_ in zip(got, expected, strict=True):
+            errors[f.name] = max(errors[f.name], _rel_error(g_, r_))
     result.errors = errors
     result.max_error = max(errors.values())
     result.states_checked = states

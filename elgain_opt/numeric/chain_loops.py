@@ -8,15 +8,16 @@ allocation of a few huge functions.
 
 Here every step of the recursions (one joint's transform, one composite-inertia update, one
 step of an M column, one Newton-Euler step out and in) is an SX Function of the joint's data
-(:func:`_joint_vector`, 29 numbers) and of the state handed from joint to joint, built from the
+(:func:`_joint_vector`, 59 numbers) and of the state handed from joint to joint, built from the
 same per-joint functions of :mod:`elgain_opt.numeric.recursions`. The dynamics are MX Functions
 that call those steps once per joint with that joint's numbers as constants: the generated C is
 a handful of small functions and a sequence of calls, its size and compile time are nearly
 independent of n, and its calls run as fast as the unrolled code for long chains (which
 outgrows the instruction cache). M is assembled column by column (n (n - 1) / 2 steps), forward
-dynamics is that M factorised by :func:`~elgain_opt.numeric.functions.ldl_solve` (one SX
-Function of M and the right-hand side), C is 1/2 d(C qd)/d qd (:meth:`ChainDynamics.coriolis`)
-column by column, with one SX tangent step of the outward Newton-Euler pass.
+dynamics is the articulated-body algorithm in world coordinates (4 n steps,
+:meth:`ChainDynamics.forward_dynamics`),
+C is 1/2 d(C qd)/d qd (:meth:`ChainDynamics.coriolis`) column by column, with one SX tangent
+step of the outward Newton-Euler pass.
 
 The Functions have the names, inputs and outputs of :class:`NumericModel`'s and compute the
 same quantities; code generation verifies them, as every generated function, against the
@@ -31,6 +32,9 @@ import casadi as ca
 
 from ..model.chain import SerialChain
 from .recursions import (
+    aba_acc,
+    aba_in,
+    aba_out,
     column_start,
     column_step,
     composite,
@@ -38,6 +42,9 @@ from .recursions import (
     joint_transform,
     newton_euler_in,
     newton_euler_out,
+    rotation_terms,
+    world_inertia,
+    world_joint,
 )
 
 __all__ = ["LOOP_MIN_JOINTS", "ChainLoops"]
@@ -45,13 +52,17 @@ __all__ = ["LOOP_MIN_JOINTS", "ChainLoops"]
 #: Chains with at least this many joints are code-generated as loops of joint steps: below,
 #: the unrolled graphs are small and faster (7 joints: 250 ns per forward dynamics).
 LOOP_MIN_JOINTS = 10
-_DATA = 29  # axis 3, rot 9, trans 3, mass 1, com 3, inertia 9, armature 1
+#: One joint's numbers: axis 3, rot 9, trans 3, mass 1, com 3, inertia 9, armature 1, and the
+#: rotation terms P, Q, W (9 each) and ra (3) of recursions.rotation_terms.
+_DATA = 59
 
 
 def _joint_vector(d: dict) -> list[float]:
     """One joint's numbers in the layout of :func:`_symbolic_joint` (matrices row-major)."""
-    return [*d["axis"], *(v for row in d["rot"] for v in row), *d["trans"], d["mass"],
-            *d["com"], *(v for row in d["inertia"] for v in row), d["armature"]]
+    d = rotation_terms(d)
+    flat = [v for key in ("rot", "inertia", "P", "Q", "W") for row in d[key] for v in row]
+    return [*d["axis"], *flat[:9], *d["trans"], d["mass"], *d["com"], *flat[9:18],
+            d["armature"], *flat[18:], *d["ra"]]
 
 
 def _symbolic_joint(v: ca.SX, revolute: bool) -> dict:
@@ -60,7 +71,8 @@ def _symbolic_joint(v: ca.SX, revolute: bool) -> dict:
 
     return {"revolute": revolute, "axis": [v[0], v[1], v[2]], "rot": mat(3),
             "trans": [v[12], v[13], v[14]], "mass": v[15], "com": [v[16], v[17], v[18]],
-            "inertia": mat(19), "armature": v[28]}
+            "inertia": mat(19), "armature": v[28], "P": mat(29), "Q": mat(38), "W": mat(47),
+            "ra": [v[56], v[57], v[58]]}
 
 
 def _pack_T(R: list, p: list) -> ca.SX:
@@ -73,6 +85,36 @@ def _unpack_T(T: Any) -> tuple[list, list]:
 
 def _vec(x: Any, k: int, size: int = 3) -> list:
     return [x[k + i] for i in range(size)]
+
+
+_SYM = ((0, 0), (0, 1), (0, 2), (1, 1), (1, 2), (2, 2))
+
+
+def _pack_inertia(inertia: tuple) -> Any:
+    """(A, B, Cm) with symmetric A, Cm as 6 + 9 + 6 numbers."""
+    A, B, Cm = inertia
+    return ca.vertcat(*[A[r][c] for r, c in _SYM], *[B[r][c] for r in range(3) for c in range(3)],
+                      *[Cm[r][c] for r, c in _SYM])
+
+
+def _unpack_inertia(x: Any) -> tuple:
+    def sym(k: int) -> list:
+        e = {rc: x[k + i] for i, rc in enumerate(_SYM)}
+        return [[e[min(r, c), max(r, c)] for c in range(3)] for r in range(3)]
+
+    return sym(0), [[x[6 + 3 * r + c] for c in range(3)] for r in range(3)], sym(15)
+
+
+def _pair(x: Any) -> tuple[list, list]:
+    return _vec(x, 0), _vec(x, 3)
+
+
+def _mat(x: Any) -> list:
+    return [[x[3 * r + c] for c in range(3)] for r in range(3)]
+
+
+def _flat(M: list) -> Any:
+    return ca.vertcat(*[M[r][c] for r in range(3) for c in range(3)])
 
 
 def _pack_comp(comp: list) -> Any:
@@ -104,7 +146,7 @@ class ChainLoops:
         key = (name, revolute)
         if key in self._steps:
             return self._steps[key]
-        v = ca.SX.sym("joint", _DATA)
+        v = v_data = ca.SX.sym("joint", _DATA)
         d = _symbolic_joint(v, revolute)
         kind = "rev" if revolute else "pri"
         if name == "transform":
@@ -137,6 +179,37 @@ class ChainLoops:
             res = ca.vertcat(*w, *wd, *a, *F, *N)
             tan = ca.jtimes(res, ca.vertcat(state, qd), ca.vertcat(sdot, qddot))
             ins, outs = [v, T, state, qd, sdot, qddot], [tan[:9], tan[9:]]
+        elif name == "world_joint":
+            R, o, q = ca.SX.sym("R", 9), ca.SX.sym("o", 3), ca.SX.sym("q")
+            Rw, ow, z = world_joint(d, _mat(R), _vec(o, 0), q)
+            ins = [v_data, R, o, q]
+            outs = [_flat(Rw), ca.vertcat(*ow), ca.vertcat(*z, *[a - b for a, b in
+                                                                 zip(ow, _vec(o, 0),
+                                                                     strict=True)]),
+                    _pack_inertia(world_inertia(d, Rw))]
+        elif name == "aba_out":
+            zr, wv, qd = ca.SX.sym("zr", 6), ca.SX.sym("wv", 6), ca.SX.sym("qd")
+            S, (w, vl), (cw, cv) = aba_out(d, _vec(zr, 0), _vec(zr, 3), _vec(wv, 0),
+                                           _vec(wv, 3), qd)
+            ins = [v_data, zr, wv, qd]
+            outs = [ca.vertcat(*S[0], *S[1]), ca.vertcat(*w, *vl), ca.vertcat(*cw, *cv)]
+        elif name == "aba_in":
+            Ib, S, wv, c, zr = (ca.SX.sym(x, k) for x, k in (("Ib", 21), ("S", 6), ("wv", 6),
+                                                              ("c", 6), ("zr", 6)))
+            tau, inertia, bias = ca.SX.sym("tau"), ca.SX.sym("inertia", 21), ca.SX.sym("bias", 6)
+            U, D, u, I2, b2 = aba_in(d, _unpack_inertia(Ib), _pair(S), _vec(wv, 0), _vec(wv, 3),
+                                     _pair(c), _vec(zr, 3), tau, _unpack_inertia(inertia),
+                                     _pair(bias))
+            ins = [v_data, Ib, S, wv, c, zr, tau, inertia, bias]
+            outs = [ca.vertcat(*U[0], *U[1]), ca.vertcat(D, u), _pack_inertia(I2),
+                    ca.vertcat(*b2[0], *b2[1])]
+        elif name == "aba_acc":
+            acc, c, S, zr, U, Du = (ca.SX.sym(x, k) for x, k in (("acc", 6), ("c", 6), ("S", 6),
+                                                                   ("zr", 6), ("U", 6),
+                                                                   ("Du", 2)))
+            (aw, av), qdd = aba_acc(_pair(acc), _pair(c), _pair(S), _vec(zr, 3), _pair(U),
+                                    Du[0], Du[1])
+            ins, outs = [v_data, acc, c, S, zr, U, Du], [ca.vertcat(*aw, *av), qdd]
         else:  # newton_euler_in
             force, FN, T = ca.SX.sym("force", 6), ca.SX.sym("FN", 6), ca.SX.sym("T", 12)
             qdd = ca.SX.sym("qdd")
@@ -185,6 +258,30 @@ class ChainLoops:
                                        T[i + 1] if i + 1 < n else last, qdd[i])
         return ca.vertcat(*tau)
 
+    def forward_dynamics(self, q: Any, qd: Any, tau: Any) -> ca.MX:
+        """qdd by the articulated-body algorithm in world axes (as
+        ChainDynamics.forward_dynamics): 4 n steps, where M and its factorisation take
+        n^2 / 2 steps and n^3 / 6 operations."""
+        n = self.n
+        R, o = ca.MX(ca.DM([1, 0, 0, 0, 1, 0, 0, 0, 1])), ca.MX(ca.DM.zeros(3))
+        wv, out = ca.MX(ca.DM.zeros(6)), []
+        for i in range(n):
+            R, o, zr, Ib = self._call("world_joint", i, R, o, q[i])
+            S, wv, c = self._call("aba_out", i, zr, wv, qd[i])
+            out.append((Ib, S, wv, c, zr))
+        inertia, bias = ca.MX(ca.DM.zeros(21)), ca.MX(ca.DM.zeros(6))
+        passed: list[Any] = [None] * n
+        for i in range(n - 1, -1, -1):
+            U, Du, inertia, bias = self._call("aba_in", i, *out[i], tau[i], inertia, bias)
+            passed[i] = (U, Du)
+        acc = ca.MX(ca.DM([0, 0, 0, 0, 0, self._g0]))
+        qdd = []
+        for i in range(n):
+            Ib, S, wv, c, zr = out[i]
+            acc, qi = self._call("aba_acc", i, acc, c, S, zr, *passed[i])
+            qdd.append(qi)
+        return ca.vertcat(*qdd)
+
     def coriolis(self, T: list, qd: Any) -> ca.MX:
         """C = 1/2 d h / d qd, h the velocity terms of Newton-Euler (ChainDynamics.coriolis),
         column by column: the tangent of the outward pass from joint j on (the joints before
@@ -214,14 +311,10 @@ class ChainLoops:
     def functions(self) -> dict[str, ca.Function]:
         """M, C, g, forward_dynamics, inverse_dynamics, closed_loop (NumericModel's names,
         inputs and outputs), as MX Functions of the step Functions."""
-        from .functions import ldl_solve  # the same factorisation as the unrolled models
-
         n = self.n
         q, qd, qdd = ca.MX.sym("q", n), ca.MX.sym("qd", n), ca.MX.sym("qdd", n)
         tau, d = ca.MX.sym("tau", n), ca.MX.sym("d", n)
         zero = ca.MX(ca.DM.zeros(n))
-        Ms, bs = ca.SX.sym("M", n, n), ca.SX.sym("b", n)
-        solve = ca.Function("chain_ldl_solve", [Ms, bs], [ldl_solve(Ms, bs)], {"cse": True})
 
         def fn(name: str, ins: list, names: list, outs: list, out_names: list) -> ca.Function:
             return ca.Function(name, ins, outs, names, out_names)
@@ -235,10 +328,9 @@ class ChainLoops:
             "inverse_dynamics": fn("inverse_dynamics", [q, qd, qdd], ["q", "qd", "qdd"],
                                    [self.newton_euler(T, qd, qdd)], ["tau"]),
         }
-        bias = self.newton_euler(T, qd, zero)
         out["forward_dynamics"] = fd = fn("forward_dynamics", [q, qd, tau, d],
                                           ["q", "qd", "tau", "d"],
-                                          [solve(M, tau + d - bias)], ["qdd"])
+                                          [self.forward_dynamics(q, qd, tau + d)], ["qdd"])
         x = ca.MX.sym("x", 3 * n)
         q_d, qd_d = ca.MX.sym("q_d", n), ca.MX.sym("qd_d", n)
         kp, ki, alpha = ca.MX.sym("kp", n), ca.MX.sym("ki", n), ca.MX.sym("alpha")

@@ -217,26 +217,54 @@ class NumericModel:
     def __init__(self, model: EulerLagrangeModel, *, parametric: bool = False,
                  expand_trig: bool = True):
         self.model = model
-        self.n = n = model.n
+        self.n = model.n
         self.parametric = bool(parametric)
-        q, qd = ca.SX.sym("q", n), ca.SX.sym("qd", n)
-        table: dict[sp.Symbol, Any] = {s: q[i] for i, s in enumerate(model.q)}
-        table.update({s: qd[i] for i, s in enumerate(model.qd)})
         if self.parametric:
             if model.parametric is None:
                 raise ValidationError("parametric", "a model with physical parameters",
                                       f"model {model.name!r} has none",
                                       hint="use parametric=False")
+            self.parameter_names = tuple(s.name for s in model.parametric.symbols)
+            self.p0 = np.array([float(v) for v in model.parametric.values])
+        else:
+            self.parameter_names = ()
+            self.p0 = np.zeros(0)
+        self._expand_trig = expand_trig
+        self._fn: DynamicsFunctions | None = None
+        self._maps: OrderedDict[tuple[str, int], ca.Function] = OrderedDict()
+        self._steps: dict[Any, ca.Function] = {}
+        self._compiled: NumericModel | None = None
+        self._native: dict[int, Any] = {}
+        self._codegen: DynamicsFunctions | None = None
+        self._tls = threading.local()  # per-thread evaluation buffers (_one_state)
+        # the compiled twin's extension module (one-state calls), see compiled()
+        self._fast: Any = None
+        self._gains_memo: tuple[Any, ...] = (None,)
+
+    @property
+    def fn(self) -> DynamicsFunctions:
+        """The CasADi Functions (built on first use: a long chain's take seconds)."""
+        if self._fn is None:
+            self._fn = self._functions()
+        return self._fn
+
+    @fn.setter
+    def fn(self, value: DynamicsFunctions) -> None:
+        self._fn = value
+
+    def _functions(self) -> DynamicsFunctions:
+        model, n = self.model, self.n
+        expand_trig = self._expand_trig
+        q, qd = ca.SX.sym("q", n), ca.SX.sym("qd", n)
+        table: dict[sp.Symbol, Any] = {s: q[i] for i, s in enumerate(model.q)}
+        table.update({s: qd[i] for i, s in enumerate(model.qd)})
+        if self.parametric:
             pf = model.parametric
-            self.parameter_names = tuple(s.name for s in pf.symbols)
-            self.p0 = np.array([float(v) for v in pf.values])
             p = ca.SX.sym("p", len(pf.symbols))
             table.update({s: p[i] for i, s in enumerate(pf.symbols)})
             exprs = (pf.M, pf.C, pf.g)
             extra, extra_names = [p], ["p"]
         else:
-            self.parameter_names = ()
-            self.p0 = np.zeros(0)
             exprs = None if model.chain is not None else (model.M, model.C, model.g)
             extra, extra_names = [], []
         bias = None
@@ -250,7 +278,6 @@ class NumericModel:
             inverse = dyn.inverse_dynamics(q, qd, qdd)
         else:
             M, C, g = to_sx(exprs, table, expand_trig=expand_trig)
-        self._extra, self._extra_names = extra, extra_names
         opts = {"cse": True}
 
         def fun(name, ins, in_names, outs, out_names):
@@ -272,7 +299,7 @@ class NumericModel:
         e, edot = q_d - xq, qd_d - xqd
         tau_cl = alpha * (ki * xeps + kp * e + edot)
         qdd_cl = fd(xq, xqd, tau_cl, d, *extra)
-        self.fn = DynamicsFunctions(
+        return DynamicsFunctions(
             M=fun("M", [q], ["q"], [M], ["M"]),
             C=fun("C", [q, qd], ["q", "qd"], [C], ["C"]),
             g=fun("g", [q], ["q"], [g], ["g"]),
@@ -283,15 +310,6 @@ class NumericModel:
                             ["x", "q_d", "qd_d", "d", "kp", "ki", "alpha"],
                             [ca.vertcat(xqd, qdd_cl, e), tau_cl], ["xdot", "tau"]),
         )
-        self._maps: OrderedDict[tuple[str, int], ca.Function] = OrderedDict()
-        self._steps: dict[Any, ca.Function] = {}
-        self._compiled: NumericModel | None = None
-        self._native: dict[int, Any] = {}
-        self._codegen: DynamicsFunctions | None = None
-        self._tls = threading.local()  # per-thread evaluation buffers (_one_state)
-        # the compiled twin's extension module (one-state calls), see compiled()
-        self._fast: Any = None
-        self._gains_memo: tuple[Any, ...] = (None,)
 
     def codegen_functions(self) -> DynamicsFunctions:
         """The Functions that are compiled to C: :attr:`fn`, except for serial chains of

@@ -27,6 +27,9 @@ from ..model.vec3 import Mat, Vec, add, cross, dot, mm, mtv, mv, rotation, scale
 
 __all__ = [
     "ChainDynamics",
+    "aba_acc",
+    "aba_in",
+    "aba_out",
     "column_start",
     "column_step",
     "composite",
@@ -34,6 +37,9 @@ __all__ = [
     "joint_transform",
     "newton_euler_in",
     "newton_euler_out",
+    "rotation_terms",
+    "world_inertia",
+    "world_joint",
 ]
 
 Joint = dict  # one joint's data: see SerialChain._numbers (numbers or SX symbols)
@@ -137,6 +143,136 @@ def newton_euler_in(d: Joint, f: Vec, nm: Vec, F: Vec, N: Vec, child: tuple[Mat,
     return f, nm, tau
 
 
+# ---- the articulated-body algorithm (forward dynamics in O(n)) --------------------------------
+# Featherstone 2008, ch. 7, with body i's quantities in world-aligned axes about its own origin
+# o_i: moving between bodies is a pure translation by r_i = o_i - o_{i-1} (no rotation of the
+# inertias, which is most of the work in body coordinates), and every inertia is taken about a
+# point on its body (about the world origin, the |c|^2 terms of long chains cost digits).
+# Spatial vectors are (angular, linear) pairs of 3-vectors; a spatial inertia is (A, B, Cm)
+# with symmetric A and Cm: the momentum of motion (w, v) is (A w + B v, B^T w + Cm v).
+def _sym(f: Any) -> Mat:
+    """The symmetric 3x3 matrix with entries f(i, k), i <= k, each computed once."""
+    e = {(i, k): f(i, k) for i in range(3) for k in range(i, 3)}
+    return [[e[min(i, k), max(i, k)] for k in range(3)] for i in range(3)]
+
+
+def rotation_terms(d: Joint) -> Joint:
+    """``d`` with the constant parts of joint i's rotation at q: rot Rot(a, c, s) =
+    P + c Q + s W with P = rot a a^T, Q = rot (E - a a^T), W = rot [a]x; and ra = rot a."""
+    rot, a = d["rot"], d["axis"]
+    aa = [[a[i] * a[k] for k in range(3)] for i in range(3)]
+    E_aa = [[(1.0 if i == k else 0.0) - aa[i][k] for k in range(3)] for i in range(3)]
+    K = [[0.0, -a[2], a[1]], [a[2], 0.0, -a[0]], [-a[1], a[0], 0.0]]
+    return {**d, "P": mm(rot, aa), "Q": mm(rot, E_aa), "W": mm(rot, K), "ra": mv(rot, a)}
+
+
+def world_joint(d: Joint, R: Mat, o: Vec, q: Any) -> tuple[Mat, Vec, Vec]:
+    """Body i's world rotation and origin, and joint i's world axis, from body i-1's (R, o)
+    (``d`` with :func:`rotation_terms`)."""
+    z = mv(R, d["ra"])
+    o = add(o, mv(R, d["trans"]))
+    if d["revolute"]:
+        c, s = ca.cos(q), ca.sin(q)
+        local = [[d["P"][i][k] + c * d["Q"][i][k] + s * d["W"][i][k] for k in range(3)]
+                 for i in range(3)]
+        return mm(R, local), o, z
+    return mm(R, d["rot"]), add(o, scale(q, z)), z
+
+
+def world_inertia(d: Joint, R: Mat) -> tuple[Mat, Mat, Mat]:
+    """A body's spatial inertia in world axes about its frame origin: A = R Ic R^T +
+    m (|r|^2 E - r r^T), B = m [r]x, Cm = m E, with r = R c its centre of mass."""
+    m = d["mass"]
+    r = mv(R, d["com"])
+    RI = mm(R, d["inertia"])
+    rr = dot(r, r)
+    A = _sym(lambda i, k: dot(RI[i], R[k]) + m * ((rr if i == k else 0.0) - r[i] * r[k]))
+    B = [[0.0, -m * r[2], m * r[1]], [m * r[2], 0.0, -m * r[0]], [-m * r[1], m * r[0], 0.0]]
+    Cm = [[m if i == k else 0.0 for k in range(3)] for i in range(3)]
+    return A, B, Cm
+
+
+def _momentum6(inertia: tuple[Mat, Mat, Mat], w: Vec, v: Vec) -> tuple[Vec, Vec]:
+    A, B, Cm = inertia
+    return add(mv(A, w), mv(B, v)), add(mtv(B, w), mv(Cm, v))
+
+
+def _hat_times(p: Vec, M: Mat) -> Mat:
+    """[p]x M."""
+    cols = [cross(p, [M[0][k], M[1][k], M[2][k]]) for k in range(3)]
+    return [[cols[k][r] for k in range(3)] for r in range(3)]
+
+
+def _madd(*Ms: Mat) -> Mat:
+    return [[sum(M[r][k] for M in Ms) for k in range(3)] for r in range(3)]
+
+
+def _shift_inertia(inertia: tuple[Mat, Mat, Mat], r: Vec) -> tuple[Mat, Mat, Mat]:
+    """A spatial inertia about point P + r, as one about P (same axes): A - B [r]x +
+    [r]x B^T - [r]x Cm [r]x, B + [r]x Cm, Cm."""
+    A, B, Cm = inertia
+    rC = _hat_times(r, Cm)
+    rB = _hat_times(r, [[B[k][i] for k in range(3)] for i in range(3)])  # [r]x B^T
+    # -B [r]x = ([r]x B^T)^T, and -[r]x Cm [r]x = [r]x ([r]x Cm)^T as Cm is symmetric
+    rrC = _hat_times(r, [[rC[k][i] for k in range(3)] for i in range(3)])
+    A2 = _sym(lambda i, k: A[i][k] + rB[k][i] + rB[i][k] + rrC[i][k])
+    return A2, _madd(B, rC), Cm
+
+
+def aba_out(d: Joint, z: Vec, r: Vec, w: Vec, v: Vec, qd: Any
+            ) -> tuple[tuple[Vec, Vec], tuple[Vec, Vec], tuple[Vec, Vec]]:
+    """Pass 1: joint i's motion subspace S, body i's velocity (body i-1's moved by r_i, plus
+    S qd) and its velocity-product acceleration c = v_i x S qd."""
+    v = add(v, cross(w, r))
+    if d["revolute"]:
+        sw = scale(qd, z)
+        w = add(w, sw)
+        return (z, [0.0] * 3), (w, v), (cross(w, sw), cross(v, sw))
+    sv = scale(qd, z)
+    v = add(v, sv)
+    return ([0.0] * 3, z), (w, v), ([0.0] * 3, cross(w, sv))
+
+
+def aba_in(d: Joint, inertia_b: tuple[Mat, Mat, Mat], S: tuple[Vec, Vec], w: Vec, v: Vec,
+           c: tuple[Vec, Vec], r: Vec, tau: Any, inertia: tuple[Mat, Mat, Mat],
+           bias: tuple[Vec, Vec]
+           ) -> tuple[tuple[Vec, Vec], Any, Any, tuple[Mat, Mat, Mat], tuple[Vec, Vec]]:
+    """Pass 2 for body i: its inertia and velocity-product force v x* (I v) added to what its
+    child handed on (``inertia``, ``bias``, about o_i), U = I^A S, D = S^T U + armature,
+    u = tau - S^T p^A, and what it hands on to its parent, moved to o_{i-1} (r = o_i -
+    o_{i-1}): I^a = I^A - U U^T / D and p^a = p^A + I^a c + U u / D."""
+    A, B, Cm = (_madd(X, Y) for X, Y in zip(inertia_b, inertia, strict=True))
+    n0, f0 = _momentum6(inertia_b, w, v)
+    pn = add(bias[0], add(cross(w, n0), cross(v, f0)))
+    pf = add(bias[1], cross(w, f0))
+    if d["revolute"]:  # S = (z, 0)
+        Un, Uf = mv(A, S[0]), mtv(B, S[0])
+        D, u = dot(S[0], Un), tau - dot(S[0], pn)
+    else:  # S = (0, z)
+        Un, Uf = mv(B, S[1]), mv(Cm, S[1])
+        D, u = dot(S[1], Uf), tau - dot(S[1], pf)
+    D = D + d["armature"]
+    Dinv = 2.0 / (2.0 * D)  # one reciprocal, kept one (see functions._reciprocal)
+    Un_D, Uf_D = scale(Dinv, Un), scale(Dinv, Uf)
+    Aa = _sym(lambda i, k: A[i][k] - Un[i] * Un_D[k])
+    Ba = [[B[i][k] - Un[i] * Uf_D[k] for k in range(3)] for i in range(3)]
+    Ca = _sym(lambda i, k: Cm[i][k] - Uf[i] * Uf_D[k])
+    uD = u * Dinv
+    qn, qf = _momentum6((Aa, Ba, Ca), *c)
+    fn, ff = add(pn, add(qn, scale(uD, Un))), add(pf, add(qf, scale(uD, Uf)))
+    return ((Un, Uf), D, u, _shift_inertia((Aa, Ba, Ca), r), (add(fn, cross(r, ff)), ff))
+
+
+def aba_acc(a: tuple[Vec, Vec], c: tuple[Vec, Vec], S: tuple[Vec, Vec], r: Vec,
+            U: tuple[Vec, Vec], D: Any, u: Any) -> tuple[tuple[Vec, Vec], Any]:
+    """Pass 3: body i-1's acceleration moved by r_i, plus c; qdd_i = (u - U^T a') / D, and
+    body i's acceleration a' + S qdd_i."""
+    aw = add(a[0], c[0])
+    av = add(add(a[1], cross(a[0], r)), c[1])
+    qdd = (u - dot(U[0], aw) - dot(U[1], av)) * (2.0 / (2.0 * D))
+    return (add(aw, scale(qdd, S[0])), add(av, scale(qdd, S[1]))), qdd
+
+
 # ---- the chain -------------------------------------------------------------------------------
 class ChainDynamics:
     """CasADi SX builders of a chain's dynamics (for models with ``model.chain``).
@@ -208,6 +344,33 @@ class ChainDynamics:
                                             rel[i + 1] if i + 1 < n else None,
                                             None if qdd is None else qdd[i])
         return ca.vertcat(*[ca.SX(t) for t in tau])
+
+    def forward_dynamics(self, q: ca.SX, qd: ca.SX, tau: ca.SX) -> ca.SX:
+        """qdd by the articulated-body algorithm (Featherstone 2008, ch. 7), O(n), in world
+        axes about each body's origin; gravity as an upward acceleration of the base, as in
+        :meth:`inverse_dynamics`."""
+        n, data = self.n, [rotation_terms(d) for d in self._data]
+        R = [[float(r == c) for c in range(3)] for r in range(3)]
+        o, zero3 = [0.0] * 3, [0.0] * 3
+        w, v, out = zero3, zero3, []
+        for i, d in enumerate(data):
+            R, o_i, z = world_joint(d, R, o, q[i])
+            r, o = [a - b for a, b in zip(o_i, o, strict=True)], o_i
+            S, (w, v), c = aba_out(d, z, r, w, v, qd[i])
+            out.append((world_inertia(d, R), S, w, v, c, r))
+        zero33 = [[0.0] * 3 for _ in range(3)]
+        inertia, bias = (zero33, zero33, zero33), (zero3, zero3)
+        passed: list[Any] = [None] * n
+        for i in range(n - 1, -1, -1):
+            Ib, S, w, v, c, r = out[i]
+            U, D, u, inertia, bias = aba_in(data[i], Ib, S, w, v, c, r, tau[i], inertia, bias)
+            passed[i] = (U, D, u)
+        acc = (zero3, [0.0, 0.0, self._g0])
+        qdd = []
+        for i in range(n):
+            acc, qi = aba_acc(acc, out[i][4], out[i][1], out[i][5], *passed[i])
+            qdd.append(qi)
+        return ca.vertcat(*[ca.SX(x) for x in qdd])
 
     def bias(self, q: ca.SX, qd: ca.SX) -> ca.SX:
         """C(q, qd) qd + g(q) by Newton-Euler with qdd = 0 (numeric layer hook)."""
