@@ -245,7 +245,7 @@ def test_cli_bad_input_exit_2_one_line(tmp_path, capsys, argv, message):
 
 def test_header_prints_baked_gains_and_parameters_as_plain_numbers(tmp_path):
     # numpy scalars repr as np.float64(15.0): C readers want 15.0
-    r = generate_c(paper_2dof(), tmp_path / "baked", gains=(15, [15, 16], 34), dt=0.001)
+    r = generate_c(paper_2dof(), tmp_path / "baked", gains=(15, [15, 16], 2, 32), dt=0.001)
     header = (r.out_dir / "paper_2dof.h").read_text()
     assert " *   kp = [15.0, 15.0]\n" in header
     assert " *   ki = [15.0, 16.0]\n" in header

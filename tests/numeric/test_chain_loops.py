@@ -76,7 +76,7 @@ def test_a_long_chain_generates_compiles_and_matches_the_reference(tmp_path, mon
     monkeypatch.setenv("ELGAIN_CACHE_DIR", str(tmp_path / "cache"))
     chain = random_chain(11, LOOP_MIN_JOINTS + 2).with_armature([0.1] * (LOOP_MIN_JOINTS + 2))
     model = chain_model(chain, lazy=True)
-    result = codegen(model, tmp_path / "cg", gains=(15, 10, 30), dt=1e-3, states=3)
+    result = codegen(model, tmp_path / "cg", gains=(15, 10, 2, 28), dt=1e-3, states=3)
     assert result.compiled and result.example_ran, result.notes
     assert result.verified and result.max_error <= 1e-12, result.errors
     assert result.verified_against.startswith("compiled C vs the chain's Jacobian formula")

@@ -142,10 +142,11 @@ def test_lists_batches_and_bad_gains_take_the_general_path():
     batch = cm.forward_dynamics(Q, QD, T)
     np.testing.assert_allclose(batch, np.array([cm.forward_dynamics(*r) for r in zip(Q, QD, T)]),
                                rtol=1e-15, atol=0)
-    with pytest.raises(ValidationError, match=r"^kp: expected a number or 2 numbers"):
-        cm.pid_step(Q[0], QD[0], Q[1], QD[1], T[0], ([1, 2, 3], 1, 1), 1e-3)
-    with pytest.raises(ValidationError, match=r"^dt: expected a positive"):
-        cm.pid_step(Q[0], QD[0], Q[1], QD[1], T[0], (15, 15, 34), -1e-3)
+    for model in (nm, cm):  # the same messages either way
+        with pytest.raises(ValidationError, match=r"^gains: expected \(kp, ki, alpha0, alpha1"):
+            model.pid_step(Q[0], QD[0], Q[1], QD[1], T[0], ([1, 2, 3], 1, 1), 1e-3)
+        with pytest.raises(ValidationError, match=r"^dt: expected a positive"):
+            model.pid_step(Q[0], QD[0], Q[1], QD[1], T[0], (15, 15, 2, 32), -1e-3)
 
 
 def test_parametric_twin_defaults_to_the_models_parameters():

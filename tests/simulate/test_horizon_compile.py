@@ -13,6 +13,7 @@ from elgain_opt.model.robots import paper_2dof
 from elgain_opt.numeric.cache import clear_cache, find_compiler
 from elgain_opt.simulate import horizon as H
 from elgain_opt.simulate.controllers import ModelFreePID
+from elgain_opt.simulate.effects import Effects
 
 PAPER = paper_2dof()
 GAINS = PIDGains([15, 15], [15, 15], 2, 32)
@@ -28,20 +29,31 @@ def fresh_cache(tmp_path, monkeypatch):
     clear_cache(disk=False)
 
 
-def _step():
-    parts = H._Parts(PAPER, ModelFreePID(GAINS), 1e-3, 1, "zoh", False)
-    return parts.step()
+EFFECTS = {
+    "ideal": Effects(),
+    "delay, saturation, friction, difference velocity": Effects.of(
+        {"delay_samples": 1, "saturation": True, "torque_limit": [40.0, 40.0],
+         "quantization": [2 ** 17, 2 ** 17], "velocity": "difference"},
+        {"viscous": [0.5, 0.2], "coulomb": [0.3, 0.1]}).for_joints(2),
+}
 
 
+def _step(effects: Effects):
+    return H._Parts(PAPER, ModelFreePID(GAINS), 1e-3, 1, "zoh", False, effects).step()
+
+
+@pytest.mark.parametrize("effects", sorted(EFFECTS))
 @pytest.mark.parametrize("steps", [1, 2, 15, 16, 17, 33, 257, 1000])
 @pytest.mark.parametrize("base", [2, 3, 16])
-def test_accumulated_step_equals_casadis_mapaccum(steps, base):
-    step = _step()
+def test_accumulated_step_equals_casadis_mapaccum(steps, base, effects):
+    step = _step(EFFECTS[effects])
     ours, theirs = H._accumulate(step, steps, base), step.mapaccum("steps", steps)
     rng = np.random.default_rng(steps)
-    args = [rng.normal(size=(8, 1)) * 0.1, rng.normal(size=(24, steps)) * 0.1,
-            rng.normal(size=(4, steps)) * 0.01, np.array([15.0, 15.0]), np.array([15.0, 12.0]),
-            34.0]
+    # the per-step inputs (r, noise) one column per step, the others (gains, effects) one
+    args = [rng.uniform(0.5, 1.5, size=(step.size1_in(i),
+                                        steps if step.name_in(i) in ("r", "noise") else 1))
+            * (0.1 if step.name_in(i) in ("S", "r", "noise") else 1.0)
+            for i in range(step.n_in())]
     for a, b in zip(ours.call(args), theirs.call(args)):
         assert a.shape == b.shape
         np.testing.assert_array_equal(np.array(a), np.array(b))  # same operations, same order
