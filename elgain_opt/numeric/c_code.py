@@ -36,6 +36,7 @@ import ctypes
 import os
 import re
 import subprocess
+import threading
 from collections.abc import Sequence
 from dataclasses import dataclass, field
 from pathlib import Path
@@ -50,6 +51,7 @@ from ..errors import ValidationError
 from ..gains import PIDGains, as_gains
 from ..model.chain import reference_terms
 from .cache import CompilerError, compiled_library, find_compiler
+from .csource import static_helpers
 from .functions import NumericModel, numeric_model
 
 if TYPE_CHECKING:  # pragma: no cover
@@ -200,6 +202,9 @@ def c_prefix(name: str) -> str:
 
 
 def _renamed(f: ca.Function, name: str) -> ca.Function:
+    if not f.is_a("SXFunction"):  # the loops of long chains (chain_loops): one call of f
+        ins = f.mx_in()
+        return ca.Function(name, ins, f.call(ins), f.name_in(), f.name_out())
     ins = f.sx_in()
     return ca.Function(name, ins, f.call(ins), f.name_in(), f.name_out(), {"cse": True})
 
@@ -238,6 +243,12 @@ def _silence_unused_parameters(source: str) -> str:
     return "\n".join(out)
 
 
+def _numbers(values: Any) -> str:
+    """Shortest round-trip decimals, comma separated (``repr`` of a numpy scalar would print
+    ``np.float64(15.0)`` into the C sources)."""
+    return ", ".join(repr(float(v)) for v in values)
+
+
 def _header(prefix: str, nm: NumericModel, funcs: list[GeneratedFunction], build: str,
             gains, dt) -> str:
     n = nm.n
@@ -259,13 +270,13 @@ def _header(prefix: str, nm: NumericModel, funcs: list[GeneratedFunction], build
     ]
     if gains is not None:
         lines += [" *", " * Controller gains baked in:",
-                  f" *   kp = {list(gains[0])}", f" *   ki = {list(gains[1])}",
-                  f" *   alpha = {gains[2]!r}"]
+                  f" *   kp = [{_numbers(gains[0])}]", f" *   ki = [{_numbers(gains[1])}]",
+                  f" *   alpha = {_numbers([gains[2]])}"]
     if dt is not None:
-        lines += [f" * Controller period baked in: dt = {dt!r} s"]
+        lines += [f" * Controller period baked in: dt = {_numbers([dt])} s"]
     if nm.parametric:
         lines += [" *", f" * Parameter vector p ({len(nm.parameter_names)} entries, in order):"]
-        lines += [f" *   p[{i}] = {name} (model value {v!r})"
+        lines += [f" *   p[{i}] = {name} (model value {_numbers([v])})"
                   for i, (name, v) in enumerate(zip(nm.parameter_names, nm.p0, strict=True))]
     lines += [" */", f"#ifndef {guard}", f"#define {guard}", "",
               "#ifdef __cplusplus", 'extern "C" {', "#endif", "",
@@ -453,7 +464,7 @@ def generate_c(model: EulerLagrangeModel | NumericModel, out_dir: str | Path, *,
     pid = None if gains is None else as_gains(gains, nm.n)
     baked = None if pid is None else (pid.kp, pid.ki, pid.alpha)
     step = nm.controller_step(gains=pid, dt=dt)
-    sources = {"pid_step": step, **nm.fn.as_dict()}
+    sources = {"pid_step": step, **nm.codegen_functions().as_dict()}
     order = ["M", "C", "g", "forward_dynamics", "inverse_dynamics", "closed_loop", "pid_step"]
     cg_name = f"{prefix}_casadi"
     cg = ca.CodeGenerator(f"{cg_name}.c", {"with_header": True, "with_mem": False,
@@ -474,7 +485,7 @@ def generate_c(model: EulerLagrangeModel | NumericModel, out_dir: str | Path, *,
         cg.generate(str(out) + os.sep)  # the only way to get CasADi's header as well
     except RuntimeError as exc:
         raise ValidationError("out", "a writable directory", str(out), hint=str(exc)) from None
-    c_text = _silence_unused_parameters((out / f"{cg_name}.c").read_text())
+    c_text = static_helpers(_silence_unused_parameters((out / f"{cg_name}.c").read_text()))
     h_text = (out / f"{cg_name}.h").read_text()
     build = f"gcc {' '.join(CFLAGS)} -o example_main example_main.c {prefix}.c -lm"
     files = {
@@ -513,6 +524,7 @@ class _Reference:
         model = nm.model
         self.n = model.n
         self.label = "SymPy (mpmath, 40 digits)"
+        self._memo: dict[tuple, list] = {}
         # chains too large for SymPy (URDF) have their own independent high-precision
         # evaluation of M, C, g: the Jacobian formula, not the recursions the code comes from
         self._chain = model.chain if not nm.parametric else None
@@ -528,6 +540,13 @@ class _Reference:
         self._f = [sp.lambdify(args, sp.Matrix(e), modules="mpmath") for e in exprs]
 
     def mats(self, q, qd, p):
+        key = tuple(float(v) for v in (*q, *qd, *p))
+        if key not in self._memo:  # every function of one state shares its M, C, g
+            self._memo.clear()
+            self._memo[key] = self._mats(q, qd, p)
+        return self._memo[key]
+
+    def _mats(self, q, qd, p):
         if self._chain is not None:
             return list(reference_terms(self._chain, q, qd, dps=self.DPS))
         with mpmath.workdps(self.DPS):
@@ -591,33 +610,62 @@ def _rel_error(got: np.ndarray, ref: Sequence[Any]) -> float:
         return float(diff / scale) if scale > 0 else float(max(abs(float(v)) for v in got))
 
 
-def _random_inputs(f: GeneratedFunction, nm: NumericModel, rng: np.random.Generator,
-                   q: np.ndarray, baked, dt) -> dict[str, np.ndarray]:
+def _state_inputs(nm: NumericModel, rng: np.random.Generator, q: np.ndarray, baked, dt
+                  ) -> dict[str, np.ndarray]:
+    """Values of every input name at one random state (each function takes its own); the
+    functions share q and qd, so the reference's M, C, g serve all of them."""
     n = nm.n
-    vals: dict[str, np.ndarray] = {}
-    for a, s in f.inputs:
-        if a == "q":
-            vals[a] = q
-        elif a == "x":
-            vals[a] = np.concatenate([q, rng.normal(size=n), rng.normal(size=n)])
-        elif a in ("kp", "ki"):
-            vals[a] = rng.uniform(1, 30, size=s)
-        elif a == "alpha":
-            vals[a] = np.array([rng.uniform(1, 40)])
-        elif a == "dt":
-            vals[a] = np.array([rng.uniform(1e-4, 1e-2)])
-        elif a == "p":
-            vals[a] = nm.p0 * rng.uniform(0.8, 1.2, size=s)
-        else:
-            vals[a] = rng.normal(size=s)
-    if f.name == "pid_step":  # complete baked-in values for the reference
-        if baked is not None:
-            vals.setdefault("kp", np.asarray(baked[0], float))
-            vals.setdefault("ki", np.asarray(baked[1], float))
-            vals.setdefault("alpha", np.array([baked[2]]))
-        if dt is not None:
-            vals.setdefault("dt", np.array([dt]))
+    vals = {name: rng.normal(size=n) for name in ("qd", "tau", "d", "qdd", "q_d", "qd_d", "eps")}
+    vals["q"] = q
+    vals["x"] = np.concatenate([q, vals["qd"], vals["eps"]])
+    vals["kp"], vals["ki"] = rng.uniform(1, 30, size=n), rng.uniform(1, 30, size=n)
+    vals["alpha"] = np.array([rng.uniform(1, 40)])
+    vals["dt"] = np.array([rng.uniform(1e-4, 1e-2)])
+    if nm.parametric:
+        vals["p"] = nm.p0 * rng.uniform(0.8, 1.2, size=nm.p0.size)
     return vals
+
+
+def _baked_step_inputs(vals: dict[str, np.ndarray], baked, dt) -> dict[str, np.ndarray]:
+    """The values pid_step computes with: baked-in gains and period replace the random ones."""
+    out = dict(vals)
+    if baked is not None:
+        out["kp"], out["ki"] = np.asarray(baked[0], float), np.asarray(baked[1], float)
+        out["alpha"] = np.array([baked[2]])
+    if dt is not None:
+        out["dt"] = np.array([dt])
+    return out
+
+
+def _build_and_run(result: CodegenResult, cc: str, flags: Sequence[str], run_example: bool
+                   ) -> ctypes.CDLL | None:
+    """Compile the sources once (a shared library with ``flags``, cached by content), link the
+    example against it (or build it with :data:`CFLAGS` when ``flags`` differ), run it."""
+    out = result.out_dir
+    sources = {fn: (out / fn).read_text() for fn in result.files
+               if fn.endswith((".c", ".h")) and fn != "example_main.c"}
+    try:
+        path = compiled_library(sources, name=result.prefix, flags=tuple(flags), compiler=cc,
+                                compile=[f"{result.prefix}.c"])
+    except CompilerError as exc:
+        result.notes.append(f"compile failed: {str(exc)[:2000]}")
+        return None
+    if tuple(flags) == CFLAGS:  # the library is the documented build: link the example to it
+        cmd = [cc, *CFLAGS, "-o", "example_main", "example_main.c", str(path),
+               f"-Wl,-rpath,{path.parent}", "-lm"]
+    else:
+        cmd = [cc, *CFLAGS, "-o", "example_main", "example_main.c", f"{result.prefix}.c", "-lm"]
+    proc = subprocess.run(cmd, cwd=out, capture_output=True, text=True, timeout=600)
+    result.compiled = proc.returncode == 0
+    if not result.compiled:
+        result.notes.append(f"compile failed: {proc.stderr.strip()[:2000]}")
+        return None
+    if run_example:
+        run = subprocess.run([str(out / "example_main")], capture_output=True, text=True,
+                             timeout=60)
+        result.example_ran = run.returncode == 0
+        result.example_output = run.stdout.strip()
+    return ctypes.CDLL(str(path))
 
 
 def verify_c(result: CodegenResult, model: EulerLagrangeModel | NumericModel, *,
@@ -630,59 +678,53 @@ def verify_c(result: CodegenResult, model: EulerLagrangeModel | NumericModel, *,
     compiler the CasADi SX functions are compared instead, and ``compiled`` stays False.
     ``flags`` are those of the library that is loaded back and compared (the example is always
     built with :data:`CFLAGS`); pass e.g. ``-O3 -ffast-math`` to check that such a build still
-    meets the tolerance.
+    meets the tolerance. The sources are compiled once (with :data:`CFLAGS`, the example is
+    linked against that library), while the 40-digit reference is evaluated -- once per state
+    for every function, which all read the same q and qd.
     """
     nm = model if isinstance(model, NumericModel) else numeric_model(model, result.parametric)
-    out = result.out_dir
     cc = find_compiler()
-    lib = None
+    built: list[ctypes.CDLL | None] = [None]
+    build = None
     if cc is None:
         result.notes.append("no C compiler found: the CasADi SX functions were verified "
                             "instead of the generated C")
-    else:
-        cmd = [cc, *CFLAGS, "-o", "example_main", "example_main.c", f"{result.prefix}.c", "-lm"]
-        proc = subprocess.run(cmd, cwd=out, capture_output=True, text=True, timeout=600)
-        result.compiled = proc.returncode == 0
-        if not result.compiled:
-            result.notes.append(f"compile failed: {proc.stderr.strip()[:2000]}")
-        elif run_example:
-            run = subprocess.run([str(out / "example_main")], capture_output=True, text=True,
-                                 timeout=60)
-            result.example_ran = run.returncode == 0
-            result.example_output = run.stdout.strip()
-        if result.compiled:
-            sources = {fn: (out / fn).read_text() for fn in result.files
-                       if fn.endswith((".c", ".h")) and fn != "example_main.c"}
-            try:
-                lib = ctypes.CDLL(str(compiled_library(sources, name=result.prefix,
-                                                       flags=tuple(flags), compiler=cc,
-                                                       compile=[f"{result.prefix}.c"])))
-            except CompilerError as exc:
-                result.compiled = False
-                result.notes.append(str(exc)[:2000])
+    else:  # the compiler runs while the reference is evaluated (it waits in a subprocess)
+        def compile_and_run() -> None:
+            built[0] = _build_and_run(result, cc, flags, run_example)
+
+        build = threading.Thread(target=compile_and_run, name="verify_c-build")
+        build.start()
     ref = _Reference(nm)
     rng = np.random.default_rng(seed)
     qs = nm.model.sample_states(states, seed=seed)
     g = result.gains
     baked = None if g is None else (g.kp, g.ki, g.alpha)
-    errors: dict[str, float] = {}
     step = nm.controller_step(gains=g, dt=result.dt)
     casadi_fns = {"pid_step": step, **nm.fn.as_dict()}
-    for f in result.functions:
-        worst = 0.0
+    cases = []
+    try:
         for q in qs:
-            vals = _random_inputs(f, nm, rng, q, baked, result.dt)
-            p = vals.get("p", np.zeros(0))
-            expected = ref.evaluate(f.name, vals, p)
-            if lib is not None:
-                got = _call_c(lib, f, vals)
-            else:
-                fn = casadi_fns[f.name]
-                outs = fn.call([ca.DM(vals[a]) for a, _ in f.inputs])
-                got = [np.asarray(o).ravel(order="F") for o in outs]
-            for g_, r_ in zip(got, expected, strict=True):
-                worst = max(worst, _rel_error(g_, r_))
-        errors[f.name] = worst
+            state = _state_inputs(nm, rng, q, baked, result.dt)
+            p = state.get("p", np.zeros(0))
+            for f in result.functions:
+                vals = (_baked_step_inputs(state, baked, result.dt) if f.name == "pid_step"
+                        else state)
+                cases.append((f, vals, ref.evaluate(f.name, vals, p)))
+    finally:
+        if build is not None:
+            build.join()
+    lib = built[0]
+    errors = {f.name: 0.0 for f in result.functions}
+    for f, vals, expected in cases:
+        if lib is not None:
+            got = _call_c(lib, f, vals)
+        else:
+            fn = casadi_fns[f.name]
+            outs = fn.call([ca.DM(vals[a]) for a, _ in f.inputs])
+            got = [np.asarray(o).ravel(order="F") for o in outs]
+        for g_, r_ in zip(got, expected, strict=True):
+            errors[f.name] = max(errors[f.name], _rel_error(g_, r_))
     result.errors = errors
     result.max_error = max(errors.values())
     result.states_checked = states
