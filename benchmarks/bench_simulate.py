@@ -6,7 +6,10 @@ disturbance (0.5 sin t, 0.5 sin 2t). Compared in the same run:
 
 * elgain_opt: :func:`elgain_opt.simulate.horizon.simulate` (compiled horizon, one CasADi function of
   the 16 000 steps), end to end and the horizon evaluation alone; the uncompiled CasADi graph;
-  and the first call (graph building + C compilation into an empty cache);
+  the first call with ``compiled=True`` (graph building + C compilation into an empty cache);
+  and a user's first and second run, each in a fresh interpreter: simulate() with its defaults
+  into an empty cache (the horizon runs on CasADi's VM while gcc compiles it in a separate
+  process), then with the library that process left in the cache;
 * a plain numpy RK4 loop: one Python iteration per period, classical RK4 on the printed M, C,
   g written out with ``math``/``numpy`` and ``numpy.linalg.solve`` -- the same controller,
   noise and step;
@@ -21,8 +24,12 @@ against the certificate's sound bounds.
 
 from __future__ import annotations
 
+import json
 import math
+import os
+import subprocess
 import sys
+import tempfile
 import time
 from pathlib import Path
 
@@ -102,6 +109,68 @@ def _fmt(t: float) -> str:
     return f"{t * 1e3:.2f} ms" if t < 1 else f"{t:.2f} s"
 
 
+#: A user's first run: a fresh interpreter, the paper scenario with simulate()'s defaults.
+_FRESH = r"""
+import json, sys, time
+t0 = time.perf_counter()
+from elgain_opt.gains import PIDGains
+from elgain_opt.model.robots import paper_2dof
+from elgain_opt.simulate.horizon import simulate
+t1 = time.perf_counter()
+run = simulate(paper_2dof(), PIDGains([15, 15], [15, 15], 2, 32), "paper", DURATION, DT,
+               disturbance=DIST, noise_std=STD, seed=0, bounds=False)
+t2 = time.perf_counter()
+print(json.dumps({"imports": t1 - t0, "call": t2 - t1, "q": run.q.tolist()}))
+"""
+
+
+def _fresh_process(cache: Path) -> tuple[dict, float]:
+    """simulate() in a new interpreter with ``cache`` as its compile cache; (its report, the
+    process's wall time including start-up and imports)."""
+    code = (_FRESH.replace("DURATION", repr(DURATION)).replace("DT", repr(DT))
+            .replace("DIST", repr(DIST)).replace("STD", repr(STD)))
+    env = {**os.environ, "ELGAIN_CACHE_DIR": str(cache)}
+    t0 = time.perf_counter()
+    out = subprocess.run([sys.executable, "-c", code], env=env, capture_output=True, text=True,
+                         check=True).stdout
+    return json.loads(out), time.perf_counter() - t0
+
+
+def _library_ready(cache: Path, timeout: float = 120.0) -> float:
+    """Seconds until the background build publishes a library in ``cache``."""
+    t0 = time.perf_counter()
+    while time.perf_counter() - t0 < timeout:
+        if any(cache.glob("*/lib*.so")):
+            return time.perf_counter() - t0
+        time.sleep(0.01)
+    return math.nan
+
+
+def _first_runs(rows: list, notes: list, q_np) -> None:
+    with tempfile.TemporaryDirectory() as tmp:
+        cache = Path(tmp) / "cache"
+        cold, wall_cold = _fresh_process(cache)
+        t_ready = _library_ready(cache)
+        warm, wall_warm = _fresh_process(cache)
+    notes.append(f"Whole processes: first run {wall_cold:.2f} s, second run {wall_warm:.2f} s "
+                 "(interpreter start-up and imports included).")
+    err = lambda q: f"{np.max(np.abs(np.array(q) - q_np)):.1e}"  # noqa: E731
+    rows += [
+        ["", "first run: fresh process, empty compile cache, simulate() call (CasADi VM while "
+             "gcc compiles in the background)", _fmt(cold["call"]), "", err(cold["q"])],
+        ["", "first run: the same, whole process (start-up, imports, call)", _fmt(wall_cold),
+         "", ""],
+        ["", "second run: fresh process, library in the cache, simulate() call",
+         _fmt(warm["call"]), "", err(warm["q"])],
+    ]
+    notes.append(f"First runs (issue 15, targets: first call in a fresh process with an empty "
+                 f"cache under 300 ms, warm under 5 ms): call {cold['call'] * 1e3:.0f} ms "
+                 f"(imports {cold['imports'] * 1e3:.0f} ms before it); the background build "
+                 f"published the library {t_ready:.2f} s after that process ended; a second "
+                 f"fresh process called simulate() in {warm['call'] * 1e3:.0f} ms (imports "
+                 f"{warm['imports'] * 1e3:.0f} ms).")
+
+
 def run() -> dict:
     model = paper_2dof()
     kw = dict(disturbance=DIST, noise_std=STD, seed=0)
@@ -131,12 +200,14 @@ def run() -> dict:
          f"{t_np / t_bounds:.0f}x", err(res_b.q)],
         ["", "elgain_opt uncompiled CasADi graph (VM)", _fmt(t_vm), f"{t_np / t_vm:.0f}x",
          err(res_vm.q)],
-        ["", "elgain_opt first call (build + compile, empty cache)", _fmt(t_first),
-         f"{t_np / t_first:.2g}x", err(first.q)],
+        ["", "elgain_opt first call with compiled=True (waits for gcc, empty cache)",
+         _fmt(t_first), f"{t_np / t_first:.2g}x", err(first.q)],
         ["", "numpy RK4 loop (baseline)", _fmt(t_np), "1x", "0"],
         ["", "scipy solve_ivp RK45 per period", _fmt(t_ivp), f"{t_np / t_ivp:.2g}x",
          err(q_ivp)],
     ]
+    notes: list[str] = []
+    _first_runs(rows, notes, q_np)
     arm = paper_arm_physical()
     t0 = time.perf_counter()
     mc = monte_carlo(arm, GAINS, "paper", 8.0, DT, runs=1000, disturbance=DIST, noise_std=STD,
@@ -147,7 +218,7 @@ def run() -> dict:
                  "with bound checks", _fmt(t_mc), f"{1000 / t_mc:.0f} runs/s",
                  f"bounds held: level set {held['level_set']}/1000, SDP {held['sdp']}/1000"])
     dx = mc.distribution("x_inf")
-    notes = [
+    notes += [
         f"Targets (issue 5): at least 100x faster than the numpy loop; 1000 Monte Carlo runs "
         f"of 8 s in under 30 s on 2 cores. Measured: simulate() {t_np / t_sim:.0f}x, horizon "
         f"alone {t_np / t_hz:.0f}x; Monte Carlo {t_mc:.1f} s (runs {mc.elapsed:.1f} s, "

@@ -58,11 +58,16 @@ loads it with :func:`casadi.external`; the paper's 16 s at 1 kHz then takes a fe
 
 from __future__ import annotations
 
+import dataclasses
+import functools
 import hashlib
 import math
+import os
+import pickle
 import threading
 from collections.abc import Mapping, Sequence
 from dataclasses import dataclass, field, replace
+from pathlib import Path
 from typing import Any
 
 import casadi as ca
@@ -73,6 +78,7 @@ from ..gains import as_gains
 from ..model.euler_lagrange import EulerLagrangeModel
 from ..numeric.cache import (
     BuildJob,
+    cache_dir,
     compile_in_background,
     compiled_library,
     find_compiler,
@@ -703,16 +709,17 @@ def build_horizon(model: EulerLagrangeModel, controller: Controller | str, durat
            compiled, bool(derivatives))
     if not effects.ideal or plant is not None:
         key += (effects.structure(), None if plant is None else plant.fingerprint)
-    if background and compiled:  # the graph (shared with compiled=False), then its library
-        graph_key = (*key[:10], False, False, *key[12:])
-        return memoized((*key, "background"), lambda: _in_background(memoized(
-            graph_key, lambda: _build(model, controller, steps, dtf, sub, sampling,
-                                      bool(parametric), outputs, False, False, effects,
-                                      plant)),
-            bool(derivatives)))
-    return memoized(key, lambda: _build(model, controller, steps, dtf, sub, sampling,
-                                        bool(parametric), outputs, compiled, bool(derivatives),
-                                        effects, plant))
+    graph_key = (*key[:10], False, False, *key[12:])
+
+    def graph() -> Horizon:  # the CasADi graph, shared by every compiled form of it
+        return memoized(graph_key, lambda: _build(model, controller, steps, dtf, sub, sampling,
+                                                  bool(parametric), outputs, False, False,
+                                                  effects, plant))
+
+    if not compiled:
+        return graph()
+    return memoized((*key, "background") if background else key,
+                    lambda: _load_or_compile(key, graph, bool(derivatives), background))
 
 
 def _effects(effects: Any, n: int, sampling: str) -> Effects:
@@ -911,17 +918,76 @@ def _compile(fun: ca.Function, tag: str, derivatives: bool) -> ca.Function:
     return ca.external(tag, str(lib))
 
 
-def _in_background(hz: Horizon, derivatives: bool) -> Horizon:
-    """The uncompiled horizon ``hz`` as a compiled one: its library from the disk cache, or
-    evaluated on CasADi's VM while the library compiles in a separate process (see
-    :meth:`Horizon.evaluate`)."""
+def _load_or_compile(key: tuple, graph: Any, derivatives: bool, background: bool) -> Horizon:
+    """The compiled horizon of memo key ``key``: loaded from the disk cache without building
+    its graph (:func:`_from_disk`), or ``graph()`` code-generated and compiled -- waiting for
+    the compiler, or (``background``) evaluated on CasADi's VM while the library compiles in a
+    separate process (see :meth:`Horizon.evaluate`)."""
+    entry = _entry(key)
+    hz = _from_disk(entry)
+    if hz is not None:
+        return hz
+    hz = graph()
     tag = hz.function.name()
-    job = compile_in_background(_sources(hz.function, tag, derivatives), name=tag,
-                                flags=_FLAGS)
-    if isinstance(job, BuildJob):
-        return replace(hz, compiled=True, _pending=job, _local=threading.local())
-    return replace(hz, function=ca.external(tag, str(job)), compiled=True,
+    sources = _sources(hz.function, tag, derivatives)
+    if background:
+        job = compile_in_background(sources, name=tag, flags=_FLAGS)
+        if isinstance(job, BuildJob):
+            _to_disk(entry, hz, job.library)
+            return replace(hz, compiled=True, _pending=job, _local=threading.local())
+        lib = job
+    else:
+        lib = compiled_library(sources, name=tag, flags=_FLAGS)
+    _to_disk(entry, hz, lib)
+    return replace(hz, function=ca.external(tag, str(lib)), compiled=True,
                    _local=threading.local())
+
+
+@functools.lru_cache(maxsize=1)
+def _code_version() -> str:
+    """A digest of what builds a horizon's graph: the simulate and numeric stages' sources and
+    CasADi's version (the model enters the memo key by its content fingerprint)."""
+    h = hashlib.sha256(ca.__version__.encode())
+    root = Path(__file__).resolve().parents[1]
+    for stage in ("simulate", "numeric"):
+        for path in sorted((root / stage).glob("*.py")):
+            h.update(path.name.encode() + b"\0" + path.read_bytes())
+    return h.hexdigest()
+
+
+def _entry(key: tuple) -> Path:
+    """Where the disk cache describes the compiled horizon of memo key ``key``."""
+    digest = hashlib.sha256(repr((key, _code_version())).encode()).hexdigest()[:32]
+    return cache_dir() / "horizons" / f"{digest}.pkl"
+
+
+def _to_disk(entry: Path, hz: Horizon, library: Path) -> None:
+    """Record the horizon's fields and its library (which may still be compiling); a cache
+    that cannot be written only costs the next process the graph."""
+    fields = {f.name: getattr(hz, f.name) for f in dataclasses.fields(hz)
+              if f.init and not f.name.startswith("_") and f.name != "function"}
+    fields["compiled"] = True
+    try:
+        entry.parent.mkdir(parents=True, exist_ok=True)
+        tmp = entry.with_suffix(f".{os.getpid()}.tmp")
+        tmp.write_bytes(pickle.dumps({"tag": hz.function.name(), "library": str(library),
+                                      "fields": fields}))
+        tmp.replace(entry)
+    except OSError:
+        pass
+
+
+def _from_disk(entry: Path) -> Horizon | None:
+    """The horizon recorded at ``entry`` with its library loaded, or None (no record, its
+    library not (yet) built, or a record this version cannot read: the graph is rebuilt)."""
+    try:
+        record = pickle.loads(entry.read_bytes())
+        if not Path(record["library"]).exists():
+            return None
+        return Horizon(function=ca.external(record["tag"], record["library"]),
+                       **record["fields"])
+    except Exception:  # any unreadable record means: build it again
+        return None
 
 
 # --------------------------------------------------------------------------------------------

@@ -91,12 +91,35 @@ def test_background_horizon_runs_the_graph_then_the_library(fresh_cache):
     for k in ref:
         np.testing.assert_allclose(after[k], ref[k], rtol=1e-13, atol=1e-15)
     # the library was published in the cache by the separate process, nothing else was left
-    entries = list(fresh_cache.iterdir())
-    assert len(entries) == 1 and not entries[0].name.startswith(".")
-    # a new process (here: an empty memory cache) loads it instead of compiling again
+    entries = sorted(e.name for e in fresh_cache.iterdir())
+    assert len(entries) == 2 and "horizons" in entries and not any(e[0] == "." for e in entries)
+
+
+@needs_cc
+def test_a_new_process_loads_the_compiled_horizon_without_building_it(fresh_cache,
+                                                                      monkeypatch):
+    first = H.build_horizon(PAPER, "pid", 0.1, 1e-3, compiled=True)
+    ref = _run(first)
+    clear_cache(disk=False)  # as a new process: nothing in memory, the library on disk
+
+    def no_graph(*args, **kwargs):
+        raise AssertionError("the graph was built again")
+
+    monkeypatch.setattr(H, "_build", no_graph)
+    for mode in (True, "background"):
+        hz = H.build_horizon(PAPER, "pid", 0.1, 1e-3, compiled=mode)
+        assert hz.compiled_ready() and hz.peak_names == first.peak_names
+        out = _run(hz)
+        for k in ref:
+            np.testing.assert_array_equal(out[k], ref[k])
+    monkeypatch.undo()
+    # an unreadable record is rebuilt, not trusted
     clear_cache(disk=False)
-    again = H.build_horizon(PAPER, "pid", 0.2, 1e-3, compiled="background")
-    assert again._pending is None and again.compiled_ready()
+    for record in (fresh_cache / "horizons").iterdir():
+        record.write_bytes(b"not a record")
+    hz = H.build_horizon(PAPER, "pid", 0.1, 1e-3, compiled=True)
+    assert hz.compiled_ready()
+    np.testing.assert_array_equal(_run(hz)["q"], ref["q"])
 
 
 @needs_cc
