@@ -110,7 +110,7 @@ def slsqp_paper(p):
         for i in range(n):
             for S, std in ((p.S_tau[i], p.noise.torque_std), (p.S_rate[i], p.noise.rate_std)):
                 if math.isfinite(S):
-                    out.append(math.log(S) - math.log(std(alpha, kp[i], ki[i])))
+                    out.append(math.log(S) - math.log(std(alpha, kp[i], ki[i], i)))
         return np.array(out)
 
     x0 = np.array([math.log(15.0)] * n + [math.log(15.0)] * n + [0.0])
@@ -128,13 +128,13 @@ def slsqp_paper(p):
 def out_of_sample(p, gains, factors=(2, 4), runs: int = 20, first_seed: int = 500):
     """||x||_inf over fresh seeds (none a design or the validation used) at each horizon
     factor: (worst, median) per factor, and whether every run met every actuator limit."""
-    from elgain_opt.design.validation import Scenario, ScenarioKind, run_scenarios
+    from elgain_opt.design.validation import reseeded, run_scenarios
 
     out = {}
     for f in factors:
         pf = prepare(p.spec, model=p.model, inertia=p.inertia,
                      plan=ValidationPlan(horizon_factor=f))
-        scen = [Scenario(ScenarioKind.NOMINAL, first_seed + k) for k in range(runs)]
+        scen = reseeded(pf, [first_seed + k for k in range(runs)])
         peaks = run_scenarios(pf, gains, scen)
         xs = [r.x_inf for r in peaks]
         met = all(max(r.per_joint["tau"][i] - pf.torque_limit[i],

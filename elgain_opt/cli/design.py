@@ -118,6 +118,10 @@ def _write(result, data: dict, out: Path) -> list[str]:
                  f"{res['x_inf']:.4g}, ||tau||_inf = {res['tau_inf']:.4g} N m, "
                  f"||Delta tau||_inf = {res['dtau_inf']:.4g} N m")
         files.append(str(run_figure(result.result, out / "validation.png", title)))
+    replay = out / result.validated.replay()["file"]  # the worst validation run, replayable
+    replay.write_text(json.dumps(jsonable(result.validated.replay()["spec"]), indent=2) + "\n",
+                      encoding="utf-8")
+    files.append(str(replay))
     path = out / "design.json"
     try:
         path.write_text(json.dumps(jsonable(data), indent=2, allow_nan=False) + "\n",

@@ -53,10 +53,9 @@ from .result import GainDesign, TargetNotMet
 from .spec import OBJECTIVES, PerformanceSpec
 from .validation import (
     BackOff,
-    Scenario,
-    ScenarioKind,
     Validation,
     back_off,
+    reseeded,
     run_scenarios,
 )
 from .validation_plan import ValidationPlan
@@ -142,8 +141,7 @@ def _bound_stage(p: DesignProblem, start: Solution, say: Progress, timings: dict
     extra: dict[str, Any] = {}
     # refine W once from a simulation at the solution (on the design seed, not the validation
     # one)
-    design_run = Scenario(ScenarioKind.NOMINAL, p.spec.noise_seed, "nominal plant (design seed)")
-    run = run_scenarios(p, sol.gains, [design_run])[0]
+    run = run_scenarios(p, sol.gains, reseeded(p, [p.spec.noise_seed])[:1])[0]
     if run.finite:
         W_pred = float(p.w_model(sol.gains.alpha, sol.gains.kp, sol.gains.ki))
         W_sim = float(run.w_eff_sup2)
@@ -190,8 +188,8 @@ def _solve(req: DesignRequest, p: DesignProblem, say: Progress,
     extra: dict[str, Any] = {}
     if req.objective == "bound":
         p, sol, extra = _bound_stage(p, sol, say, timings)
-    say(f"design: validating ({p.plan.runs} fresh noisy runs over {p.horizon:g} s, seeds "
-        f"from {p.validation_seed})")
+    say(f"design: validating ({len(p.scenarios.scenarios)} runs with fresh noise seeds over "
+        f"{p.horizon:g} s)")
     t0 = time.perf_counter()
     stage = "paper" if req.objective == "tracking" else req.objective
     out = _validated(p, sol, stage, say, extra)

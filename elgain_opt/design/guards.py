@@ -15,9 +15,11 @@ touching the objectives.
   paper's arm). alpha K_P,i > m^* K_I,i is the Routh-Hurwitz condition with M = m^* I; for
   constant M between m_* I and m^* I with diagonal gains it implies a Hurwitz loop in our
   randomised tests; the factor f keeps room for the nonlinear terms.
-* sampling: alpha dt <= m_* (the velocity loop of the zero-order-hold controller,
-  M (qd_{k+1} - qd_k) = -alpha dt qd_k, needs alpha dt < 2 m_*; half of that is kept). With one
-  scalar alpha for all joints, the lightest mode of M limits it.
+* sampling: alpha dt <= m_* sin(pi / (2 (2D + 1))) with D whole periods of delay (the
+  velocity loop of the zero-order-hold controller, M (qd_{k+1} - qd_k) = -alpha dt qd_{k-D},
+  has the characteristic polynomial z^{D+1} - z^D + a, a = alpha dt / M, which is Schur stable
+  iff a < 2 sin(pi / (2 (2D + 1))): a < 2 without delay, a < 1 with one sample; half of that is
+  kept). With one scalar alpha for all joints, the lightest mode of M limits it.
 """
 
 from __future__ import annotations
@@ -68,12 +70,15 @@ class HeuristicGuards:
         m_*, m^* of (3.3).
     period : float
         Controller period dt [s].
+    delay_samples : int
+        Whole periods D between measurement and applied torque.
     """
 
     stability_factor: float
     m_lo: float
     m_hi: float
     period: float
+    delay_samples: int = 0
 
     def add_to(self, gv: GainVariables) -> None:
         f = self.stability_factor
@@ -83,11 +88,18 @@ class HeuristicGuards:
                      ca.log(gv.alpha) + gv.u[i] - gv.v[i],
                      lb=math.log(f * self.m_hi), joint=i)
 
+    @property
+    def delay_factor(self) -> float:
+        """sin(pi / (2 (2D + 1))): 1 without delay, 1/2 with one sample."""
+        return math.sin(math.pi / (2 * (2 * self.delay_samples + 1)))
+
     def alpha_max(self) -> float:
-        return self.m_lo / self.period
+        return self.m_lo * self.delay_factor / self.period
 
     def alpha_max_name(self) -> str:
-        return (f"sampling guard: alpha dt <= m_* (alpha <= {self.alpha_max():.4g} with "
+        delay = (f" sin(pi / (2 (2 D + 1))) with D = {self.delay_samples} samples of delay"
+                 if self.delay_samples else "")
+        return (f"sampling guard: alpha dt <= m_*{delay} (alpha <= {self.alpha_max():.4g} with "
                 f"m_* = {self.m_lo:.4g}, dt = {self.period:g} s)")
 
     def ki_cap(self, alpha: float, kp: np.ndarray) -> np.ndarray:
@@ -95,4 +107,4 @@ class HeuristicGuards:
 
     def describe(self) -> dict[str, Any]:
         return {"stability_factor": self.stability_factor,
-                "alpha_max_sampling": self.alpha_max()}
+                "alpha_max_sampling": self.alpha_max(), "delay_samples": self.delay_samples}

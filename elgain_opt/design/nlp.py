@@ -127,7 +127,7 @@ class GainVariables:
                      p.load.dtau[:, i])):
                 if not math.isfinite(S):
                     continue
-                expr = ca.log(std(self.alpha, self.kp[i], self.ki[i]))
+                expr = ca.log(std(self.alpha, self.kp[i], self.ki[i], i))
                 g.add(f"spec.limits.{kind}[{i}]", ConstraintKind.TORQUE_MODEL, expr,
                       ub=math.log(S), joint=i,
                       report=_model_report(p, std, i, a, lim, kind))
@@ -151,7 +151,7 @@ def _model_report(p: DesignProblem, std: Callable, i: int, a: np.ndarray, lim: f
         n = p.n
         kp, ki = math.exp(xv[i]), math.exp(xv[n + i])
         alpha = p.spec.alpha0 + math.exp(xv[2 * n])
-        s = float(std(alpha, kp, ki))
+        s = float(std(alpha, kp, ki, i))
         return Reading(peak_quantile(a, s, 1 - p.beta), float(lim), peak_quantile(a, s, 0.5),
                        f"predicted peak |{'Delta ' if kind == 'torque_rate' else ''}tau_"
                        f"{i + 1}| at the {100 * (1 - p.beta):.3g}% quantile")

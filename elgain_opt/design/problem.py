@@ -9,6 +9,7 @@ of (3.3), the torque model's admissible noise levels per limit and the loop guar
 
 from __future__ import annotations
 
+import functools
 import math
 import time
 from collections.abc import Sequence
@@ -20,9 +21,12 @@ import numpy as np
 from ..errors import SpecificationInfeasible, ValidationError
 from ..gains import PIDGains
 from ..model.euler_lagrange import EulerLagrangeModel
-from ..simulate.signals import Reference, Signal, expression_signal, make_reference
+from ..simulate.effects import VelocitySource
+from ..simulate.signals import Reference, Signal
+from .design_loop import DesignLoop
 from .guards import HeuristicGuards, LoopGuards
-from .spec import PerformanceSpec
+from .scenarios import ScenarioSet
+from .spec import PerformanceSpec, Validation
 from .torque_model import (
     NoiseLevels,
     ReferenceLoad,
@@ -74,6 +78,9 @@ class DesignProblem:
     horizon : float
         T_v [s]: every limit is meant over this horizon (the torque model's peaks, the
         validation runs).
+    scenarios : ScenarioSet
+        The validation scenario set (:mod:`elgain_opt.design.scenarios`): its nominal plant
+        is what the design simulates (:attr:`loop`).
     disturbance_exprs : tuple of str
         The simulated disturbance d(t), one expression per joint (empty: none).
     """
@@ -95,6 +102,7 @@ class DesignProblem:
     stability_factor: float
     plan: ValidationPlan
     horizon: float
+    scenarios: ScenarioSet
     disturbance_exprs: tuple[str, ...] = ()
     timings: dict[str, float] = field(default_factory=dict)
     load_source: str = "inverse dynamics along the reference minus the disturbance"
@@ -114,12 +122,18 @@ class DesignProblem:
     @property
     def validation_seed(self) -> int:
         """Noise seed of the first validation run."""
-        return self.plan.seeds(self.spec.noise_seed)[0]
+        return self.scenarios.scenarios[0].noise_seed
+
+    @functools.cached_property
+    def loop(self) -> DesignLoop:
+        """The scenario set's plant as a compiled horizon of the gains (effects included)."""
+        return DesignLoop.of(self.scenarios)
 
     @property
     def guards(self) -> LoopGuards:
         """The closed-loop constraint family every NLP, start and back-off uses."""
-        return HeuristicGuards(self.stability_factor, self.m_lo, self.m_hi, self.spec.period)
+        return HeuristicGuards(self.stability_factor, self.m_lo, self.m_hi, self.spec.period,
+                               self.scenarios.effects.actuator.delay_samples)
 
     @property
     def alpha_max_sampling(self) -> float:
@@ -131,8 +145,8 @@ class DesignProblem:
         out: dict[str, list[float]] = {"tau_median": [], "tau_bound": [], "dtau_median": [],
                                        "dtau_bound": []}
         for i in range(self.n):
-            s = float(self.noise.torque_std(gains.alpha, gains.kp[i], gains.ki[i]))
-            r = float(self.noise.rate_std(gains.alpha, gains.kp[i], gains.ki[i]))
+            s = float(self.noise.torque_std(gains.alpha, gains.kp[i], gains.ki[i], i))
+            r = float(self.noise.rate_std(gains.alpha, gains.kp[i], gains.ki[i], i))
             a, da = self.load.tau[:, i], self.load.dtau[:, i]
             out["tau_median"].append(peak_quantile(a, s, 0.5))
             out["tau_bound"].append(peak_quantile(a, s, 1 - self.beta))
@@ -146,7 +160,7 @@ class DesignProblem:
         n = self.n
         if self.noise.zero:
             return self.load.w_peak + offset + 0 * alpha
-        ss = sum(self.noise.torque_std(alpha, kp[i], ki[i]) ** 2 for i in range(n))
+        ss = sum(self.noise.torque_std(alpha, kp[i], ki[i], i) ** 2 for i in range(n))
         q = vector_peak_median(n, len(self.load.t))
         return self.load.w_peak + offset + q * (ss / n) ** 0.5
 
@@ -185,7 +199,8 @@ def _representative_disturbance(bound: float, n: int) -> tuple[str, ...]:
 def prepare(spec: PerformanceSpec, *, model: EulerLagrangeModel | None = None,
             inertia: tuple[Any, Any] | None = None, confidence: float = DEFAULT_CONFIDENCE,
             stability_factor: float = 2.0, plan: ValidationPlan | None = None) -> DesignProblem:
-    """Resolve a spec against its model, build the torque model and check the obvious limits.
+    """Resolve a spec against its model and scenario set, build the torque model, and check
+    the obvious limits.
 
     Raises
     ------
@@ -193,8 +208,6 @@ def prepare(spec: PerformanceSpec, *, model: EulerLagrangeModel | None = None,
         When the reference alone needs more torque or torque rate than a limit allows, or the
         noise at the smallest admissible alpha already breaks a limit.
     """
-    from ..model.properties import inertia_bounds
-
     timings: dict[str, float] = {}
     t0 = time.perf_counter()
     if not 0.5 <= confidence < 1:
@@ -204,70 +217,106 @@ def prepare(spec: PerformanceSpec, *, model: EulerLagrangeModel | None = None,
     if model is None:
         model = spec.load_model()
     n = model.n
-    default_torque = getattr(model, "torque_limits", None)
+    default_torque = model.torque_limits
     spec = spec.for_joints(n, default_torque=tuple(default_torque) if default_torque else None)
-    reference = make_reference(spec.reference, n, field="spec.reference")
-    if spec.disturbance is not None:
-        dist_exprs = spec.disturbance
-        dist_text = "spec.disturbance.expressions"
-    elif spec.disturbance_bound:
-        dist_exprs = _representative_disturbance(spec.disturbance_bound, n)
-        dist_text = (f"representative d(t) with |d|_2 <= spec.disturbance.bound = "
-                     f"{spec.disturbance_bound:g} N m")
-    else:
-        dist_exprs = None
-        dist_text = "none"
-    disturbance = expression_signal(list(dist_exprs) if dist_exprs else None, n,
-                                    field="spec.disturbance.expressions")
-    if dist_exprs:
-        shown = ", ".join(f"d{i + 1}(t) = {e}" for i, e in enumerate(dist_exprs))
-        dist_text = f"{shown} N m ({dist_text})"
-    plan = ValidationPlan() if plan is None else plan
-    horizon = plan.horizon(spec.duration, spec.period)
-    load = reference_load(model, reference, disturbance, horizon, spec.period)
+    plan = ValidationPlan.from_spec(spec) if plan is None else plan
+    sset = _scenario_set(spec, model, plan)
+    dist_exprs, dist_text = _disturbance_text(spec, n)
+    horizon = sset.duration
+    load = reference_load(model, sset.reference, sset.disturbance, horizon, spec.period)
     if spec.disturbance is None and spec.disturbance_bound:
         # the bound, not the sample, is what the design must tolerate
         extra = spec.disturbance_bound
         load = ReferenceLoad(load.t, load.tau + np.sign(load.tau) * extra, load.dtau)
     timings["reference_load"] = time.perf_counter() - t0
     t0 = time.perf_counter()
-    if inertia is None:
-        inertia = inertia_bounds(model)
-    else:
-        inertia = tuple(_as_bound(b, f"inertia[{k}]") for k, b in enumerate(inertia))
+    inertia = _inertia(model, sset, inertia)
     timings["inertia_bounds"] = time.perf_counter() - t0
-
-    noise = NoiseLevels(spec.velocity_noise_std, spec.position_noise_std, spec.period,
-                        horizon)
+    noise = _noise_levels(spec, sset, horizon)
     tl = np.array(spec.torque_limit, dtype=float)
     rl = np.array(spec.torque_rate_limit, dtype=float)
     beta = per_limit_beta(confidence, [*tl, *rl])
     S_tau = np.array([max_noise_std(load.tau[:, i], tl[i], beta) for i in range(n)])
     S_rate = np.array([max_noise_std(load.dtau[:, i], rl[i], beta) for i in range(n)])
     problem = DesignProblem(
-        spec=spec, model=model, reference=reference, disturbance=disturbance,
+        spec=spec, model=model, reference=sset.reference, disturbance=sset.disturbance,
         disturbance_text=dist_text, load=load, noise=noise, inertia=tuple(inertia),
         torque_limit=tl, rate_limit=rl, confidence=confidence, beta=beta, S_tau=S_tau,
         S_rate=S_rate, stability_factor=stability_factor,
-        plan=plan, horizon=horizon, disturbance_exprs=tuple(dist_exprs or ()),
+        plan=plan, horizon=horizon, scenarios=sset, disturbance_exprs=tuple(dist_exprs or ()),
         timings=timings)
     _check_reachable(problem)
     return problem
 
 
+def _scenario_set(spec: PerformanceSpec, model: EulerLagrangeModel, plan: ValidationPlan
+                  ) -> ScenarioSet:
+    """The spec's scenario set (:mod:`elgain_opt.design.scenarios`) with the plan's horizon
+    and number of runs; with ``plan.first_seed``, the runs take consecutive seeds from it."""
+    v = Validation(plan.horizon_factor, plan.runs, plan.confidence)
+    sset = ScenarioSet.from_spec(replace(spec, validation=v), model=model)
+    count = plan.run_count(len({sc.parameters for sc in sset.scenarios}))
+    if count != len(sset.scenarios):
+        sset = ScenarioSet.from_spec(replace(spec, validation=replace(v, runs=count)),
+                                     model=model)
+    if plan.first_seed is not None:
+        sset = replace(sset, scenarios=tuple(
+            replace(sc, noise_seed=plan.first_seed + k) for k, sc in enumerate(sset.scenarios)))
+    return sset
+
+
+def _disturbance_text(spec: PerformanceSpec, n: int) -> tuple[tuple[str, ...] | None, str]:
+    """The simulated d(t) as expressions, and what they are."""
+    if spec.disturbance is not None:
+        exprs, what = tuple(spec.disturbance), "spec.disturbance.expressions"
+    elif spec.disturbance_bound:
+        exprs = _representative_disturbance(spec.disturbance_bound, n)
+        what = (f"representative d(t) with |d|_2 <= spec.disturbance.bound = "
+                f"{spec.disturbance_bound:g} N m")
+    else:
+        return None, "none"
+    shown = ", ".join(f"d{i + 1}(t) = {e}" for i, e in enumerate(exprs))
+    return exprs, f"{shown} N m ({what})"
+
+
+def _inertia(model: EulerLagrangeModel, sset: ScenarioSet, given: tuple[Any, Any] | None
+             ) -> tuple[Any, Any]:
+    """m_*, m^* of (3.3): given, or over every plant of the scenario set (certified where
+    the model allows), or the model's own."""
+    from ..model.bounds import Bound
+    from ..model.properties import inertia_bounds
+
+    if given is not None:
+        return tuple(_as_bound(b, f"inertia[{k}]") for k, b in enumerate(given))
+    if sset.plant.parametric and len({sc.parameters for sc in sset.scenarios}) > 1:
+        ib = sset.inertia_bounds()
+        what = f"over every plant of the scenario set ({ib.method})"
+        return (Bound(ib.lo, ib.certified, what, ib.lo), Bound(ib.hi, ib.certified, what, ib.hi))
+    return inertia_bounds(model)
+
+
+def _noise_levels(spec: PerformanceSpec, sset: ScenarioSet, horizon: float) -> NoiseLevels:
+    """The measurement noise the law sees: the spec's, the encoder's rounding, and a
+    differenced velocity (:class:`~elgain_opt.design.torque_model.NoiseLevels`)."""
+    act = sset.effects.actuator
+    steps: tuple[float, ...] = ()
+    if act.quantization:
+        steps = tuple((2 * math.pi if rev else 1.0) / counts
+                      for counts, rev in zip(act.quantization, sset.plant.revolute,
+                                             strict=True))
+    return NoiseLevels(spec.velocity_noise_std, spec.position_noise_std, spec.period, horizon,
+                       steps, act.velocity is VelocitySource.DIFFERENCE)
+
+
 def refine_load(p: DesignProblem, gains: PIDGains) -> DesignProblem:
     """The problem with a_k replaced by the noise-free simulated torque at ``gains``.
 
-    Inverse dynamics along q_d leaves out what the tracking error adds to the torque (a few
-    per cent at moderate gains); one noise-free simulation at the current solution puts it in.
-    The design re-solves once with this load (a fixed-point step).
+    Inverse dynamics along q_d leaves out what the tracking error (and friction, and the
+    payload of the nominal scenario) adds to the torque; one noise-free simulation of the
+    nominal scenario at the current solution puts it in. The design re-solves once with this
+    load (a fixed-point step).
     """
-    from ..simulate.horizon import simulate
-
-    s = p.spec
-    res = simulate(p.model, gains, p.reference, p.horizon, s.period, disturbance=p.disturbance,
-                   bounds=False)
-    return with_simulated_load(p, np.asarray(res.tau, dtype=float), gains)
+    return with_simulated_load(p, np.asarray(p.loop.run(gains)["tau"], dtype=float), gains)
 
 
 def with_simulated_load(p: DesignProblem, tau: np.ndarray, gains: PIDGains) -> DesignProblem:
@@ -325,9 +374,9 @@ def _check_reachable(p: DesignProblem) -> None:
     ki_min = s.ki_bounds[0]
     for i in range(p.n):
         for kind, std, S, lim, a in (
-                ("torque", p.noise.torque_std(a_min, kp_min, ki_min), p.S_tau[i],
+                ("torque", p.noise.torque_std(a_min, kp_min, ki_min, i), p.S_tau[i],
                  p.torque_limit[i], p.load.tau[:, i]),
-                ("torque_rate", p.noise.rate_std(a_min, kp_min, ki_min), p.S_rate[i],
+                ("torque_rate", p.noise.rate_std(a_min, kp_min, ki_min, i), p.S_rate[i],
                  p.rate_limit[i], p.load.dtau[:, i])):
             if std > S:
                 best = peak_quantile(a, float(std), 1 - p.beta)

@@ -12,7 +12,7 @@ from .constraints import ActiveConstraint
 from .limits import LimitCheck, LimitKind
 from .problem import DesignProblem
 from .spec import _DEFAULT_GAIN_BOX, PerformanceSpec
-from .validation import Validation
+from .validation import Validation, _label
 
 __all__ = ["GainDesign", "TargetNotMet", "gain_box", "gain_box_text"]
 
@@ -158,11 +158,11 @@ class GainDesign:
         m = v.metrics
         gu = v.guarantee(p)
         lines.append(f"validation: {len(v.runs)} runs over T_v = {v.horizon:g} s "
-                     f"({v.horizon / p.spec.duration:g} x the design duration), "
-                     f"{', '.join(v.settings['scenarios'])}, fresh noise seeds "
-                     f"{v.settings['seeds'][0]}..{v.settings['seeds'][-1]} "
-                     f"({v.settings['noise']}; disturbance {v.settings['disturbance']}):")
-        lines.append(f"  worst ||x||_inf = {m['x_inf']:.5f} ({v.worst.scenario.name}; eps "
+                     f"({v.horizon / p.spec.duration:g} x the design duration) of the scenario "
+                     f"set ({', '.join(v.settings['scenarios'])}), each with a fresh noise seed "
+                     f"({v.settings['noise']}; disturbance {v.settings['disturbance']}; "
+                     f"{v.settings['effects']}):")
+        lines.append(f"  worst ||x||_inf = {m['x_inf']:.5f} ({_label(v.worst.scenario)}; eps "
                      f"{m['eps_inf']:.5f}, e {m['e_inf']:.5f}, edot {m['edot_inf']:.5f} over "
                      "all runs)")
         for item in v.limits:
@@ -170,7 +170,8 @@ class GainDesign:
                          f" {'met' if item.met else 'BROKEN'} ({100 * item.ratio:.1f}%; worst: "
                          f"{item.scenario})")
         lines.append(f"  guarantee: {gu['statement']}")
-        lines.append(f"  replay the worst run: {v.replay(p, g)['command']}")
+        lines.append(f"  replay the worst run ({_label(v.worst.scenario)}): "
+                     f"{v.replay()['command']} (files of --out DIR)")
         lines.append("active constraints at the solution:")
         if not self.active_constraints:
             lines.append("  none []")

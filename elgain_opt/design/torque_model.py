@@ -173,28 +173,61 @@ class NoiseLevels:
     velocity_std, position_std : float
         s_v, s_q (per controller sample, Gaussian, seen only by the controller).
     dt, duration : float
+        Controller period and the horizon T of the model (the validation horizon).
+    quantization_step : tuple of float
+        Encoder resolution Delta_i per joint (2 pi / counts or 1 / counts; empty: none). Its
+        rounding error is modelled as independent per sample with variance Delta_i^2 / 12
+        (uniform), added to the position noise.
+    difference_velocity : bool
+        The law's velocity is the backward difference of the measured position, (q_m,k -
+        q_m,k-1) / dt, instead of qd + n_v: its noise is then that of the position error eta,
+        differenced.
+
+    Notes
+    -----
+    With eta_k the position measurement error (variance s_e^2 = s_q^2 + Delta^2 / 12) the
+    noise part of tau / alpha is, for a measured velocity, -n_v - K_P eta_k - K_I dt
+    sum_{j<k} eta_j, and for the differenced one -(1/dt + K_P) eta_k + (1/dt - K_I dt)
+    eta_{k-1} - K_I dt sum_{j<k-1} eta_j; its change per period follows by differencing
+    (:meth:`torque_std`, :meth:`rate_std`).
     """
 
     velocity_std: float
     position_std: float
     dt: float
     duration: float
+    quantization_step: tuple[float, ...] = ()
+    difference_velocity: bool = False
 
-    def torque_std(self, alpha: Any, kp: Any, ki: Any) -> Any:
+    def _var_eta(self, joint: int) -> float:
+        q = self.quantization_step[joint] if self.quantization_step else 0.0
+        return self.position_std ** 2 + q * q / 12.0
+
+    def torque_std(self, alpha: Any, kp: Any, ki: Any, joint: int = 0) -> Any:
         """s_i: standard deviation of the noise part of tau_i (numbers or CasADi symbols)."""
-        sv, sq = self.velocity_std, self.position_std
-        var = sv * sv + (kp * kp + ki * ki * self.dt * self.duration) * (sq * sq)
+        ve, dt = self._var_eta(joint), self.dt
+        if self.difference_velocity:
+            var = ve * ((1 / dt + kp) ** 2 + (1 / dt - ki * dt) ** 2
+                        + ki * ki * dt * self.duration)
+        else:
+            sv = self.velocity_std
+            var = sv * sv + (kp * kp + ki * ki * dt * self.duration) * ve
         return alpha * var ** 0.5
 
-    def rate_std(self, alpha: Any, kp: Any, ki: Any) -> Any:
+    def rate_std(self, alpha: Any, kp: Any, ki: Any, joint: int = 0) -> Any:
         """r_i: standard deviation of the noise part of Delta tau_i over one period."""
-        sv, sq = self.velocity_std, self.position_std
-        var = 2 * sv * sv + (kp * kp + (kp - ki * self.dt) ** 2) * (sq * sq)
+        ve, dt = self._var_eta(joint), self.dt
+        if self.difference_velocity:
+            var = ve * ((1 / dt + kp) ** 2 + (2 / dt + kp - ki * dt) ** 2 + 1 / (dt * dt))
+        else:
+            sv = self.velocity_std
+            var = 2 * sv * sv + (kp * kp + (kp - ki * dt) ** 2) * ve
         return alpha * var ** 0.5
 
     @property
     def zero(self) -> bool:
-        return self.velocity_std == 0 and self.position_std == 0
+        no_position = self.position_std == 0 and not any(self.quantization_step)
+        return no_position and (self.difference_velocity or self.velocity_std == 0)
 
 
 # ---- maxima of independent Gaussians around a known signal ---------------------------------

@@ -51,7 +51,6 @@ from ..gains import PIDGains
 from .constraints import ActiveConstraint, ConstraintKind, Side
 from .nlp import GainVariables, Solution, binds, var_names
 from .problem import DesignProblem, with_simulated_load
-from .validation import validation_horizon
 from .validation_plan import design_seeds
 
 __all__ = ["DesignRuns", "TrackingOptions", "solve_tracking", "window_peaks"]
@@ -126,12 +125,10 @@ class DesignRuns:
 
     def __init__(self, p: DesignProblem, seeds: Sequence[int], metric: str):
         self.p = p
-        self.hz = validation_horizon(p)
-        self.r = self.hz.signal_samples(p.reference, p.disturbance)
+        self.loop = p.loop  # the nominal scenario, with the spec's effects
         s = p.spec
         self.seeds = tuple(seeds)
-        self.noises = [None, *(self.hz.noise_samples(s.velocity_noise_std,
-                                                      s.position_noise_std, seed)
+        self.noises = [None, *(self.loop.noise(s.velocity_noise_std, s.position_noise_std, seed)
                                for seed in self.seeds)]
         self.labels = ("noise-free", *(f"noise seed {seed}" for seed in self.seeds))
         self.rows = ("eps", "e", "edot") if metric == "x" else ("e",)
@@ -145,10 +142,7 @@ class DesignRuns:
 
     def _eval(self, g: PIDGains, noise: np.ndarray | None) -> dict[str, np.ndarray]:
         self.simulations += 1
-        args = {"r": self.r, "kp": g.kp, "ki": g.ki, "alpha": np.array([g.alpha])}
-        if noise is not None:
-            args["noise"] = noise
-        return self.hz.evaluate(**args)
+        return self.loop.run(g, noise)
 
     def states(self, theta: np.ndarray) -> list[np.ndarray]:
         """Per design run the metric's states, (N, R), time-major."""
@@ -300,11 +294,8 @@ def solve_tracking(p: DesignProblem, start: PIDGains, *, metric: str = "x",
     """
     t0 = time.perf_counter()
     opts = TrackingOptions() if options is None else options
-    seeds = design_seeds(p.spec.noise_seed, opts.seeds)
-    clash = set(seeds) & set(p.plan.seeds(p.spec.noise_seed))
-    if clash:
-        raise ValidationError("validation_seed", "validation seeds disjoint from the design "
-                              f"seeds {list(seeds)}", sorted(clash))
+    seeds = design_seeds(p.spec.noise_seed, opts.seeds,
+                         avoid=(sc.noise_seed for sc in p.scenarios.scenarios))
     runs = DesignRuns(p, seeds, metric)
     theta0 = np.array([*np.log(start.kp), *np.log(start.ki), math.log(start.alpha1)])
     pt = _restored(p, runs, _point(p, runs, theta0))

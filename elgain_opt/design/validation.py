@@ -2,16 +2,18 @@
 
 The NLPs see the plant only through the torque model and (``tracking``) through design runs;
 the validation has the last word. A design is accepted only if every limit holds on every run
-of a scenario set (:class:`ValidationPlan`): each scenario with a fresh noise seed (disjoint
-from any seed a design optimised on), over the validation horizon T_v = ``horizon_factor`` x the
-design duration (at least twice it by default), on the real nonlinear loop. The scenario set is
-built by :func:`scenario_set`, the one place that decides which plants are validated: today the
-nominal plant with ``runs`` fresh seeds.
+of the spec's scenario set (:class:`~elgain_opt.design.scenarios.ScenarioSet`: the nominal
+plant, the corners of the uncertainty set that matter and a Monte Carlo population, with the
+spec's actuator effects and friction), each run with a fresh noise seed (never one a design
+optimised on), over the validation horizon T_v = ``horizon_factor`` x the design duration (at
+least twice it by default), on the real nonlinear loop; the set has at least
+:data:`~elgain_opt.design.validation_plan.MIN_RUNS` runs unless [spec.validation] says
+otherwise.
 
 :func:`validate` returns a :class:`Validation`: per run its peaks (:class:`RunPeaks`), per limit
 the worst run (:class:`~elgain_opt.design.limits.LimitCheck` naming its scenario), the worst run
 simulated again with its time series (for the report's figure), and that run as a replayable
-command. :func:`back_off` scales alpha1 down until every actuator limit holds on every run.
+spec. :func:`back_off` scales alpha1 down until every actuator limit holds on every run.
 
 What a passed validation says (:meth:`Validation.guarantee`): with zero failures in R
 independent runs, the probability that a run over T_v breaks a limit is at most
@@ -23,10 +25,8 @@ reported beside it.
 from __future__ import annotations
 
 import math
-import shlex
 from collections.abc import Callable, Sequence
 from dataclasses import dataclass, replace
-from enum import Enum
 from typing import Any
 
 import numpy as np
@@ -35,57 +35,37 @@ from ..errors import SpecificationInfeasible, ValidationError
 from ..gains import PIDGains
 from .limits import LimitCheck, LimitKind
 from .problem import DesignProblem
+from .scenarios import Scenario
 from .validation_plan import ValidationPlan
 
-__all__ = ["BackOff", "BackOffStep", "RunPeaks", "Scenario", "ScenarioKind", "Validation",
-           "back_off", "run_scenarios", "scenario_set", "simulate_scenario", "validate"]
+__all__ = ["BackOff", "BackOffStep", "RunPeaks", "Validation", "back_off", "reseeded",
+           "run_scenarios", "scenario_set", "simulate_scenario", "validate"]
 
 Progress = Callable[[str], None]
 
 #: Back-off steps of alpha1 before the design gives up.
 MAX_BACKOFF = 12
+#: The worst validation run's replay spec, as ``elgain design --out`` writes it.
+REPLAY_FILE = "worst_x_inf.spec.json"
 
 _COMPONENTS = ("eps", "e", "edot", "tau", "dtau")
 
 
-class ScenarioKind(Enum):
-    """Where a validation scenario's plant comes from."""
-
-    NOMINAL = "nominal"
-    CORNER = "corner"
-    MONTE_CARLO = "monte carlo"
-
-
-@dataclass(frozen=True)
-class Scenario:
-    """One validation run: a plant and a fresh noise seed.
-
-    Attributes
-    ----------
-    kind : ScenarioKind
-    seed : int
-        Noise seed of the run.
-    label : str
-        What the plant is, e.g. ``"nominal plant"``.
-    """
-
-    kind: ScenarioKind
-    seed: int
-    label: str = "nominal plant"
-
-    @property
-    def name(self) -> str:
-        return f"{self.label}, noise seed {self.seed}"
-
-
 def scenario_set(p: DesignProblem) -> tuple[Scenario, ...]:
-    """The scenarios every design is validated on: the nominal plant with fresh seeds.
+    """The scenarios every design is validated on (the problem's scenario set)."""
+    return p.scenarios.scenarios
 
-    The one place that decides which plants are validated (uncertain plants, corners of an
-    uncertainty set and Monte Carlo populations plug in here).
-    """
-    return tuple(Scenario(ScenarioKind.NOMINAL, seed)
-                 for seed in p.plan.seeds(p.spec.noise_seed))
+
+def reseeded(p: DesignProblem, seeds: Sequence[int]) -> tuple[Scenario, ...]:
+    """The set's plants (cycled, nominal first) run with the given noise seeds: more fresh runs
+    (out-of-sample studies) or the design seed itself (``bound``'s calibration)."""
+    plants: list[Scenario] = []
+    for sc in p.scenarios.scenarios:
+        if all(sc.parameters != q.parameters for q in plants):
+            plants.append(sc)
+    return tuple(replace(plants[k % len(plants)], index=k, noise_seed=int(seed),
+                         name=f"{plants[k % len(plants)].name.split(' #')[0]} (seed {seed})")
+                 for k, seed in enumerate(seeds))
 
 
 @dataclass(frozen=True)
@@ -108,45 +88,24 @@ class RunPeaks:
         return max(self.per_joint[key.removesuffix("_inf")])
 
 
-def _peaks(names: Sequence[str], values: np.ndarray, n: int) -> tuple[dict[str, list], float]:
-    by_name = dict(zip(names, np.asarray(values, dtype=float).ravel().tolist(), strict=True))
-    per = {c: [by_name[f"{c}[{i}]"] for i in range(n)] for c in _COMPONENTS}
-    return per, by_name.get("w_eff_2", math.nan)
-
-
-def validation_horizon(p: DesignProblem) -> Any:
-    """The compiled horizon over T_v with every series: the same function (memoized) that
-    :func:`simulate_scenario` and the torque-load refinement use, so it is built once."""
-    from ..simulate.horizon import build_horizon
-
-    return build_horizon(p.model, "pid", p.horizon, p.spec.period, outputs="series",
-                         compiled="auto")
-
-
-def run_scenarios(p: DesignProblem, gains: PIDGains, scenarios: Sequence[Scenario]
-                  ) -> tuple[RunPeaks, ...]:
-    """Each scenario over the validation horizon (compiled horizon, peaks only)."""
-    hz = validation_horizon(p)
-    r = hz.signal_samples(p.reference, p.disturbance)
+def run_scenarios(p: DesignProblem, gains: PIDGains,
+                  scenarios: Sequence[Scenario] | None = None) -> tuple[RunPeaks, ...]:
+    """Each scenario over the validation horizon: its plant, its noise seed, the spec's
+    effects (:class:`~elgain_opt.design.design_loop.DesignLoop`; the same peaks as
+    :meth:`ScenarioSet.run`)."""
     s = p.spec
     out = []
-    for sc in scenarios:
-        noise = hz.noise_samples(s.velocity_noise_std, s.position_noise_std, sc.seed)
-        pk = hz.evaluate(r=r, noise=noise, kp=gains.kp, ki=gains.ki,
-                         alpha=np.array([gains.alpha]))["peaks"]
-        per, W = _peaks(hz.peak_names, pk, p.n)
-        out.append(RunPeaks(sc, per, W, bool(np.all(np.isfinite(pk)))))
+    for sc in scenario_set(p) if scenarios is None else scenarios:
+        pk = p.loop.peaks(gains, sc, s.velocity_noise_std, s.position_noise_std)
+        finite = bool(np.isfinite(pk.x_inf) and np.all(np.isfinite(pk.tau))
+                      and np.all(np.isfinite(pk.dtau)))
+        out.append(RunPeaks(sc, pk.per_joint(), float(pk.w_eff_2), finite))
     return tuple(out)
 
 
 def simulate_scenario(p: DesignProblem, gains: PIDGains, scenario: Scenario) -> Any:
-    """The scenario's run with its time series (:func:`elgain_opt.simulate.horizon.simulate`)."""
-    from ..simulate.horizon import simulate
-
-    s = p.spec
-    return simulate(p.model, gains, p.reference, p.horizon, s.period, disturbance=p.disturbance,
-                    noise_std=s.velocity_noise_std, position_noise_std=s.position_noise_std,
-                    seed=scenario.seed, bounds=False)
+    """The scenario's run with its time series (:meth:`ScenarioSet.simulate`)."""
+    return p.scenarios.simulate(gains, scenario, bounds=False)
 
 
 def _checks(p: DesignProblem, runs: Sequence[RunPeaks]) -> tuple[LimitCheck, ...]:
@@ -159,12 +118,16 @@ def _checks(p: DesignProblem, runs: Sequence[RunPeaks]) -> tuple[LimitCheck, ...
             if math.isfinite(lim[i]):
                 worst = max(runs, key=lambda r: _nan_high(r.per_joint[comp][i]))
                 out.append(LimitCheck(kind, float(worst.per_joint[comp][i]), float(lim[i]), i,
-                                      scenario=worst.scenario.name))
+                                      scenario=_label(worst.scenario)))
     for key, target in p.spec.targets.items():
         worst = max(runs, key=lambda r: _nan_high(r.metric(key)))
         out.append(LimitCheck(LimitKind.TARGET, float(worst.metric(key)), float(target),
-                              metric=key, scenario=worst.scenario.name))
+                              metric=key, scenario=_label(worst.scenario)))
     return tuple(out)
+
+
+def _label(sc: Scenario) -> str:
+    return f"{sc.name}, noise seed {sc.noise_seed}"
 
 
 def _nan_high(v: float) -> float:
@@ -207,7 +170,7 @@ class Validation:
 
     @property
     def seed(self) -> int:
-        return self.worst.scenario.seed
+        return self.worst.scenario.noise_seed
 
     @property
     def finite(self) -> bool:
@@ -263,26 +226,13 @@ class Validation:
                            f", so with confidence {c:g} a run breaks a limit with probability "
                            f"<= {bound:.3g} (Clopper-Pearson, no failure in {R} runs)"))}
 
-    def replay(self, p: DesignProblem, gains: PIDGains) -> dict[str, Any]:
-        """The worst run as a command that replays it, and its scenario as spec fields."""
-        s = p.spec
+    def replay(self) -> dict[str, Any]:
+        """The worst run as a spec that replays exactly it (its plant pinned, its seed, T_v),
+        and the command that runs it (``elgain design --out DIR`` writes both files)."""
         sc = self.worst.scenario
-        args = ["elgain", "simulate", "--model", s.model, "--kp", _csv(gains.kp), "--ki",
-                _csv(gains.ki), "--alpha0", repr(gains.alpha0), "--alpha1", repr(gains.alpha1),
-                "--duration", repr(self.horizon), "--dt", repr(s.period), "--noise-std",
-                repr(s.velocity_noise_std), "--position-noise-std",
-                repr(s.position_noise_std), "--seed", str(sc.seed)]
-        if isinstance(s.reference, tuple):
-            args += ["--reference", *s.reference]
-        if s.disturbance is not None or s.disturbance_bound:
-            args += ["--disturbance", *p.disturbance_exprs]
-        if s.locked_joints:
-            args += ["--locked-joints", ",".join(s.locked_joints)]
-        if s.armature is not None:
-            args += ["--armature", _csv(s.armature)]
-        return {"scenario": sc.name, "kind": sc.kind.value,
-                "spec": {"duration": self.horizon, "noise": {"seed": sc.seed}},
-                "command": shlex.join(args)}
+        return {"scenario": _label(sc), "kind": sc.kind.value, "noise_seed": sc.noise_seed,
+                "spec": sc.to_spec(), "file": REPLAY_FILE,
+                "command": f"elgain robustness DIR/{REPLAY_FILE} --gains DIR/gains.json"}
 
     def to_dict(self, p: DesignProblem, gains: PIDGains) -> dict[str, Any]:
         """The report's ``validation`` record: the worst case over every run first."""
@@ -294,11 +244,12 @@ class Validation:
                                "all_limits_met": self.all_limits_met, "finite": self.finite,
                                "settings": self.settings, "horizon": self.horizon,
                                "runs": len(self.runs),
-                               "worst": {"scenario": self.worst.scenario.name,
+                               "worst": {"scenario": _label(self.worst.scenario),
                                          "x_inf": self.worst.x_inf},
                                "guarantee": self.guarantee(p),
-                               "replay": self.replay(p, gains),
-                               "per_run": [{"scenario": r.scenario.name, "seed": r.scenario.seed,
+                               "replay": self.replay(),
+                               "per_run": [{"scenario": _label(r.scenario),
+                                            "seed": r.scenario.noise_seed,
                                             "x_inf": r.x_inf, "tau_inf": r.metric("tau_inf"),
                                             "dtau_inf": r.metric("dtau_inf"),
                                             "limits_met": _run_meets(p, r)}
@@ -307,10 +258,6 @@ class Validation:
             out["x_bound"] = list(self.x_bound)
             out["bounds_held"] = self.bounds_held
         return out
-
-
-def _csv(values: Sequence[float]) -> str:
-    return ",".join(repr(float(v)) for v in values)
 
 
 def _run_meets(p: DesignProblem, r: RunPeaks) -> bool:
@@ -345,8 +292,9 @@ def validate(p: DesignProblem, gains: PIDGains,
                           "the controller only"),
                 "disturbance": p.disturbance_text, "reference": res.settings["reference"],
                 "sampling": res.settings["sampling"],
-                "scenarios": sorted({sc.label for sc in scenarios}),
-                "seeds": [sc.seed for sc in scenarios]}
+                "scenarios": sorted({sc.kind.value for sc in scenarios}),
+                "effects": p.scenarios.effects.describe(),
+                "seeds": [sc.noise_seed for sc in scenarios]}
     return Validation(p.plan, p.horizon, runs, _checks(p, runs), worst, res, settings)
 
 

@@ -55,7 +55,7 @@ def test_tracking_on_a_short_horizon(tmp_path, capsys):
     assert data["validation"]["all_limits_met"]
     sol = data["solution"]
     assert sol["objective"] <= sol["start_metric"]
-    assert data["seeds"]["validation"] == list(range(1, 21))
+    assert len(set(data["seeds"]["validation"])) == 20
     assert data["seeds"]["design"] not in data["seeds"]["validation"]
 
 

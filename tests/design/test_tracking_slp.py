@@ -11,9 +11,8 @@ from hypothesis import strategies as st
 
 from elgain_opt.design.problem import prepare, refine_load
 from elgain_opt.design.tracking_slp import DesignRuns, solve_tracking, window_peaks
-from elgain_opt.design.validation import Scenario, ScenarioKind, run_scenarios
+from elgain_opt.design.validation import reseeded, run_scenarios
 from elgain_opt.design.validation_plan import ValidationPlan, design_seeds
-from elgain_opt.errors import ValidationError
 
 
 @given(st.lists(st.floats(0, 10), min_size=1, max_size=60), st.integers(1, 9),
@@ -47,7 +46,7 @@ def test_tracking_generalises_out_of_sample(paper, tracking):
     8-s tracking gave 0.0385 against 0.0246), and on the validation set it is better."""
     spec = paper.problem.spec
     p32 = prepare(spec, plan=ValidationPlan(horizon_factor=4))
-    scen = [Scenario(ScenarioKind.NOMINAL, 500 + k) for k in range(20)]
+    scen = reseeded(p32, [500 + k for k in range(20)])
     x_paper = [r.x_inf for r in run_scenarios(p32, paper.gains, scen)]
     x_track = [r.x_inf for r in run_scenarios(p32, tracking.gains, scen)]
     assert max(x_track) <= max(x_paper)
@@ -66,11 +65,13 @@ def test_forward_differences_match_the_derivative_of_the_simulation(spec_with):
     runs = DesignRuns(p, design_seeds(p.spec.noise_seed, 1), "x")
     theta = np.r_[np.log([60.0, 40.0]), np.log([20.0, 10.0]), math.log(10.0)]
     X0 = runs.states(theta)[1]
-    hz = build_horizon(p.model, "pid", p.horizon, p.spec.period, outputs="series")
+    loop = runs.loop
+    hz = build_horizon(p.model, "pid", p.horizon, p.spec.period, outputs="series",
+                       effects=p.scenarios.effects)  # the same loop, uncompiled
     th = ca.MX.sym("th", 5)
-    out = hz.function(x0=ca.DM(hz.start_state(runs.r)), r=ca.DM(runs.r.T),
-                      noise=ca.DM(runs.noises[1].T), kp=ca.exp(th[:2]), ki=ca.exp(th[2:4]),
-                      alpha=p.spec.alpha0 + ca.exp(th[4]))
+    fixed = {k: ca.DM(np.asarray(v, dtype=float)) for k, v in loop.fixed.items()}
+    out = hz.function(r=ca.DM(loop.r.T), noise=ca.DM(runs.noises[1].T), kp=ca.exp(th[:2]),
+                      ki=ca.exp(th[2:4]), alpha=p.spec.alpha0 + ca.exp(th[4]), **fixed)
     J = ca.Function("J", [th], [ca.jacobian(ca.vec(out["eps"][:, -1]), th)])(theta)
     for k in range(5):
         step = np.zeros(5)
@@ -79,12 +80,14 @@ def test_forward_differences_match_the_derivative_of_the_simulation(spec_with):
         assert fd == pytest.approx(np.asarray(J)[:, k], rel=1e-4, abs=1e-9)
 
 
-def test_design_seeds_must_not_be_validation_seeds(problem, paper):
-    from dataclasses import replace
-
-    clash = replace(problem, plan=ValidationPlan(first_seed=problem.spec.noise_seed))
-    with pytest.raises(ValidationError, match="validation_seed"):
-        solve_tracking(clash, paper.gains)
+def test_design_seeds_are_never_validation_seeds(spec_with, paper):
+    """With the validation seeds starting at the spec's own seed, tracking moves its design
+    seed off them."""
+    p = prepare(spec_with(), plan=ValidationPlan(first_seed=0))
+    taken = {sc.noise_seed for sc in p.scenarios.scenarios}
+    assert 0 in taken
+    sol = solve_tracking(p, paper.gains)
+    assert not set(sol.extra["design_seeds"]) & taken
 
 
 def _gains():

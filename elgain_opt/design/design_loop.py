@@ -1,0 +1,84 @@
+"""The closed loop the design simulates: the scenario set's plant over the validation horizon.
+
+The design's own simulations -- the torque-load refinement and the ``tracking`` design runs
+on the *nominal* plant of the spec's scenario set (:mod:`elgain_opt.design.scenarios`: every
+parameter at its value, the payload at the middle of its range), and the validation runs on
+every plant of the set -- run with the spec's actuator effects and friction over the
+validation horizon T_v. :class:`DesignLoop` holds that compiled horizon (one, memoized) and
+evaluates it for given gains, noise and plant parameters, one buffered call per run (a few
+milliseconds each: cheaper than setting up a mapped population for the twenty-odd runs of a
+design).
+"""
+
+from __future__ import annotations
+
+from collections.abc import Sequence
+from dataclasses import dataclass
+from typing import Any
+
+import numpy as np
+
+from ..gains import PIDGains
+from ..simulate.horizon import Horizon, build_horizon
+from ..simulate.peaks import Peaks
+from .scenarios import Scenario, ScenarioSet
+
+__all__ = ["DesignLoop"]
+
+
+@dataclass(frozen=True, eq=False)
+class DesignLoop:
+    """The plant family of a scenario set as a compiled horizon of the gains.
+
+    Attributes
+    ----------
+    horizon : Horizon
+        Series outputs over T_v, with the set's effects (and parameters, for a plant family).
+    r : numpy.ndarray
+        The signal samples (reference, disturbance).
+    fixed : dict
+        The inputs other than gains, noise and parameters (x0, effects).
+    nominal : numpy.ndarray or None
+        The nominal scenario's parameters (None for a plant without parameters).
+    """
+
+    horizon: Horizon
+    r: np.ndarray
+    fixed: dict[str, Any]
+    nominal: np.ndarray | None
+
+    @classmethod
+    def of(cls, sset: ScenarioSet) -> DesignLoop:
+        plant = sset.plant
+        chain = plant if plant.chain is not None else None
+        hz = build_horizon(plant.model, "pid", sset.duration, sset.spec.period,
+                           parametric=plant.parametric, outputs="series", compiled="auto",
+                           effects=sset.effects, plant=chain)
+        r = hz.signal_samples(sset.reference, sset.disturbance)
+        fixed: dict[str, Any] = {"x0": hz.start_state(r),
+                                 **hz.effect_inputs(sset.effects, plant.revolute)}
+        nominal = np.array(sset.scenarios[0].parameters, dtype=float) if plant.parametric \
+            else None
+        return cls(hz, r, fixed, nominal)
+
+    def noise(self, velocity_std: float, position_std: float, seed: int) -> np.ndarray:
+        return self.horizon.noise_samples(velocity_std, position_std, seed)
+
+    def run(self, gains: PIDGains, noise: np.ndarray | None = None,
+            parameters: Sequence[float] | None = None) -> dict[str, np.ndarray]:
+        """Every series (time-major) and the peaks of one run at ``gains``: noise-free by
+        default, on the nominal plant unless ``parameters`` are given."""
+        args = {"r": self.r, **self.fixed, "kp": gains.kp, "ki": gains.ki,
+                "alpha": np.array([gains.alpha])}
+        if noise is not None:
+            args["noise"] = noise
+        if self.nominal is not None:
+            args["p"] = self.nominal if parameters is None else np.asarray(parameters, float)
+        return self.horizon.evaluate(**args)
+
+    def peaks(self, gains: PIDGains, scenario: Scenario, velocity_std: float,
+              position_std: float) -> Peaks:
+        """The peaks of one scenario of the set (its plant, its noise seed)."""
+        noise = self.noise(velocity_std, position_std, scenario.noise_seed)
+        out = self.run(gains, noise, scenario.parameters if self.nominal is not None else None)
+        return self.horizon.peaks_of(out["peaks"])
