@@ -298,7 +298,7 @@ def _inertia(model: EulerLagrangeModel, sset: ScenarioSet, given: tuple[Any, Any
 def _noise_levels(spec: PerformanceSpec, sset: ScenarioSet, horizon: float) -> NoiseLevels:
     """The measurement noise the law sees: the spec's, the encoder's rounding, and a
     differenced velocity (:class:`~elgain_opt.design.torque_model.NoiseLevels`)."""
-    act = sset.effects.actuator
+    act = sset.effects.for_joints(sset.model.n).actuator
     steps: tuple[float, ...] = ()
     if act.quantization:
         steps = tuple((2 * math.pi if rev else 1.0) / counts

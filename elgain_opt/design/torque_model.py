@@ -177,7 +177,10 @@ class NoiseLevels:
     quantization_step : tuple of float
         Encoder resolution Delta_i per joint (2 pi / counts or 1 / counts; empty: none). Its
         rounding error is modelled as independent per sample with variance Delta_i^2 / 12
-        (uniform), added to the position noise.
+        (uniform), added to the position noise. Rounding errors are bounded (|eta| <=
+        Delta / 2) and, on a slowly moving joint sampled fast, correlated: for a differenced
+        velocity, where they dominate, the model overestimates the torque rate (about 3x for
+        a 2^14-count encoder at 1 kHz, tests/design/test_torque_model.py): an upper model.
     difference_velocity : bool
         The law's velocity is the backward difference of the measured position, (q_m,k -
         q_m,k-1) / dt, instead of qd + n_v: its noise is then that of the position error eta,

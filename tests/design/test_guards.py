@@ -43,3 +43,17 @@ def test_guard_family_caps_ki_and_alpha_as_it_states(problem):
     cap = g.ki_cap(30.0, kp)
     assert np.allclose(30.0 * kp, problem.stability_factor * problem.m_hi * cap)
     assert g.alpha_max() * problem.spec.period == pytest.approx(problem.m_lo, rel=1e-12)
+
+
+@given(st.integers(0, 6), st.floats(0.01, 0.99), st.booleans())
+def test_the_sampling_guard_with_delay_is_the_schur_boundary(D, frac, inside):
+    """z^(D+1) - z^D + a (the velocity loop with D samples of delay) is Schur stable iff
+    a < 2 sin(pi / (2 (2D + 1))); the guard keeps half of that (alpha dt <= m_* factor)."""
+    from elgain_opt.design.guards import HeuristicGuards
+
+    g = HeuristicGuards(2.0, 1.0, 2.0, 1.0, D)
+    bound = 2 * g.delay_factor
+    a = bound * (frac if inside else 1 + frac)
+    roots = np.roots([1.0, -1.0, *([0.0] * (D - 1)), a] if D else [1.0, a - 1.0])
+    assert (np.abs(roots).max() < 1) == inside
+    assert g.alpha_max() == pytest.approx(bound / 2)
