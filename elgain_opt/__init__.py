@@ -100,7 +100,9 @@ def example_path(name: str) -> Path:
 
     ``"paper_2dof.toml"`` is the paper's specification (the repository's
     ``examples/paper_2dof.toml``, the default of ``PerformanceSpec.from_toml()``);
-    ``"rp_arm.toml"`` a model file (a revolute-prismatic arm).
+    ``"rp_arm.toml"`` a model file (a revolute-prismatic arm); ``"arm7_real.toml"`` the
+    7-joint arm of ``"arm7.urdf"`` with a payload range, delay, saturation, friction and an
+    encoder-differenced velocity.
 
     Raises
     ------

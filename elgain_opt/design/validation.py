@@ -249,6 +249,7 @@ class Validation:
                                "guarantee": self.guarantee(p),
                                "replay": self.replay(),
                                "per_run": [{"scenario": _label(r.scenario),
+                                            "kind": r.scenario.kind.value,
                                             "seed": r.scenario.noise_seed,
                                             "x_inf": r.x_inf, "tau_inf": r.metric("tau_inf"),
                                             "dtau_inf": r.metric("dtau_inf"),
