@@ -34,6 +34,8 @@ from mpmath import iv
 
 __all__ = [
     "Bound",
+    "affine_monomials",
+    "affine_vertices",
     "eig_extremes_vertices",
     "interval_function",
     "interval_sup",
@@ -326,3 +328,62 @@ def interval_sup(exprs: Sequence[sp.Expr], args: Sequence[sp.Symbol], ranges: np
             heapq.heappush(heap, (-evaluate(child), next(counter), child))
             evals += 1
     return -heap[0][0], evals
+
+
+def affine_monomials(M: sp.Matrix, symbols: Sequence[sp.Symbol]
+                     ) -> tuple[sp.ImmutableMatrix, list[sp.Expr], list[sp.ImmutableMatrix]]:
+    """Write M = A0 + sum_k mu_k A_k with mu_k the distinct monomials in ``symbols``.
+
+    After expansion, every term of every entry is (rational coefficient) x (a product of
+    functions of ``symbols``); each distinct product is one mu_k (e.g. sin(q2) v1 for the
+    Coriolis Jacobian of the paper's arm). Exact SymPy coefficient matrices.
+    """
+    Mx = sp.Matrix(M).applyfunc(sp.expand)
+    rows, cols = Mx.shape
+    A0 = sp.zeros(rows, cols)
+    found: dict[str, tuple[sp.Expr, sp.Matrix]] = {}
+    for i in range(rows):
+        for j in range(cols):
+            for term in sp.Add.make_args(Mx[i, j]):
+                if term == 0:
+                    continue
+                coeff, rest = term.as_independent(*symbols, as_Add=False)
+                if rest == 1:
+                    A0[i, j] += coeff
+                    continue
+                key = sp.srepr(rest)
+                if key not in found:
+                    found[key] = (rest, sp.zeros(rows, cols))
+                found[key][1][i, j] += coeff
+    monos = [v[0] for v in found.values()]
+    return (sp.ImmutableMatrix(A0), monos,
+            [sp.ImmutableMatrix(v[1]) for v in found.values()])
+
+
+def affine_vertices(M: sp.Matrix, symbols: Sequence[sp.Symbol], box: np.ndarray, *,
+                    max_monomials: int = 6):
+    """Matrices whose convex hull contains M(x) for every x in ``box``, or None.
+
+    M = A0 + sum_k mu_k(x) A_k (:func:`affine_monomials`); each mu_k ranges in an interval over
+    the box (interval arithmetic, outward rounded), and M(x) lies in the hull of the 2**K
+    corner matrices. Returns (float vertices (2**K, r, c), exact vertices as lists of SymPy
+    Rationals) or None with more than ``max_monomials`` monomials.
+    """
+    A0, monos, mats = affine_monomials(M, symbols)
+    if len(monos) > max_monomials:
+        return None
+    lo_hi = []
+    if monos:
+        f = interval_function(monos, symbols)
+        vals = f(*[iv.mpf([float(a), float(b)]) for a, b in box])
+        for v in vals:
+            lo_hi.append((float(v.a), float(v.b)) if hasattr(v, "a") else (float(v), float(v)))
+    corners = list(itertools.product(*lo_hi)) if monos else [()]
+    exact = []
+    for corner in corners:
+        Mv = sp.Matrix(A0)
+        for c, Ak in zip(corner, mats, strict=True):
+            Mv += sp.Rational(c) * Ak
+        exact.append(sp.ImmutableMatrix(Mv))
+    floats = np.array([np.array(m.tolist(), dtype=float) for m in exact])
+    return floats, exact

@@ -472,6 +472,112 @@ class SerialChain:
         return tuple(0.0 if j.revolute else max(abs(float(j.range[0])), abs(float(j.range[1])))
                      for j in self.joints)
 
+    def _levers(self) -> tuple[np.ndarray, list[float], list[float], list[bool]]:
+        """R[k, b] >= |c_b - o_k| (k <= b), masses, lambda_max of the inertias, revolute flags."""
+        n = self.n
+        trans = [float(np.linalg.norm(np.array(j.translation.tolist(), dtype=float)))
+                 for j in self.joints]
+        stroke = [0.0 if j.revolute else max(abs(float(j.range[0])), abs(float(j.range[1])))
+                  for j in self.joints]
+        R = np.zeros((n, n))
+        masses, lams = [], []
+        for b, body in enumerate(self.bodies):
+            com = float(np.linalg.norm(np.array(body.com.tolist(), dtype=float)))
+            masses.append(float(body.mass))
+            lams.append(float(np.linalg.eigvalsh(np.array(body.inertia.tolist(),
+                                                          dtype=float))[-1]))
+            for k in range(b + 1):
+                R[k, b] = sum(trans[j] + stroke[j] for j in range(k + 1, b + 1)) + com
+        return R, masses, lams, [j.revolute for j in self.joints]
+
+    def loop_constants(self):
+        """Structural constants c^*, L_M, L_C, L_g and sup|g_i| of the closed-loop certificate.
+
+        Sound for every q (prismatic strokes within their limits), from the chain's numbers
+        only (no SymPy terms). With R_kb >= |c_b - o_k| (triangle inequality over the joint
+        offsets, strokes and |com_b|, as in :meth:`inertia_ceiling`):
+
+        * the COM velocity column of body b for joint k is a_k x (c_b - o_k) (revolute,
+          |.| <= R_kb) or a_k (prismatic, |.| = 1); a derivative of a product of f rotating
+          vectors (unit axes, levers, the body's rotation) w.r.t. a joint angle is a sum of f
+          such products with one more factor a_j x (.), so the d-th derivative is at most
+          f (f + 1) ... (f + d - 1) times the product of the factors' norms;
+        * g_k = g0 sum_{b>=k} m_b dz_b/dq_k, so |g_k| <= g0 sum_b m_b |Jv_kb| and
+          |dg_k/dq_l| <= g0 sum_b m_b 2 R_max(k,l),b (1 where a prismatic joint enters);
+        * M_ij = sum_{b>=max(i,j)} m_b Jv_ib . Jv_jb + a_i^T R_b I_b R_b^T a_j + armature, which
+          does not depend on q_k for k <= min(i, j) (a rigid motion of all its vectors); the
+          other first (second) derivatives are bounded by the product rule above with
+          f = f_i + f_j (two per revolute lever, one per prismatic axis) and f = 4 for the
+          rotational term;
+        * C_k,ij = (dM_ij/dq_k + dM_ik/dq_j - dM_kj/dq_i) / 2 (Christoffel), so c^* and L_C
+          follow from the bounds of dM and d^2 M by the triangle inequality, in the Frobenius
+          forms of :class:`elgain_opt.model.properties.LoopConstants`.
+
+        Conservative; the tests check they are never below sampled values.
+        """
+        from .properties import LoopConstants
+
+        n = self.n
+        g0 = float(self.gravity)
+        R, masses, lams, rev = self._levers()
+
+        def jv(k: int, b: int) -> float:  # bound on |Jv_kb|
+            return 0.0 if k > b else (R[k, b] if rev[k] else 1.0)
+
+        def f(k: int) -> int:
+            return 2 if rev[k] else 1
+
+        g_joint = [g0 * sum(masses[b] * jv(k, b) for b in range(k, n)) for k in range(n)]
+        G = np.zeros((n, n))
+        for k in range(n):
+            for l_ in range(n):
+                tot = 0.0
+                for b in range(max(k, l_), n):
+                    if rev[k] and rev[l_]:
+                        tot += masses[b] * 2 * R[max(k, l_), b]
+                    elif rev[k] or rev[l_]:
+                        tot += masses[b]
+                G[k, l_] = g0 * tot
+        D1 = np.zeros((n, n, n))  # |dM_ij/dq_k|
+        D2 = np.zeros((n, n, n, n))  # |d^2 M_ij/dq_l dq_k|
+        for i in range(n):
+            for j in range(n):
+                for b in range(max(i, j), n):
+                    ff = f(i) + f(j)
+                    lin = masses[b] * jv(i, b) * jv(j, b)
+                    rot = lams[b] if (rev[i] and rev[j]) else 0.0
+                    for k in range(n):
+                        if k <= min(i, j) or k > b or not rev[k]:
+                            # invariance, no dependence, or a prismatic joint: below
+                            if k > min(i, j) and k <= b and not rev[k]:
+                                D1[k, i, j] += masses[b] * ff  # translations: one lever
+                            continue
+                        D1[k, i, j] += ff * lin + 4 * rot
+                        for l_ in range(n):
+                            if l_ <= min(i, j) or l_ > b:
+                                continue
+                            D2[l_, k, i, j] += ff * (ff + 1) * lin + 20 * rot \
+                                if rev[l_] else masses[b] * ff * (ff + 1)
+        Ck = np.zeros((n, n, n))
+        dCk = np.zeros((n, n, n, n))
+        for k in range(n):
+            for i in range(n):
+                for j in range(n):
+                    Ck[k, i, j] = (D1[k, i, j] + D1[j, i, k] + D1[i, k, j]) / 2
+                    for l_ in range(n):
+                        dCk[l_, k, i, j] = (D2[l_, k, i, j] + D2[l_, j, i, k]
+                                            + D2[l_, i, k, j]) / 2
+        up = 1 + 1e-12
+        return LoopConstants(
+            c_star=float(np.sqrt(np.sum(Ck ** 2))) * up,
+            L_M=float(np.sqrt(np.sum(D1 ** 2))) * up,
+            L_C=float(np.sqrt(np.sum(dCk ** 2))) * up,
+            L_g=float(np.sqrt(np.sum(G ** 2))) * up,
+            g_joint=tuple(v * up for v in g_joint),
+            everywhere=all(rev), certified=True,
+            method="structural bounds from the chain's masses, levers and inertias "
+                   "(SerialChain.loop_constants)")
+
     # ---- numbers for the builders --------------------------------------------------------
     def _numbers(self, conv: Callable[[sp.Expr], Any]) -> list[dict[str, Any]]:
         """Per joint: its data (and its body's) converted to one scalar type."""

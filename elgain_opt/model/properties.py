@@ -404,3 +404,135 @@ def _check_symbolic(model: EulerLagrangeModel, *, lyapunov: bool, samples: int,
                                                                           seed=seed),
         lyapunov=lyap,
     )
+
+
+# ---- constants of the closed-loop certificate --------------------------------------------------
+
+@dataclass(frozen=True)
+class LoopConstants:
+    """Sound constants of the model over a box of joint positions (closed-loop certificate).
+
+    Attributes
+    ----------
+    c_star : float
+        |C(q, x) y| <= c_star |x| |y| (3.4), as (sum_k ||dC/dqd_k||_F^2)^(1/2).
+    L_M : float
+        ||M(q) - M(q')||_2 <= L_M |q - q'| and ||Mdot|| <= L_M |qd|, as
+        (sum_k ||dM/dq_k||_F^2)^(1/2).
+    L_C : float
+        |C(q, x) x - C(q', x) x| <= L_C |q - q'| |x|^2, as the Frobenius norm of the
+        q-derivatives of the Christoffel coefficients.
+    L_g : float
+        ||G(q)||_2 <= L_g with G = dg/dq (so g is L_g-Lipschitz), as a Frobenius bound.
+    g_joint : tuple of float
+        sup |g_i(q)| per joint.
+    everywhere : bool
+        True when the constants hold for every q (structural bounds), not only in the box.
+    certified : bool
+        True when every constant is proved (interval arithmetic or structure).
+    method : str
+        How they were obtained.
+    """
+
+    c_star: float
+    L_M: float
+    L_C: float
+    L_g: float
+    g_joint: tuple[float, ...]
+    everywhere: bool
+    certified: bool
+    method: str
+
+    def to_dict(self) -> dict[str, Any]:
+        return {"c_star": self.c_star, "L_M": self.L_M, "L_C": self.L_C, "L_g": self.L_g,
+                "g_joint": list(self.g_joint), "everywhere": self.everywhere,
+                "certified": self.certified, "method": self.method}
+
+
+class LoopConstantsEvaluator:
+    """Compiles the interval forms of a SymPy model's derivatives once; evaluates on boxes.
+
+    Each quantity is bounded on a box by splitting it into at most ``splits`` sub-boxes along
+    the coordinates the expressions depend on and taking the largest interval bound (sound:
+    interval arithmetic with outward rounding on each sub-box).
+    """
+
+    def __init__(self, model: EulerLagrangeModel, splits: int = 16):
+        from .bounds import interval_function
+
+        self.model = model
+        self.splits = splits
+        q = list(model.q)
+        slices = _coriolis_slices(model)
+        dM = [sp.Matrix(model.M).diff(k) for k in q]
+        Gx = sp.Matrix(model.g).jacobian(q)
+        groups = {
+            "c_star": [e for Ck in slices for e in Ck],
+            "L_M": [e for D in dM for e in D],
+            "L_C": [e for Ck in slices for k in q for e in sp.Matrix(Ck).diff(k)],
+            "L_g": list(Gx),
+        }
+        self._fn = {}
+        for name, exprs in groups.items():
+            exprs = [e for e in exprs if e != 0]
+            used = [i for i, s in enumerate(q) if any(s in e.free_symbols for e in exprs)]
+            self._fn[name] = (interval_function(exprs, q) if exprs else None, used)
+        g = [e for e in model.g]
+        used_g = [i for i, s in enumerate(q) if any(s in e.free_symbols for e in g)]
+        self._g = (interval_function(g, q), used_g)
+
+    def _boxes(self, box: np.ndarray, used: list[int]) -> list[np.ndarray]:
+        boxes = [np.array(box, dtype=float)]
+        while used and len(boxes) * 2 <= self.splits:
+            nxt = []
+            for b in boxes:
+                k = used[int(np.argmax([b[i, 1] - b[i, 0] for i in used]))]
+                mid = b[k].mean()
+                lo, hi = b.copy(), b.copy()
+                lo[k, 1] = mid
+                hi[k, 0] = mid
+                nxt += [lo, hi]
+            boxes = nxt
+        return boxes
+
+    def _sup(self, f: Any, used: list[int], box: np.ndarray) -> np.ndarray:
+        from mpmath import iv
+
+        best = None
+        for b in self._boxes(box, used):
+            vals = f(*[iv.mpf([float(lo), float(hi)]) for lo, hi in b])
+            mags = np.array([float(abs(v).b) if hasattr(v, "b") else abs(float(v))
+                             for v in vals])
+            best = mags if best is None else np.maximum(best, mags)
+        return best
+
+    def __call__(self, box: Any = None) -> LoopConstants:
+        box = self.model.ranges_float if box is None else np.asarray(box, dtype=float)
+        out = {}
+        for name, (f, used) in self._fn.items():
+            if f is None:
+                out[name] = 0.0
+                continue
+            mags = self._sup(f, used, box)
+            out[name] = float(np.sqrt(np.sum(mags ** 2))) * (1 + 1e-12)
+        fg, used_g = self._g
+        gj = tuple(float(v) * (1 + 1e-12) for v in self._sup(fg, used_g, box))
+        return LoopConstants(out["c_star"], out["L_M"], out["L_C"], out["L_g"], gj,
+                             everywhere=False, certified=True,
+                             method="interval arithmetic on the SymPy derivatives over "
+                                    f"{self.splits} sub-boxes of the box")
+
+
+def loop_constants(model: EulerLagrangeModel, box: Any = None) -> LoopConstants:
+    """Sound :class:`LoopConstants` over ``box`` (default the ranges).
+
+    SymPy models: interval arithmetic (:class:`LoopConstantsEvaluator`). Chains without SymPy
+    terms: the structural bounds of :meth:`elgain_opt.model.chain.SerialChain.loop_constants`
+    (valid for every q). Otherwise a ``ValueError``.
+    """
+    if numeric_only(model):
+        chain = getattr(model, "chain", None)
+        if chain is None:
+            raise ValueError(f"model {model.name} has neither SymPy terms nor a chain to bound")
+        return chain.loop_constants()
+    return LoopConstantsEvaluator(model)(box)

@@ -1,0 +1,1310 @@
+"""A sufficient, exactly re-proved certificate of the nonlinear closed loop (3.1) + (4.1)-(4.2).
+
+Theorems 1 and 2 treat w of (4.3) as an external input, but w contains the error itself, so
+they say nothing about whether the loop stays bounded. This module proves it does -- or says
+which inequality failed -- and gives *a priori* bounds on ||eps||, ||e||, ||edot||, ||tau||
+that hold for every run of the given reference class and disturbance class.
+
+Error dynamics, shifted integrator
+----------------------------------
+With e = q_d - q, (3.1) and tau = alpha h + nu (nu: what sampling and noise add to the ideal law)
+give M(q) eddot = rho - alpha h - nu, rho = M(q) qdd_d + C(q, qd) qd + g(q) - d. Let
+ID(t) = M(q_d) qdd_d + C(q_d, qd_d) qd_d + g(q_d) be the inverse dynamics along the reference
+and shift the integrator by phi = (alpha K_I)^{-1} ID(t): eps~ = eps - phi. Then
+
+    eps~' = e - p + delta,                    p = phi' (bounded: needs qddd_d),
+    M(q) eddot = -alpha h~ + Drho - d - nu,   h~ = K_I eps~ + K_P e + edot,
+    Drho = [M(q) - M(q_d)] qdd_d + C(q, qd) qd - C(q_d, qd_d) qd_d + g(q) - g(q_d)
+         = D1 - Gbar e - Kc(q, qd_d) edot + C(q, edot) edot,
+
+with |D1| <= (L_M |qdd_d| + L_C |qd_d|^2) |e|, Gbar the mean of G = dg/dq on the segment
+[q_d, q], Kc(q, v) the Jacobian of C(q, v) v in v (|Kc| <= 2 c^* |qd_d|) and
+|C(q, edot) edot| <= c^* |edot|^2. The big exogenous term (gravity) has left the loop: what
+remains exogenous is p, d and nu; eps = eps~ + phi, and |phi_i| <= sup|ID_i| / (alpha K_I,i).
+
+Lyapunov function and the LMI
+-----------------------------
+V = 1/2 xi^T S xi + 1/2 zeta^T (Pi (x) M(q)) zeta,  xi = (eps~, e), zeta = (eps~, e, edot),
+Pi >= 0 (3 x 3, shared by the joints), S symmetric. The M-weighted part generalises (4.10)
+(Pi = l l^T with l = (K_I, K_P, 1)). Mdot = C + C^T ((iv)) enters only through
+1/2 zeta^T (Pi (x) Mdot) zeta <= L_M |qd| / 2 zeta^T (Pi (x) I) zeta, and M multiplies only
+derivatives that do not contain eddot, so Vdot + lambda V is affine in (M, Gbar, Kc). The
+condition
+
+    Vdot + lambda V - sum_i sigma_i |u_i|^2 + (S-procedure terms of the sectors) <= 0
+
+for all states and inputs (u = p, d, nu, delta) is an LMI in (Pi, S, sigma, tau) for fixed
+lambda. It is checked
+
+* ``vertex``: at every vertex of the polytope of (M, Gbar, Kc) over the region's box of q and
+  the reference's velocities, when M, G and Kc are affine in a few monomials of trigonometric
+  atoms and velocities (:func:`elgain_opt.model.bounds.affine_vertices`) -- exact for affine
+  dependence, since the matrices at each instant lie in the vertices' convex hull;
+* ``decoupled``: otherwise, with M = m_c I + Delta, ||Delta|| <= (m^* - m_*) / 2 as two
+  norm-bounded inputs, gravity as the sector [-L_g, L_g] and Kc as a sector; every term then
+  is a sum over joints, so the LMI splits into one small block per joint with shared
+  multipliers (cheap at n = 7 or 30).
+
+Peak-to-peak (invariant ellipsoid, Boyd et al. 1994, sec. 6.2.2): the LMI gives
+Vdot <= -lambda V + sum sigma_i U_i^2 while the sectors hold, so V(t) <= max(V(0),
+sum sigma_i U_i^2 / lambda) =: c, and |l^T x| <= sqrt(2 c l^T P_lo^{-1} l) with
+P_lo = S (+) 0 + Pi (x) m_* I <= the form of V (M >= m_* I).
+
+Region and first exit (proof sketch)
+------------------------------------
+The sectors' gains and nu's bound depend on the state: |edot| <= E_v, |e| <= E_e,
+|h~| <= H and q in the box B = q_d's box +- E_e. Choose (E_v, E_e, H); solve; if the ellipsoid
+{V <= c} has sup |edot| < E_v, sup |e| < E_e, sup |h~| < H (strictly), then the state never
+leaves it: let t1 be the first time any of the region's inequalities fails; on [0, t1] they
+hold, so V <= c there, so at t1 all hold strictly, and by continuity of the state they hold on
+[t1, t1 + h) -- contradicting the choice of t1. (E_v, E_e, H) are found by a fixed-point
+iteration; B must lie within the joint ranges unless a joint is revolute with a full-turn
+range and the model is 2 pi-periodic in it (an explicit checked inequality).
+
+Sampling and noise
+------------------
+The controller applies tau = alpha h_meas(t_k) over [t_k, t_k + dt) and integrates
+eps^c_{k+1} = eps^c_k + dt e_meas(t_k). With eps^c(t) the linear interpolation between samples
+(the state certified here; it differs from the true integral of e by a rounding that grows
+like t dt^2 sup|eddot| / 12), eps^c' = e + delta with |delta| <= dt E_v + sqrt(n) N_q, and
+nu = alpha (h_meas(t_k) - h(t)) obeys |nu| <= alpha dt sup|hdot| + alpha sqrt(n)
+(max K_P N_q + N_v), with |hdot| <= max K_I (E_e + sqrt(n) N_q) + max K_P E_v +
+(alpha H + |Drho| + D + |nu|) / m_* inside the region; solving for sup |nu| needs
+alpha dt < m_* (checked). N_q, N_v bound the position and velocity noise per joint and sample
+(:func:`gaussian_noise_bound`: a Gaussian quantile with a union bound over the samples of a
+horizon; the result then holds with the stated probability).
+
+Exact re-proof
+--------------
+The SDP (cvxpy + Clarabel) is accepted only when ``optimal``; then everything is rebuilt in
+rational arithmetic (:mod:`elgain_opt.certify.exact`): the multipliers taken exactly, every LMI
+block at every exact vertex, Pi >= 0, P_lo > 0, the level c, the region's strict inequalities
+(as Schur complements), m_* I <= M_v <= m^* I at the exact vertices, and the bounds
+(square roots rounded up). The exact check is the proof; ``exact_verified`` says it passed.
+"""
+
+from __future__ import annotations
+
+import itertools
+import math
+import time
+from collections.abc import Callable, Mapping, Sequence
+from dataclasses import dataclass, field, replace
+from enum import StrEnum
+from fractions import Fraction
+from statistics import NormalDist
+from typing import Any, Protocol
+
+import numpy as np
+import sympy as sp
+
+from ..errors import ValidationError
+from ..gains import PIDGains
+from ..model.euler_lagrange import EulerLagrangeModel
+from ..model.properties import (
+    LoopConstants,
+    LoopConstantsEvaluator,
+    inertia_bounds,
+    loop_constants,
+    numeric_only,
+)
+from .exact import fraction, ldl_psd, solve_exact, sqrt_up
+from .regulation import RegulationTest, RegulationWitness, regulation_test
+
+__all__ = [
+    "ClosedLoopBounds",
+    "ClosedLoopResult",
+    "NoiseBound",
+    "ReferenceBounds",
+    "Status",
+    "closed_loop_certificate",
+    "gaussian_noise_bound",
+    "reference_bounds",
+]
+
+#: More vertices than this switch the LMI to its decoupled (per-joint) form.
+MAX_VERTICES = 64
+#: Relative margin of the SDP's strict inequalities (F <= -margin * scale * I).
+_MARGIN = 1e-7
+#: Growth of the region's guesses between fixed-point iterations.
+_GROW = 0.03
+_ITERATIONS = 25
+
+
+class Status(StrEnum):
+    """Outcome of the closed-loop certificate."""
+
+    PROVED = "proved"
+    NOT_PROVED = "not_proved"
+    DISPROVED = "disproved"
+
+
+# ---- inputs: noise, reference -------------------------------------------------------------------
+
+@dataclass(frozen=True)
+class NoiseBound:
+    """Per-joint bounds on the measurement noise, per controller sample.
+
+    Attributes
+    ----------
+    position, velocity : float
+        |n_q,i(t_k)| <= position, |n_v,i(t_k)| <= velocity for every joint and sample.
+    probability : float
+        Probability with which the bounds hold over the stated horizon (1 for a hard bound).
+    description : str
+        Where the bounds come from.
+    """
+
+    position: float = 0.0
+    velocity: float = 0.0
+    probability: float = 1.0
+    description: str = "no measurement noise"
+
+    def to_dict(self) -> dict[str, Any]:
+        return {"position": self.position, "velocity": self.velocity,
+                "probability": self.probability, "description": self.description}
+
+
+def gaussian_noise_bound(velocity_std: float, position_std: float = 0.0, *, joints: int,
+                         samples: int, confidence: float = 0.99) -> NoiseBound:
+    """Bounds that Gaussian noise stays within over ``samples`` samples of ``joints`` joints.
+
+    For N(0, s^2), P(|n| > z s) = 2 (1 - Phi(z)); with the union bound over the k = samples x
+    joints x (number of noisy channels) draws, z = Phi^{-1}(1 - (1 - confidence) / (2 k))
+    gives P(every draw within z s) >= confidence.
+    """
+    channels = (velocity_std > 0) + (position_std > 0)
+    if channels == 0:
+        return NoiseBound()
+    k = samples * joints * channels
+    z = NormalDist().inv_cdf(1 - (1 - confidence) / (2 * k))
+    return NoiseBound(position=z * position_std, velocity=z * velocity_std,
+                      probability=confidence,
+                      description=f"Gaussian quantile z = {z:.4g} (union bound over {k} draws: "
+                                  f"{samples} samples x {joints} joints x {channels} channel(s));"
+                                  f" holds with probability >= {confidence}")
+
+
+class SympyReference(Protocol):
+    """What the certificate needs of a reference: exact pieces (see :func:`reference_bounds`)."""
+
+    def sympy_pieces(self, horizon: float | None = None
+                     ) -> tuple[sp.Symbol, list[tuple[float, float, list[sp.Expr]]], bool]:
+        """(t, [(t0, t1, [q_d,i(t)])], periodic): q_d on [t0, t1] per piece; periodic means
+        the pieces cover one period and repeat (else they cover [0, horizon])."""
+
+
+@dataclass(frozen=True)
+class ReferenceBounds:
+    """Sound bounds of a reference class used by the certificate.
+
+    Attributes
+    ----------
+    box : tuple of (lo, hi)
+        Per joint, an interval containing q_d(t) for all t.
+    qd_joint : tuple of float
+        sup |qd_d,i|.
+    Q1, Q2, Q3 : float
+        sup |qd_d|_2, sup |qdd_d|_2, sup |qddd_d|_2.
+    ID_joint : tuple of float
+        sup |ID_i(t)|, ID = M(q_d) qdd_d + C(q_d, qd_d) qd_d + g(q_d).
+    dID : float
+        sup |d/dt ID(t)|_2.
+    ID0 : tuple of float
+        |ID_i(0)| (bounded; exact zero when the reference starts at rest where g = 0).
+    horizon : float
+        The bounds hold on [0, horizon] (inf: for all t).
+    method : str
+        How they were computed.
+    """
+
+    box: tuple[tuple[float, float], ...]
+    qd_joint: tuple[float, ...]
+    Q1: float
+    Q2: float
+    Q3: float
+    ID_joint: tuple[float, ...]
+    dID: float
+    ID0: tuple[float, ...]
+    horizon: float
+    method: str
+
+    def to_dict(self) -> dict[str, Any]:
+        return {"box": [list(b) for b in self.box], "qd_joint": list(self.qd_joint),
+                "Q1": self.Q1, "Q2": self.Q2, "Q3": self.Q3, "ID_joint": list(self.ID_joint),
+                "dID": self.dID, "ID0": list(self.ID0), "horizon": self.horizon,
+                "method": self.method}
+
+
+def _up(x: float) -> float:
+    return math.nextafter(float(x), math.inf) * (1 + 1e-12) if x > 0 else 0.0
+
+
+def _regulation_bounds(model: EulerLagrangeModel, lc: LoopConstants,
+                       box: np.ndarray) -> ReferenceBounds:
+    n = model.n
+    return ReferenceBounds(tuple((float(lo), float(hi)) for lo, hi in box), (0.0,) * n,
+                           0.0, 0.0, 0.0, tuple(lc.g_joint), 0.0, tuple(lc.g_joint), math.inf,
+                           "regulation: constant q_d anywhere in the box (ID = g(q_d))")
+
+
+def _piece_sup(exprs: list[sp.Expr], t: sp.Symbol, lo: float, hi: float,
+               combine: Callable[[np.ndarray], float]) -> float:
+    from ..model.bounds import interval_sup
+
+    exprs = [e for e in exprs]
+    if all(not e.free_symbols for e in exprs):
+        return float(combine(np.abs(np.array([float(e) for e in exprs]))))
+    f = sp.lambdify([t], exprs, "numpy")
+    ts = np.linspace(lo, hi, 401)
+    vals = np.array([np.broadcast_to(np.asarray(v, float), ts.shape) for v in f(ts)])
+    est = max(combine(np.abs(vals[:, i])) for i in range(len(ts)))
+    ub, _ = interval_sup(exprs, [t], np.array([[lo, hi]], float), combine, est,
+                         max_boxes=120, rel_tol=2e-2)
+    return float(ub)
+
+
+def _range(expr: sp.Expr, t: sp.Symbol, lo: float, hi: float, pieces: int = 64
+           ) -> tuple[float, float]:
+    """An interval containing expr(t) for t in [lo, hi] (interval arithmetic on sub-intervals)."""
+    from mpmath import iv
+
+    from ..model.bounds import interval_function
+
+    if not expr.free_symbols:
+        v = float(expr)
+        return v, v
+    f = interval_function([expr], [t])
+    edges = np.linspace(lo, hi, pieces + 1)
+    a, b = math.inf, -math.inf
+    for u, w in itertools.pairwise(edges):
+        val = f(iv.mpf([float(u), float(w)]))[0]
+        a, b = min(a, float(val.a)), max(b, float(val.b))
+    return a, b
+
+
+def _l2(m: np.ndarray) -> float:
+    return float(np.sqrt(np.sum(np.asarray(m, float) ** 2)))
+
+
+def _lmax(m: np.ndarray) -> float:
+    return float(np.max(m))
+
+
+def reference_bounds(model: EulerLagrangeModel, reference: Any = None, *,
+                     constants: LoopConstants | None = None,
+                     inertia_upper: float | None = None,
+                     horizon: float | None = None) -> ReferenceBounds:
+    """Sound :class:`ReferenceBounds` of a reference for ``model``.
+
+    Parameters
+    ----------
+    reference : None, "regulation", ReferenceBounds or an object with ``sympy_pieces()``
+        None / "regulation": constant references anywhere in the joint ranges. Pieces
+        (e.g. :class:`elgain_opt.simulate.signals.PaperReference`): every bound by interval
+        arithmetic on the exact expressions of each piece and of their derivatives (the
+        inverse dynamics too when the model has SymPy terms; otherwise from the structural
+        constants: |ID_i| <= m^* Q2 + c^* Q1^2 + sup|g_i|, |ID'| <= m^* Q3 + (L_M + 2 c^*)
+        Q1 Q2 + L_C Q1^3 + L_g Q1).
+    """
+    lc = constants if constants is not None else loop_constants(model)
+    if reference is None or (isinstance(reference, str) and reference == "regulation"):
+        return _regulation_bounds(model, lc, model.ranges_float)
+    if isinstance(reference, ReferenceBounds):
+        return reference
+    if not hasattr(reference, "sympy_pieces"):
+        raise ValidationError("reference", "None, 'regulation', ReferenceBounds or a reference "
+                              "with exact pieces (sympy_pieces())", type(reference).__name__)
+    t, pieces, periodic = reference.sympy_pieces(horizon)
+    n = model.n
+    if any(len(ex) != n for _, _, ex in pieces):
+        raise ValidationError("reference", f"{n} joint trajectories", len(pieces[0][2]))
+    symbolic = not numeric_only(model)
+    lo = np.full(n, np.inf)
+    hi = np.full(n, -np.inf)
+    qdj = np.zeros(n)
+    Q = np.zeros(3)
+    IDj = np.zeros(n)
+    dID = 0.0
+    ID0 = None
+    if symbolic:
+        q, qd = list(model.q), list(model.qd)
+        Mx, Cx, gx = sp.Matrix(model.M), sp.Matrix(model.C), sp.Matrix(model.g)
+    for t0, t1, ex in pieces:
+        d1 = [sp.diff(e, t) for e in ex]
+        d2 = [sp.diff(e, t) for e in d1]
+        d3 = [sp.diff(e, t) for e in d2]
+        for i in range(n):
+            a, b = _range(ex[i], t, t0, t1)
+            lo[i], hi[i] = min(lo[i], a), max(hi[i], b)
+            qdj[i] = max(qdj[i], _piece_sup([d1[i]], t, t0, t1, _lmax))
+        for k, dd in enumerate((d1, d2, d3)):
+            Q[k] = max(Q[k], _piece_sup(dd, t, t0, t1, _l2))
+        if symbolic:
+            rep = dict(zip(q, ex, strict=True)) | dict(zip(qd, d1, strict=True))
+            ID = [sp.expand(e) for e in
+                  (Mx * sp.Matrix(d2) + Cx * sp.Matrix(d1) + gx).xreplace(rep)]
+            for i in range(n):
+                IDj[i] = max(IDj[i], _piece_sup([ID[i]], t, t0, t1, _lmax))
+            dID = max(dID, _piece_sup([sp.diff(e, t) for e in ID], t, t0, t1, _l2))
+            if t0 == 0:
+                ID0 = [abs(float(e.subs(t, 0))) for e in ID]
+    if not symbolic:
+        m_hi = inertia_upper if inertia_upper is not None else inertia_bounds(model)[1].value
+        IDj = np.array([m_hi * Q[1] + lc.c_star * Q[0] ** 2 + g for g in lc.g_joint])
+        dID = (m_hi * Q[2] + (lc.L_M + 2 * lc.c_star) * Q[0] * Q[1] + lc.L_C * Q[0] ** 3
+               + lc.L_g * Q[0])
+    if ID0 is None:
+        ID0 = list(IDj)
+    how = ("interval arithmetic on the exact pieces of q_d and their derivatives"
+           + (" and on the inverse dynamics along them" if symbolic else
+              "; inverse dynamics from the structural constants"))
+    return ReferenceBounds(tuple(zip(lo.tolist(), hi.tolist(), strict=True)),
+                           tuple(_up(v) for v in qdj), *(_up(v) for v in Q),
+                           tuple(_up(v) for v in IDj), _up(dID),
+                           tuple(_up(v) if v > 0 else 0.0 for v in ID0),
+                           math.inf if periodic else max(p[1] for p in pieces), how)
+
+
+# ---- results ------------------------------------------------------------------------------------
+
+@dataclass(frozen=True)
+class ClosedLoopBounds:
+    """A priori bounds per joint (sup over every run of the reference and disturbance class).
+
+    ``eps`` bounds the controller's integrator state (see the module docstring on sampling).
+    """
+
+    eps: tuple[float, ...]
+    e: tuple[float, ...]
+    edot: tuple[float, ...]
+    tau: tuple[float, ...]
+
+    @property
+    def x_inf(self) -> float:
+        return max(*self.eps, *self.e, *self.edot)
+
+    def to_dict(self) -> dict[str, Any]:
+        return {"eps": list(self.eps), "e": list(self.e), "edot": list(self.edot),
+                "tau": list(self.tau), "x_inf": self.x_inf}
+
+
+@dataclass(frozen=True)
+class ClosedLoopResult:
+    """What :func:`closed_loop_certificate` established.
+
+    Attributes
+    ----------
+    status : Status
+        ``proved`` (bounds below hold), ``not_proved`` (``failed`` names the inequality and
+        ``failed_by`` how much it missed) or ``disproved`` (``witness``: regulation at q* is
+        unstable, so no certificate covering it exists).
+    method : str
+        ``"vertex"``, ``"decoupled"`` or ``"regulation"`` (disproved by the necessary test).
+    bounds : ClosedLoopBounds or None
+        A priori bounds (proved only).
+    region : dict or None
+        The invariant region: level c, lambda, the region's (E_v, E_e, H) and box.
+    margins : dict
+        Slack of each checked inequality (positive: holds).
+    exact_verified : bool
+        Every inequality of the proof re-checked in rational arithmetic.
+    regulation : RegulationTest or None
+        The necessary test (always run first).
+    assumptions : dict
+        Reference bounds, disturbance bound, dt, noise bound, model constants used.
+    timings : dict
+        Seconds per step.
+    """
+
+    status: Status
+    method: str
+    bounds: ClosedLoopBounds | None
+    region: dict[str, Any] | None
+    margins: dict[str, float]
+    exact_verified: bool
+    failed: str = ""
+    failed_by: float | None = None
+    witness: RegulationWitness | None = None
+    regulation: RegulationTest | None = None
+    assumptions: dict[str, Any] = field(default_factory=dict)
+    timings: dict[str, float] = field(default_factory=dict)
+
+    @property
+    def proved(self) -> bool:
+        return self.status is Status.PROVED
+
+    def to_dict(self) -> dict[str, Any]:
+        b = self.bounds
+        return {
+            "status": self.status.value, "method": self.method,
+            "witness": None if self.witness is None else self.witness.to_dict(),
+            "region": self.region,
+            "x_inf_bound": None if b is None else b.x_inf,
+            "eps_bound": None if b is None else list(b.eps),
+            "e_bound": None if b is None else list(b.e),
+            "edot_bound": None if b is None else list(b.edot),
+            "tau_bound": None if b is None else list(b.tau),
+            "margins": self.margins, "exact_verified": self.exact_verified,
+            "failed": self.failed, "failed_by": self.failed_by,
+            "regulation": None if self.regulation is None else self.regulation.to_dict(),
+            "assumptions": self.assumptions, "timings": self.timings,
+        }
+
+    def summary(self) -> str:
+        head = f"closed loop: {self.status.value.upper()} ({self.method})"
+        if self.status is Status.DISPROVED and self.witness is not None:
+            w = self.witness
+            return (f"{head}: regulation at q* = ({', '.join(f'{v:.4g}' for v in w.q)}) is "
+                    f"unstable, eigenvalue {w.eigenvalue.real:+.4g} {w.eigenvalue.imag:+.4g}j "
+                    f"({w.rhp_roots} roots with Re > 0, {'exact' if w.exact else 'floating M'})")
+        if self.status is Status.NOT_PROVED:
+            by = "" if self.failed_by is None else f" (by {self.failed_by:.3g})"
+            return f"{head}: {self.failed}{by}"
+        b = self.bounds
+        return (f"{head}: a priori ||x||_inf <= {b.x_inf:.4g} (eps {max(b.eps):.4g}, e "
+                f"{max(b.e):.4g}, edot {max(b.edot):.4g}), ||tau||_inf <= {max(b.tau):.4g}; "
+                f"exact re-check {'passed' if self.exact_verified else 'FAILED'}")
+
+
+# ---- the model data of the LMI ------------------------------------------------------------------
+
+@dataclass(frozen=True)
+class _Vertices:
+    """(M, G, Kc) vertex triples over a box: floats and exact; None entries: sector instead."""
+
+    M: list[np.ndarray]
+    M_exact: list[Any]
+    G: list[np.ndarray] | None
+    G_exact: list[Any] | None
+    K: list[np.ndarray] | None
+    K_exact: list[Any] | None
+
+    @property
+    def count(self) -> int:
+        return len(self.M) * (len(self.G) if self.G else 1) * (len(self.K) if self.K else 1)
+
+    def triples(self, exact: bool = False):
+        Ms = self.M_exact if exact else self.M
+        Gs = (self.G_exact if exact else self.G) or [None]
+        Ks = (self.K_exact if exact else self.K) or [None]
+        for a in Ms:
+            for b in Gs:
+                for c in Ks:
+                    yield a, b, c
+
+
+class _LoopModel:
+    """What the certificate asks of a model, computed once and evaluated per region box."""
+
+    def __init__(self, model: EulerLagrangeModel):
+        self.model = model
+        self.n = model.n
+        self.symbolic = not numeric_only(model)
+        self.ranges = model.ranges_float
+        if self.symbolic:
+            self._lc = LoopConstantsEvaluator(model)
+            q = list(model.q)
+            v = sp.symbols(f"_v1:{model.n + 1}", real=True)
+            self._v = v
+            G = sp.Matrix(model.g).jacobian(q)
+            self._G = (G + G.T) / 2
+            Cv = sp.Matrix(model.C).xreplace(dict(zip(model.qd, v, strict=True))) * sp.Matrix(v)
+            self._K = Cv.jacobian(v)
+            self._M = sp.Matrix(model.M)
+            self.periodic = [self._trig_only(s) for s in q]
+        else:
+            self._lc = None
+            chain = getattr(model, "chain", None)
+            self.periodic = [bool(j.revolute) for j in chain.joints] if chain else \
+                [False] * model.n
+        lo, hi = inertia_bounds(model)
+        self.m_global = (lo, hi)
+
+    def _trig_only(self, s: sp.Symbol) -> bool:
+        exprs = [*self.model.M, *self.model.g]
+        for e in exprs:
+            rep = {a: sp.Dummy() for a in sp.sympify(e).atoms(sp.sin, sp.cos)
+                   if s in a.free_symbols}
+            if s in sp.sympify(e).xreplace(rep).free_symbols:
+                return False
+        return True
+
+    def constants(self, box: np.ndarray) -> LoopConstants:
+        if self._lc is not None:
+            return self._lc(box)
+        return loop_constants(self.model)
+
+    def vertices(self, box: np.ndarray, qd_joint: Sequence[float]) -> _Vertices | None:
+        if not self.symbolic:
+            return None
+        from ..model.bounds import affine_vertices
+
+        q = list(self.model.q)
+        Mv = affine_vertices(self._M, q, box)
+        if Mv is None:
+            return None
+        Gv = affine_vertices(self._G, q, box)
+        vb = np.array([[-w, w] for w in qd_joint])
+        Kv = affine_vertices(self._K, [*q, *self._v], np.vstack([box, vb])) \
+            if any(w > 0 for w in qd_joint) else None
+        verts = _Vertices(list(Mv[0]), list(Mv[1]), None if Gv is None else list(Gv[0]),
+                          None if Gv is None else list(Gv[1]),
+                          None if Kv is None else list(Kv[0]),
+                          None if Kv is None else list(Kv[1]))
+        while verts.count > MAX_VERTICES and (verts.K or verts.G):
+            verts = replace(verts, K=None, K_exact=None) if verts.K else \
+                replace(verts, G=None, G_exact=None)
+        return verts if verts.count <= MAX_VERTICES else None
+
+    def inertia(self, verts: _Vertices | None) -> tuple[float, float, str]:
+        if verts is not None:
+            ev = np.linalg.eigvalsh(np.array(verts.M))
+            lo = float(ev[:, 0].min())
+            hi = float(ev[:, -1].max())
+            d = 1e-9 * max(1.0, abs(hi))
+            return lo - d, hi + d, "eigenvalues of the vertices of M over the region's box"
+        lo, hi = self.m_global
+        return float(lo.value), float(hi.value), f"model bounds: {lo.method}"
+
+
+# ---- the LMI blocks -----------------------------------------------------------------------------
+
+_PI = ((0, 0), (0, 1), (0, 2), (1, 1), (1, 2), (2, 2))
+
+
+@dataclass(frozen=True)
+class _Coeffs:
+    """Scalars of one LMI build (floats or Fractions)."""
+
+    lam: Any
+    kappa: Any      # L_M (Q1 + E_v) / 2
+    a_e: Any        # L_M Q2 + L_C Q1^2
+    b: Any          # c^* E_v (+ 2 c^* Q1 when Kc is a sector)
+    L_g: Any        # gravity sector [-L_g, L_g] when G is not a vertex
+    m_lo: Any
+    m_hi: Any
+    U: tuple        # bounds of p, d, nu, delta
+
+
+Rows = list  # a linear map: one dict {column: coefficient} per row
+
+
+def _var(k: int, nb: int) -> Rows:
+    return [{k * nb + i: 1} for i in range(nb)]
+
+
+def _lin(*terms: tuple[Any, Rows]) -> Rows:
+    """sum_t c_t A_t of linear maps with the same number of rows."""
+    out = [dict() for _ in terms[0][1]]
+    for c, A in terms:
+        for i, row in enumerate(A):
+            o = out[i]
+            for col, v in row.items():
+                o[col] = o.get(col, 0) + c * v
+    return out
+
+
+def _mat(W: Any, A: Rows) -> Rows:
+    """W A for a (nb x nb) matrix W."""
+    out = []
+    for i in range(len(A)):
+        o: dict[int, Any] = {}
+        for j, row in enumerate(A):
+            w = W[i][j]
+            if w:
+                for col, v in row.items():
+                    o[col] = o.get(col, 0) + w * v
+        out.append(o)
+    return out
+
+
+def _quad(A: Rows, B: Rows, N: int, zero: Any, into: list | None = None, c: Any = 1
+          ) -> list[list[Any]]:
+    """The symmetric matrix of x -> c (A x)^T (B x), added to ``into`` when given."""
+    Q = [[zero] * N for _ in range(N)] if into is None else into
+    for ra, rb in zip(A, B, strict=True):
+        for p, a in ra.items():
+            for q, b in rb.items():
+                h = c * a * b / 2
+                Q[p][q] += h
+                Q[q][p] += h
+    return Q
+
+
+def _block(kp, ki, alpha, Mv, Gv, Kv, co: _Coeffs, decoupled: bool, exact: bool
+           ) -> tuple[dict[str, list[list[list[Any]]]], int]:
+    """Constant matrices of one block's quadratic form, grouped by decision variable.
+
+    The variables of a block of nb joints: eps~, e, edot (the state), p, d, nu, delta (the
+    bounded inputs), D1, D2 (the sectors of Drho), and where needed dg (gravity as a sector)
+    and v0, v1 (M's spread as norm-bounded inputs, decoupled form).
+    """
+    nb = len(kp)
+    names = ["eps", "e", "ed", "p", "d", "nu", "de", "d1", "d2"]
+    if Gv is None:
+        names.append("dg")
+    if decoupled:
+        names += ["v0", "v1"]
+    N = nb * len(names)
+    zero = Fraction(0) if exact else 0.0
+    V = {nm: _var(k, nb) for k, nm in enumerate(names)}
+    KP = [[kp[i] if i == j else 0 for j in range(nb)] for i in range(nb)]
+    KI = [[ki[i] if i == j else 0 for j in range(nb)] for i in range(nb)]
+    zeta = [V["eps"], V["e"], V["ed"]]
+    y = [_lin((1, V["e"]), (-1, V["p"]), (1, V["de"])), V["ed"]]
+    R = _lin((-alpha, _mat(KI, V["eps"])), (-alpha, _mat(KP, V["e"])), (-alpha, V["ed"]),
+             (1, V["d1"]), (1, V["d2"]), (-1, V["d"]), (-1, V["nu"]))
+    R = _lin((1, R), (1, V["dg"]) if Gv is None else (-1, _mat(Gv, V["e"])))
+    if Kv is not None:
+        R = _lin((1, R), (-1, _mat(Kv, V["ed"])))
+    I_nb = [[1 if i == j else 0 for j in range(nb)] for i in range(nb)]
+    Mlam = Mv if not decoupled else [[co.m_hi if i == j else 0 for j in range(nb)]
+                                     for i in range(nb)]
+
+    My = [_mat(Mv, y[0]), _mat(Mv, y[1])]
+
+    def mdz(a: int, b: int, Q: list) -> None:
+        if b == 2:
+            _quad(zeta[a], R, N, zero, Q)
+            return
+        _quad(zeta[a], My[b], N, zero, Q)
+        if decoupled:
+            _quad(zeta[a], V["v0" if b == 0 else "v1"], N, zero, Q)
+
+    def new() -> list:
+        return [[zero] * N for _ in range(N)]
+
+    groups: dict[str, list] = {"pi": [], "s": [], "sig": [], "tau": []}
+    for a, b in _PI:
+        k = 1 if a == b else 2
+        Q = new()
+        mdz(a, b, Q)
+        if a != b:
+            mdz(b, a, Q)
+        _quad(zeta[a], _lin((k * co.kappa, _mat(I_nb, zeta[b])),
+                            (k * co.lam / 2, _mat(Mlam, zeta[b]))), N, zero, Q)
+        groups["pi"].append(Q)
+    X = [*V["eps"], *V["e"]]
+    Xd = [*y[0], *V["ed"]]
+    half = co.lam / 2
+    for i in range(2 * nb):
+        for j in range(i, 2 * nb):
+            # x^T (X^T E Xd + lam/2 X^T E X) x with E = e_i e_j^T + e_j e_i^T (i != j)
+            Q = new()
+            pairs = [(i, j)] if i == j else [(i, j), (j, i)]
+            for u, w in pairs:
+                _quad([X[u]], [Xd[w]], N, zero, Q)
+                _quad([X[u]], [X[w]], N, zero, Q, half)
+            groups["s"].append(Q)
+    for nm in ("p", "d", "nu", "de"):
+        groups["sig"].append(_quad(V[nm], V[nm], N, zero, None, -1))
+    t1 = _quad(V["e"], V["e"], N, zero, None, co.a_e * co.a_e)
+    _quad(V["d1"], V["d1"], N, zero, t1, -1)
+    t2 = _quad(V["ed"], V["ed"], N, zero, None, co.b * co.b)
+    _quad(V["d2"], V["d2"], N, zero, t2, -1)
+    taus = [t1, t2]
+    if Gv is None:
+        taus.append(_quad(_lin((1, V["dg"]), (-co.L_g, V["e"])),
+                          _lin((1, V["dg"]), (co.L_g, V["e"])), N, zero, None, -1))
+    if decoupled:
+        r = (co.m_hi - co.m_lo) / 2
+        for b, nm in ((0, "v0"), (1, "v1")):
+            tb = _quad(y[b], y[b], N, zero, None, r * r)
+            _quad(V[nm], V[nm], N, zero, tb, -1)
+            taus.append(tb)
+    groups["tau"] = taus
+    return groups, N
+
+
+@dataclass
+class _Problem:
+    """Everything one SDP build needs."""
+
+    kp: np.ndarray
+    ki: np.ndarray
+    alpha: float
+    decoupled: bool
+    verts: _Vertices | None
+    co: _Coeffs
+    phi0: np.ndarray          # |phi_i(0)| bounds
+
+
+def _blocks_of(pb: _Problem, exact: bool):
+    """Yield (block index, groups, N) for every LMI block (vertex or joint)."""
+    n = len(pb.kp)
+    if exact:
+        kp = [fraction(v) for v in pb.kp]
+        ki = [fraction(v) for v in pb.ki]
+        alpha = fraction(pb.alpha)
+    else:
+        kp, ki, alpha = [float(v) for v in pb.kp], [float(v) for v in pb.ki], pb.alpha
+    if pb.decoupled:
+        mc = (pb.co.m_hi + pb.co.m_lo) / 2
+        for j in range(n):
+            g, N = _block([kp[j]], [ki[j]], alpha, [[mc]], None, None, pb.co, True, exact)
+            yield j, g, N
+        return
+    conv = fraction if exact else float
+    for Mv, Gv, Kv in pb.verts.triples(exact):
+        Mv = [[conv(x) for x in row] for row in Mv.tolist()]
+        Gv = None if Gv is None else [[conv(x) for x in row] for row in Gv.tolist()]
+        Kv = None if Kv is None else [[conv(x) for x in row] for row in Kv.tolist()]
+        g, N = _block(kp, ki, alpha, Mv, Gv, Kv, pb.co, False, exact)
+        yield 0, g, N
+
+
+def _layout(n_s: int, ntau: int) -> dict[str, slice]:
+    """Positions of the decision variables in the SDP's vector theta."""
+    k = 0
+    out = {}
+    for name, size in (("pi", 6), ("s", n_s), ("sig", 4), ("tau", ntau)):
+        out[name] = slice(k, k + size)
+        k += size
+    out["size"] = k
+    return out
+
+
+def _theta_groups(groups: dict[str, list]) -> list:
+    return [*groups["pi"], *groups["s"], *groups["sig"], *groups["tau"]]
+
+
+def _assemble_exact(groups: dict[str, list], theta: list[Fraction]) -> list[list[Fraction]]:
+    mats = _theta_groups(groups)
+    N = len(mats[0])
+    F = [[Fraction(0)] * N for _ in range(N)]
+    for c, B in zip(theta, mats, strict=True):
+        if c:
+            for i in range(N):
+                Fi, Bi = F[i], B[i]
+                for j in range(N):
+                    if Bi[j]:
+                        Fi[j] += c * Bi[j]
+    return F
+
+
+def _pi_matrix(vec: Any) -> Any:
+    """The symmetric 3 x 3 Pi from its 6 entries (order of _PI)."""
+    m = [[None] * 3 for _ in range(3)]
+    for (a, b), v in zip(_PI, vec, strict=True):
+        m[a][b] = m[b][a] = v
+    return m
+
+
+def _s_matrix(vec: Any, size: int) -> Any:
+    m = [[None] * size for _ in range(size)]
+    k = 0
+    for i in range(size):
+        for j in range(i, size):
+            m[i][j] = m[j][i] = vec[k]
+            k += 1
+    return m
+
+
+def _p_lo(pb: _Problem, Pi, S_list, block: int, exact: bool = False):
+    """The lower form P_lo of V in (eps~, e, edot) order (component-major)."""
+    nb = 1 if pb.decoupled else len(pb.kp)
+    m_lo = pb.co.m_lo
+    if exact:
+        P = [[Fraction(0)] * (3 * nb) for _ in range(3 * nb)]
+        for a in range(3):
+            for b in range(3):
+                for i in range(nb):
+                    P[a * nb + i][b * nb + i] += Pi[a][b] * m_lo
+        S = S_list[block]
+        for i in range(2 * nb):
+            for j in range(2 * nb):
+                P[i][j] += S[i][j]
+        return P
+    P = np.kron(np.array(Pi, float), m_lo * np.eye(nb))
+    P[:2 * nb, :2 * nb] += np.array(S_list[block], float)
+    return P
+
+
+def _solve_sdp(pb: _Problem) -> dict[str, Any] | None:
+    """The SDP of one (lambda, region): minimise the largest component bound (c = 1)."""
+    import cvxpy as cp
+
+    n = len(pb.kp)
+    nb = 1 if pb.decoupled else n
+    nblocks = n if pb.decoupled else 1
+    ns = (2 * nb) * (2 * nb + 1) // 2
+    built = list(_blocks_of(pb, exact=False))
+    ntau = len(built[0][1]["tau"])
+    # theta = [Pi (6), S (ns per block), sigma (4), tau (ntau)]
+    n_theta = 6 + ns * nblocks + 4 + ntau
+    theta = cp.Variable(n_theta)
+    t = cp.Variable()
+    sig = theta[6 + ns * nblocks: 10 + ns * nblocks]
+    tau = theta[10 + ns * nblocks:]
+    scale = max(1.0, pb.alpha * float(np.max(pb.kp)))
+    eps = _MARGIN * scale
+    cons = [sig >= 0, tau >= 0, sig @ np.array([float(u) ** 2 for u in pb.co.U]) <= pb.co.lam]
+    Pi = cp.bmat(_pi_matrix([theta[k] for k in range(6)]))
+    cons.append(Pi >> eps * np.eye(3))
+    for blk, groups, N in built:
+        mats = _theta_groups(groups)
+        # columns of the block's matrix in theta: Pi, its own S, sigma, tau
+        cols = [*range(6), *range(6 + ns * blk, 6 + ns * (blk + 1)),
+                *range(6 + ns * nblocks, n_theta)]
+        A = np.zeros((N * N, n_theta))
+        for c, B in zip(cols, mats, strict=True):
+            A[:, c] = np.asarray(B, float).ravel()
+        F = cp.reshape(A @ theta, (N, N), order="C")
+        cons.append((F + F.T) / 2 << -eps * np.eye(N))
+    S_blocks = [cp.bmat(_s_matrix([theta[6 + ns * b + k] for k in range(ns)], 2 * nb))
+                for b in range(nblocks)]
+    if np.any(pb.phi0 > 0):
+        D = cp.Variable(n, nonneg=True)
+        if pb.decoupled:
+            for j in range(n):
+                cons.append(S_blocks[j][0, 0] + pb.co.m_hi * Pi[0, 0] <= D[j])
+        else:
+            cons.append(cp.diag(D) - S_blocks[0][:n, :n] - pb.co.m_hi * Pi[0, 0] * np.eye(n)
+                        >> 0)
+        cons.append(D @ (pb.phi0 ** 2) <= 2)
+    Z1 = np.zeros((2 * nb, nb))
+    for blk in range(nblocks):
+        P = cp.bmat([[S_blocks[blk], Z1], [Z1.T, np.zeros((nb, nb))]]) + \
+            cp.kron(Pi, pb.co.m_lo * np.eye(nb))
+        size = 3 * nb
+        for k in range(size):
+            ell = np.zeros((size, 1))
+            ell[k] = 1.0
+            cons.append(cp.bmat([[P, ell], [ell.T, cp.reshape(t / 2, (1, 1), order="C")]]) >> 0)
+    prob = cp.Problem(cp.Minimize(t), cons)
+    try:
+        prob.solve(solver=cp.CLARABEL, warm_start=False)
+    except cp.error.SolverError:
+        return None
+    if prob.status != cp.OPTIMAL:
+        return None
+    th = np.array(theta.value, dtype=float)
+    th[6 + ns * nblocks:] = np.maximum(th[6 + ns * nblocks:], 0.0)
+    Pi_v = np.array(_pi_matrix(th[:6]), dtype=float)
+    S_v = [np.array(_s_matrix(th[6 + ns * b: 6 + ns * (b + 1)], 2 * nb), dtype=float)
+           for b in range(nblocks)]
+    return {"theta": th, "Pi": Pi_v, "S": S_v, "sig": th[6 + ns * nblocks: 10 + ns * nblocks],
+            "tau": th[10 + ns * nblocks:], "t": float(t.value), "ns": ns,
+            "nblocks": nblocks}
+
+
+# ---- coefficients, region -----------------------------------------------------------------------
+
+@dataclass(frozen=True)
+class _Region:
+    Ev: float
+    Ee: float
+    H: float
+
+    def grown(self, other: _Region, rate: float) -> _Region:
+        return _Region(max(self.Ev, other.Ev * (1 + rate)), max(self.Ee, other.Ee * (1 + rate)),
+                       max(self.H, other.H * (1 + rate)))
+
+    def below(self, other: _Region) -> bool:
+        return self.Ev < other.Ev and self.Ee < other.Ee and self.H < other.H
+
+
+def _coeffs(num: Callable[[Any], Any], lam, lc: LoopConstants, rb: ReferenceBounds,
+            reg: _Region, kp, ki, alpha, D, dt, noise: NoiseBound, m_lo, m_hi,
+            k_vertex: bool, n: int) -> tuple[_Coeffs, Any]:
+    """The LMI's scalars and (1 - alpha dt / m_*), in the number type ``num`` (float or exact).
+
+    Every input is an upper bound (or a gain); the formulas only add, multiply and divide by
+    positive numbers, so evaluated exactly they give upper bounds.
+    """
+    f = num
+    sq_n = f(sqrt_up(Fraction(n)))
+    L_M, L_C, L_g, cst = f(lc.L_M), f(lc.L_C), f(lc.L_g), f(lc.c_star)
+    Q1, Q2 = f(rb.Q1), f(rb.Q2)
+    Ev, Ee, H = f(reg.Ev), f(reg.Ee), f(reg.H)
+    a = f(alpha)
+    kpm, kim, kimin = f(max(kp)), f(max(ki)), f(min(ki))
+    Nq, Nv = f(noise.position), f(noise.velocity)
+    mlo, mhi, Df, dtf = f(m_lo), f(m_hi), f(D), f(dt)
+    kappa = L_M * (Q1 + Ev) / 2
+    a_e = L_M * Q2 + L_C * Q1 * Q1
+    b = cst * Ev + (0 if k_vertex else 2 * cst * Q1)
+    U_p = f(rb.dID) / (a * kimin)
+    U_de = dtf * Ev + sq_n * Nq
+    A_D = (a_e + L_g) * Ee + (cst * Ev + 2 * cst * Q1) * Ev
+    room = 1 - a * dtf / mlo
+    base = a * dtf * (kim * (Ee + sq_n * Nq) + kpm * Ev + (a * H + A_D + Df) / mlo) \
+        + a * sq_n * (kpm * Nq + Nv)
+    U_nu = base / room if room > 0 else f(math.inf) if num is float else None
+    return _Coeffs(f(lam), kappa, a_e, b, L_g, mlo, mhi, (U_p, Df, U_nu, U_de)), room
+
+
+def _region_float(pb: _Problem, sol: dict[str, Any]) -> tuple[_Region, np.ndarray]:
+    """sup |edot|_2, |e|_2, |h~|_2 over {x^T P_lo x <= 2} and the component bounds (3, n)."""
+    n = len(pb.kp)
+    comps = np.zeros((3, n))
+    if pb.decoupled:
+        ev = ee = hh = 0.0
+        for j in range(n):
+            Pinv = np.linalg.inv(_p_lo(pb, sol["Pi"], sol["S"], j))
+            for k in range(3):
+                comps[k, j] = math.sqrt(max(2 * Pinv[k, k], 0.0))
+            a_h = np.array([pb.ki[j], pb.kp[j], 1.0])
+            ev, ee = max(ev, comps[2, j]), max(ee, comps[1, j])
+            hh = max(hh, math.sqrt(max(2 * a_h @ Pinv @ a_h, 0.0)))
+        return _Region(ev, ee, hh), comps
+    Pinv = np.linalg.inv(_p_lo(pb, sol["Pi"], sol["S"], 0))
+    comps = np.sqrt(np.maximum(2 * np.diag(Pinv), 0.0)).reshape(3, n)
+    eye, Z = np.eye(n), np.zeros((n, n))
+
+    def sup2(A: np.ndarray) -> float:
+        return math.sqrt(max(2 * float(np.linalg.eigvalsh(A @ Pinv @ A.T).max()), 0.0))
+
+    return _Region(sup2(np.hstack([Z, Z, eye])), sup2(np.hstack([Z, eye, Z])),
+                   sup2(np.hstack([np.diag(pb.ki), np.diag(pb.kp), eye]))), comps
+
+
+# ---- exact re-proof -----------------------------------------------------------------------------
+
+def _exact_proof(pb_float: _Problem, sol: dict[str, Any], reg: _Region, num_inputs: dict,
+                 ) -> tuple[bool, str, dict[str, float], dict[str, Any]]:
+    """Re-prove every inequality in rationals. Returns (ok, reason, margins, exact results)."""
+    n = len(pb_float.kp)
+    co, room = _coeffs(fraction, **num_inputs)
+    margins: dict[str, float] = {"alpha_dt_below_m_lo": float(room)}
+    if room <= 0:
+        return False, "alpha dt < m_* fails", margins, {}
+    pb = replace(pb_float, co=co)
+    theta = [Fraction(float(v)) for v in sol["theta"]]
+    ns, nblocks = sol["ns"], sol["nblocks"]
+    nb = 1 if pb.decoupled else n
+    Pi = _pi_matrix(theta[:6])
+    S = [_s_matrix(theta[6 + ns * k: 6 + ns * (k + 1)], 2 * nb) for k in range(nblocks)]
+    sig = theta[6 + ns * nblocks: 10 + ns * nblocks]
+    if not ldl_psd(Pi).psd:
+        return False, "Pi >= 0 not proved exactly", margins, {}
+    for blk, groups, _ in _blocks_of(pb, exact=True):
+        th = [*theta[:6], *theta[6 + ns * blk: 6 + ns * (blk + 1)], *theta[6 + ns * nblocks:]]
+        F = _assemble_exact(groups, th)
+        proof = ldl_psd([[-x for x in row] for row in F])
+        if not proof.psd:
+            return False, f"LMI block {blk} not negative semidefinite in exact arithmetic " \
+                          f"({proof.reason})", margins, {}
+    # the level c = max(sum sigma U^2 / lambda, V(0))
+    level = sum(s_ * u * u for s_, u in zip(sig, co.U, strict=True)) / co.lam
+    phi0 = [fraction(v) for v in pb_float.phi0]
+    v0 = Fraction(0)
+    if any(phi0):
+        if pb.decoupled:
+            v0 = sum(abs(S[j][0][0] + co.m_hi * Pi[0][0]) * phi0[j] ** 2 for j in range(n)) / 2
+        else:
+            Q = [[S[0][i][j] + (co.m_hi * Pi[0][0] if i == j else 0) for j in range(n)]
+                 for i in range(n)]
+            v0 = sum(abs(Q[i][j]) * phi0[i] * phi0[j] for i in range(n) for j in range(n)) / 2
+    c = max(level, v0, Fraction(1, 10 ** 30))
+    margins["level_c"] = float(c)
+    # P_lo > 0 and the region's strict inequalities sup < R (1 - 1e-9), as Schur complements
+    shrink = 1 - Fraction(1, 10 ** 9)
+    targets = {"edot": fraction(reg.Ev) * shrink, "e": fraction(reg.Ee) * shrink,
+               "h": fraction(reg.H) * shrink}
+    kp = [fraction(v) for v in pb_float.kp]
+    ki = [fraction(v) for v in pb_float.ki]
+    comps = [[None] * n for _ in range(3)]
+    hvals = [None] * n
+    for blk in range(nblocks):
+        P = _p_lo(pb, Pi, S, blk, exact=True)
+        if not ldl_psd(P).definite:
+            return False, "P_lo > 0 not proved exactly", margins, {}
+        size = len(P)
+        joints = [blk] if pb.decoupled else list(range(n))
+        rows = {}
+        for name in ("edot", "e", "h"):
+            A = [[Fraction(0)] * size for _ in range(nb)]
+            for r, j in enumerate(joints):
+                if name == "edot":
+                    A[r][2 * nb + r] = Fraction(1)
+                elif name == "e":
+                    A[r][nb + r] = Fraction(1)
+                else:
+                    A[r][r], A[r][nb + r], A[r][2 * nb + r] = ki[j], kp[j], Fraction(1)
+            rows[name] = A
+            R2 = targets[name] ** 2 / (2 * c)
+            big = [P[i] + [A[r][i] for r in range(nb)] for i in range(size)]
+            big += [A[r] + [R2 if r == k else Fraction(0) for k in range(nb)]
+                    for r in range(nb)]
+            if not ldl_psd(big).psd:
+                return False, f"region: sup |{name}| over the ellipsoid is not below the " \
+                              f"assumed {float(targets[name]):.4g}", margins, {}
+        for r, j in enumerate(joints):
+            for k in range(3):
+                ell = [Fraction(0)] * size
+                ell[k * nb + r] = Fraction(1)
+                y = solve_exact(P, ell)
+                comps[k][j] = sqrt_up(2 * c * y[k * nb + r])
+            a_h = rows["h"][r]
+            y = solve_exact(P, a_h)
+            hvals[j] = sqrt_up(2 * c * sum(a * b for a, b in zip(a_h, y, strict=True)))
+    return True, "", margins, {"comps": comps, "h": hvals, "c": c, "co": co}
+
+
+# ---- the certificate ----------------------------------------------------------------------------
+
+def _loop_model(model: EulerLagrangeModel) -> _LoopModel:
+    from ..numeric.cache import memoized
+
+    return memoized(("closed_loop_model", model.fingerprint), lambda: _LoopModel(model))
+
+
+def _ref_bounds(model: EulerLagrangeModel, reference: Any, lm: _LoopModel,
+                horizon: float | None) -> ReferenceBounds:
+    from ..numeric.cache import memoized
+
+    if reference is None or isinstance(reference, (str, ReferenceBounds)):
+        return reference_bounds(model, reference, constants=lm.constants(lm.ranges))
+    return memoized(("closed_loop_reference", model.fingerprint, reference, horizon),
+                    lambda: reference_bounds(model, reference, horizon=horizon,
+                                             constants=lm.constants(lm.ranges)))
+
+
+def _box_check(box: np.ndarray, lm: _LoopModel) -> tuple[bool, float, str]:
+    """The region's box lies in the ranges (or wraps a full-turn periodic joint)."""
+    worst, where = math.inf, ""
+    for i, ((lo, hi), (rlo, rhi)) in enumerate(zip(box, lm.ranges, strict=True)):
+        if lm.periodic[i] and rhi - rlo >= 2 * math.pi - 1e-9:
+            continue
+        slack = min(lo - rlo, rhi - hi)
+        if slack < worst:
+            worst, where = slack, f"joint {i + 1}"
+    return worst > 0, worst, where
+
+
+def _not_proved(what: str, by: float | None, method: str, reg: RegulationTest | None,
+                assumptions: dict, timings: dict, margins: dict | None = None
+                ) -> ClosedLoopResult:
+    return ClosedLoopResult(Status.NOT_PROVED, method, None, None, margins or {}, False,
+                            failed=what, failed_by=by, regulation=reg, assumptions=assumptions,
+                            timings=timings)
+
+
+def _gains(gains: Any) -> PIDGains:
+    if isinstance(gains, PIDGains):
+        return gains
+    if isinstance(gains, Mapping):
+        return PIDGains.from_dict(gains)
+    raise ValidationError("gains", "PIDGains or a mapping with kp, ki, alpha0, alpha1",
+                          type(gains).__name__)
+
+
+def _lambda_grid(lam_max: float) -> list[float]:
+    return [float(v) for v in lam_max * np.array([0.1, 0.3, 0.55, 0.8])]
+
+
+def closed_loop_certificate(gains: Any, model: EulerLagrangeModel, *, reference: Any = None,
+                            disturbance_bound: float = 0.0, dt: float | None = None,
+                            noise: NoiseBound | None = None, decoupled: bool | None = None,
+                            horizon: float | None = None) -> ClosedLoopResult:
+    """Certify the nonlinear closed loop of ``model`` under the PID law (4.1)-(4.2).
+
+    Parameters
+    ----------
+    gains : PIDGains or mapping
+    model : EulerLagrangeModel
+    reference : None, "regulation", ReferenceBounds or a reference with ``sympy_pieces()``
+        The reference class (:func:`reference_bounds`); default regulation anywhere in the
+        joint ranges.
+    disturbance_bound : float
+        D with |d(t)|_2 <= D for all t (any such d).
+    dt : float, optional
+        Controller period (zero-order hold, forward-Euler integrator); None: the continuous law.
+    noise : NoiseBound, optional
+        Per-joint, per-sample noise bounds (:func:`gaussian_noise_bound`).
+    decoupled : bool, optional
+        Force the per-joint form of the LMI (default: the vertex form where it applies).
+    horizon : float, optional
+        For references that are not periodic (expressions): the bounds of q_d are taken on
+        [0, horizon], and the certificate covers runs of that length.
+
+    Returns
+    -------
+    ClosedLoopResult
+        ``disproved`` with a witness when regulation at some q* of the reference's box is
+        unstable (:func:`elgain_opt.certify.regulation.regulation_test`); ``proved`` with a
+        priori bounds when the LMI, the region's fixed point and every exact re-check hold;
+        ``not_proved`` naming what failed otherwise.
+    """
+    g = _gains(gains)
+    if not isinstance(model, EulerLagrangeModel):
+        raise ValidationError("model", "an EulerLagrangeModel", type(model).__name__)
+    if model.n != g.n:
+        raise ValidationError("model", f"a model with {g.n} joints like the gains",
+                              f"{model.name} with n = {model.n}")
+    try:
+        D = float(disturbance_bound)
+    except (TypeError, ValueError):
+        raise ValidationError("disturbance_bound", "a number >= 0", disturbance_bound) from None
+    if not (math.isfinite(D) and D >= 0):
+        raise ValidationError("disturbance_bound", "a finite number >= 0", disturbance_bound)
+    if dt is not None and not (isinstance(dt, (int, float)) and math.isfinite(dt) and dt > 0):
+        raise ValidationError("dt", "a positive controller period [s] or None", dt)
+    noise = noise or NoiseBound()
+    timings: dict[str, float] = {}
+    t0 = time.perf_counter()
+    lm = _loop_model(model)
+    rb = _ref_bounds(model, reference, lm, horizon)
+    regulation = rb.method.startswith("regulation")
+    timings["model_and_reference"] = time.perf_counter() - t0
+    n = model.n
+    kp, ki, alpha = np.asarray(g.kp, float), np.asarray(g.ki, float), float(g.alpha)
+    assumptions: dict[str, Any] = {
+        "reference": rb.to_dict(), "disturbance_bound": D, "dt": dt, "noise": noise.to_dict(),
+        "class": ("every run with q(0) = q_d(0), qd(0) = qd_d(0), eps(0) = 0 of a reference "
+                  "within these bounds and any disturbance with |d(t)|_2 <= D"
+                  + ("" if noise.probability == 1 else
+                     f"; with probability >= {noise.probability} over the noise")),
+    }
+    # ---- 1. the necessary test ----------------------------------------------------------
+    t0 = time.perf_counter()
+    ref_box = np.clip(np.array(rb.box, dtype=float), lm.ranges[:, :1], lm.ranges[:, 1:])
+    reg = regulation_test(g, model, ref_box)
+    timings["regulation"] = time.perf_counter() - t0
+    if reg.disproved:
+        return ClosedLoopResult(Status.DISPROVED, "regulation", None, None,
+                                {"max_real_part": reg.max_real}, reg.witness.exact,
+                                failed="regulation at q* is unstable", witness=reg.witness,
+                                regulation=reg, assumptions=assumptions, timings=timings)
+    if reg.max_real >= 0:
+        return _not_proved("regulation at some q* is not exponentially stable (largest real "
+                           "part >= 0, not confirmed exactly)", reg.max_real, "regulation", reg,
+                           assumptions, timings)
+    lam_max = 2 * reg.decay_rate
+    # ---- 2. fixed point on the region ----------------------------------------------------
+    t0 = time.perf_counter()
+    region = _Region(0.0, 0.0, 0.0)
+    lam = None
+    sol = pb = None
+    method = "decoupled" if decoupled else "vertex"
+    last_fail = ("no iteration ran", None)
+    for it in range(_ITERATIONS):
+        if regulation:
+            box = _regulation_box(lm, region.Ee)
+            if box is None:
+                return _not_proved("the region's e bound leaves no room for q* inside the "
+                                   "joint ranges", region.Ee, method, reg, assumptions, timings)
+            rb_it = replace(rb, box=tuple(map(tuple, box)))
+        else:
+            rb_it = rb
+        qbox = np.array(rb_it.box, dtype=float) + np.array([-1.0, 1.0]) * region.Ee
+        inside, slack, where = _box_check(qbox, lm)
+        if not inside:
+            return _not_proved(f"the region leaves the joint ranges at {where} (q_d +- e bound "
+                               "must stay where the model bounds are certified)", -slack,
+                               method, reg, assumptions, timings)
+        lc = lm.constants(qbox)
+        verts = None if decoupled else lm.vertices(qbox, rb_it.qd_joint)
+        dec = verts is None
+        method = "decoupled" if dec else "vertex"
+        m_lo, m_hi, m_how = lm.inertia(verts)
+        if m_lo <= 0:
+            return _not_proved("m_* could not be proved positive over the region's box: give "
+                               "rotor inertias/armature or narrower ranges", m_lo, method, reg,
+                               assumptions, timings)
+        inputs = dict(lam=1.0, lc=lc, rb=rb_it, reg=region, kp=kp, ki=ki, alpha=alpha, D=D,
+                      dt=0.0 if dt is None else dt, noise=noise, m_lo=m_lo, m_hi=m_hi,
+                      k_vertex=bool(verts is not None and verts.K is not None), n=n)
+        co, room = _coeffs(float, **inputs)
+        if room <= 0:
+            return _not_proved("sampling: alpha dt < m_* fails", -room, method, reg,
+                               assumptions, timings)
+        phi0 = np.array(rb_it.ID0) / (alpha * ki)
+        best = None
+        grid = _lambda_grid(lam_max) if lam is None or sol is None else [lam]
+        for lm_try in grid:
+            cand = _Problem(kp, ki, alpha, dec, verts, replace(co, lam=lm_try), phi0)
+            s = _solve_sdp(cand)
+            if s is not None and (best is None or s["t"] < best[1]["t"]):
+                best = (cand, s, lm_try)
+        if best is None and len(grid) == 1:
+            for lm_try in _lambda_grid(lam_max):
+                cand = _Problem(kp, ki, alpha, dec, verts, replace(co, lam=lm_try), phi0)
+                s = _solve_sdp(cand)
+                if s is not None and (best is None or s["t"] < best[1]["t"]):
+                    best = (cand, s, lm_try)
+        if best is None:
+            last_fail = (f"the LMI is infeasible for every decay rate tried (region E_v = "
+                         f"{region.Ev:.4g}, E_e = {region.Ee:.4g}, H = {region.H:.4g})", None)
+            break
+        pb, sol, lam = best
+        achieved, _ = _region_float(pb, sol)
+        if region.Ev > 0 and achieved.below(region):
+            inputs["lam"] = lam
+            ok, why, margins, ex = _exact_proof(pb, sol, region, inputs)
+            if verts is not None and ok:
+                ok, why = _prove_inertia(verts, m_lo, m_hi)
+            timings["fixed_point"] = time.perf_counter() - t0
+            if not ok:
+                return _not_proved(f"exact re-check: {why}", None, method, reg, assumptions,
+                                   timings, margins)
+            return _proved(g, pb, ex, rb_it, region, achieved, qbox, lam, it + 1, method,
+                           m_how, lc, margins, reg, assumptions, timings, slack)
+        region = region.grown(achieved, _GROW)
+        last_fail = (f"the region's fixed point did not close in {_ITERATIONS} iterations "
+                     f"(E_v = {region.Ev:.4g})", None)
+    timings["fixed_point"] = time.perf_counter() - t0
+    return _not_proved(last_fail[0], last_fail[1], method, reg, assumptions, timings)
+
+
+def _regulation_box(lm: _LoopModel, Ee: float) -> np.ndarray | None:
+    box = lm.ranges.copy()
+    for i in range(len(box)):
+        if lm.periodic[i] and box[i, 1] - box[i, 0] >= 2 * math.pi - 1e-9:
+            continue
+        box[i] = [box[i, 0] + Ee * (1 + 1e-9), box[i, 1] - Ee * (1 + 1e-9)]
+        if box[i, 0] >= box[i, 1]:
+            return None
+    return box
+
+
+def _prove_inertia(verts: _Vertices, m_lo: float, m_hi: float) -> tuple[bool, str]:
+    """m_lo I <= M_v <= m_hi I at every exact vertex (rational LDL^T)."""
+    lo, hi = fraction(m_lo), fraction(m_hi)
+    for Mv in verts.M_exact:
+        A = [[fraction(x) for x in row] for row in Mv.tolist()]
+        k = len(A)
+        low = [[A[i][j] - (lo if i == j else 0) for j in range(k)] for i in range(k)]
+        up = [[(hi if i == j else 0) - A[i][j] for j in range(k)] for i in range(k)]
+        if not (ldl_psd(low).psd and ldl_psd(up).psd):
+            return False, "m_* I <= M <= m^* I not proved at a vertex"
+    return True, ""
+
+
+def _proved(g: PIDGains, pb: _Problem, ex: dict, rb: ReferenceBounds, region: _Region,
+            achieved: _Region, qbox: np.ndarray, lam: float, iterations: int, method: str,
+            m_how: str, lc: LoopConstants, margins: dict, reg: RegulationTest,
+            assumptions: dict, timings: dict, box_slack: float) -> ClosedLoopResult:
+    from .exact import float_up
+
+    n = g.n
+    comps, hv, co = ex["comps"], ex["h"], ex["co"]
+    alpha = fraction(g.alpha)
+    eps_b, e_b, ed_b, tau_b = [], [], [], []
+    for i in range(n):
+        phi = fraction(rb.ID_joint[i]) / (alpha * fraction(g.ki[i]))
+        eps_b.append(float_up(fraction(comps[0][i]) + phi))
+        e_b.append(comps[1][i])
+        ed_b.append(comps[2][i])
+        tau_b.append(float_up(alpha * fraction(hv[i]) + fraction(rb.ID_joint[i]) + co.U[2]))
+    margins = dict(margins)
+    margins.update({
+        "region_edot": (region.Ev - achieved.Ev) / region.Ev,
+        "region_e": (region.Ee - achieved.Ee) / region.Ee,
+        "region_h": (region.H - achieved.H) / region.H,
+        "box_in_ranges": box_slack,
+        "lmi_relative_margin": _MARGIN,
+    })
+    regdict = {"level_c": float(ex["c"]), "lambda": lam, "E_v": region.Ev, "E_e": region.Ee,
+               "H": region.H, "box": qbox.tolist(), "iterations": iterations,
+               "m_lo": float(co.m_lo), "m_hi": float(co.m_hi), "inertia": m_how,
+               "constants": lc.to_dict(),
+               "inputs": {"p": float(co.U[0]), "d": float(co.U[1]), "nu": float(co.U[2]),
+                          "delta": float(co.U[3])}}
+    return ClosedLoopResult(Status.PROVED, method,
+                            ClosedLoopBounds(tuple(eps_b), tuple(e_b), tuple(ed_b),
+                                             tuple(tau_b)),
+                            regdict, margins, True, regulation=reg, assumptions=assumptions,
+                            timings=timings)
