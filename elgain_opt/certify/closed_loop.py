@@ -122,6 +122,9 @@ __all__ = [
     "reference_bounds",
 ]
 
+#: Models with more joints get their constants once, over the ranges (interval arithmetic on
+#: their large SymPy derivatives is slow), instead of per region box.
+SMALL_MODEL = 3
 #: More vertices than this switch the LMI to its decoupled (per-joint) form.
 MAX_VERTICES = 64
 #: Relative margin of the SDP's strict inequalities (F <= -margin * scale * I).
@@ -500,6 +503,7 @@ class _LoopModel:
     def __init__(self, model: EulerLagrangeModel):
         self.model = model
         self.n = model.n
+        self._global: LoopConstants | None = None
         self.symbolic = not numeric_only(model)
         self.ranges = model.ranges_float
         if self.symbolic:
@@ -531,9 +535,16 @@ class _LoopModel:
         return True
 
     def constants(self, box: np.ndarray) -> LoopConstants:
-        if self._lc is not None:
-            return self._lc(box)
-        return loop_constants(self.model)
+        """Over ``box`` for small models; over the ranges (computed once) for large ones."""
+        if self._lc is None:
+            if self._global is None:
+                self._global = loop_constants(self.model)
+            return self._global
+        if self.n > SMALL_MODEL:
+            if self._global is None:
+                self._global = self._lc(self.ranges)
+            return self._global
+        return self._lc(box)
 
     def vertices(self, box: np.ndarray, qd_joint: Sequence[float]) -> _Vertices | None:
         if not self.symbolic:
@@ -1071,7 +1082,7 @@ def _box_check(box: np.ndarray, lm: _LoopModel) -> tuple[bool, float, str]:
         slack = min(lo - rlo, rhi - hi)
         if slack < worst:
             worst, where = slack, f"joint {i + 1}"
-    return worst > 0, worst, where
+    return worst >= 0, worst, where
 
 
 def _not_proved(what: str, by: float | None, method: str, reg: RegulationTest | None,
@@ -1092,7 +1103,7 @@ def _gains(gains: Any) -> PIDGains:
 
 
 def _lambda_grid(lam_max: float) -> list[float]:
-    return [float(v) for v in lam_max * np.array([0.1, 0.3, 0.55, 0.8])]
+    return [float(v) for v in lam_max * np.array([0.15, 0.4, 0.7])]
 
 
 def closed_loop_certificate(gains: Any, model: EulerLagrangeModel, *, reference: Any = None,

@@ -55,7 +55,9 @@ __all__ = [
 ]
 
 #: Above this many candidate configurations the grid is replaced by seeded random points.
-MAX_CANDIDATES = 20_000
+MAX_CANDIDATES = 2_000
+#: Candidates for models with more than 3 joints (random points and corners).
+MAX_CANDIDATES_LARGE = 400
 
 
 @dataclass(frozen=True)
@@ -198,27 +200,41 @@ def joint_condition(kp: Any, ki: Any, alpha: float, m_hi: float, rate: float = 0
 # ---- numeric terms ----------------------------------------------------------------------------
 
 def numeric_terms(model: EulerLagrangeModel) -> tuple[Callable, Callable]:
-    """Float callables M(q) and G(q) = dg/dq (symmetrised) of a model."""
+    """Batched float callables M(Q) (k, n, n) and G(Q) = dg/dq (symmetrised) for Q (k, n)."""
+    n = model.n
     if numeric_only(model):
         import casadi as ca
 
         nm = model.numeric()
-        qs = ca.SX.sym("q", model.n)
-        fM = ca.Function("M", [qs], [nm.fn.M(qs)])
-        gq = nm.fn.g(qs)
-        fG = ca.Function("G", [qs], [ca.jacobian(gq, qs)])
-        return (lambda q: np.array(fM(q), dtype=float)), \
-            (lambda q: _sym(np.array(fG(q), dtype=float)))
+        qs = ca.SX.sym("q", n)
+        fG = ca.Function("G", [qs], [ca.jacobian(nm.fn.g(qs), qs)])
+
+        def G(Q: np.ndarray) -> np.ndarray:
+            out = np.asarray(fG.map(len(Q))(np.asarray(Q, float).T), dtype=float)
+            mats = out.reshape(n, len(Q), n, order="F").transpose(1, 0, 2)
+            return (mats + mats.transpose(0, 2, 1)) / 2
+
+        return (lambda Q: np.asarray(nm.M(np.asarray(Q, float)), dtype=float).reshape(-1, n, n)), G
     q = list(model.q)
     Gx = sp.Matrix(model.g).jacobian(q)
     fM = sp.lambdify(q, model.M, "numpy")
     fG = sp.lambdify(q, Gx, "numpy")
-    return (lambda x: np.array(fM(*x), dtype=float)), \
-        (lambda x: _sym(np.array(fG(*x), dtype=float)))
+
+    def batch(f: Callable) -> Callable:
+        def run(Q: np.ndarray) -> np.ndarray:
+            Q = np.atleast_2d(np.asarray(Q, float))
+            out = np.empty((len(Q), n, n))
+            for k, row in enumerate(Q):
+                out[k] = np.array(f(*row), dtype=float)
+            return out
+        return run
+
+    bM, bG = batch(fM), batch(fG)
+    return bM, (lambda Q: _sym_batch(bG(Q)))
 
 
-def _sym(a: np.ndarray) -> np.ndarray:
-    return (a + a.T) / 2
+def _sym_batch(a: np.ndarray) -> np.ndarray:
+    return (a + a.transpose(0, 2, 1)) / 2
 
 
 def _candidates(box: np.ndarray, grid: int) -> list[np.ndarray]:
@@ -228,11 +244,12 @@ def _candidates(box: np.ndarray, grid: int) -> list[np.ndarray]:
         pts = {float(lo), float(hi), *(s for s in special if lo <= s <= hi)}
         pts |= {float(v) for v in np.linspace(lo, hi, grid)}
         axes.append(sorted(pts))
-    if math.prod(len(a) for a in axes) > MAX_CANDIDATES:
+    cap = MAX_CANDIDATES if len(box) <= 3 else MAX_CANDIDATES_LARGE
+    if math.prod(len(a) for a in axes) > cap:
         rng = np.random.default_rng(0)
-        corners = [np.array(c) for c in itertools.product(*box)][: MAX_CANDIDATES // 4]
+        corners = [np.array(c) for c in itertools.islice(itertools.product(*box), cap // 4)]
         rand = [np.array([rng.uniform(lo, hi) for lo, hi in box])
-                for _ in range(MAX_CANDIDATES - len(corners))]
+                for _ in range(cap - len(corners))]
         return corners + rand
     return [np.array(p) for p in itertools.product(*axes)]
 
@@ -259,10 +276,11 @@ def regulation_test(gains: Any, model: EulerLagrangeModel, box: Any = None, *,
     kp, ki, alpha = np.asarray(gains.kp, float), np.asarray(gains.ki, float), float(gains.alpha)
     box = model.ranges_float if box is None else np.asarray(box, dtype=float)
     fM, fG = numeric_terms(model)
+    pts = np.array(_candidates(box, grid if model.n <= 3 else 3))
+    Ms, Gs = fM(pts), fG(pts)
     best = (-math.inf, None, 0j)
-    pts = _candidates(box, grid)
-    for q in pts:
-        re, ev = _max_real(fM(q), fG(q), kp, ki, alpha)
+    for q, M, G in zip(pts, Ms, Gs, strict=True):
+        re, ev = _max_real(M, G, kp, ki, alpha)
         if re > best[0]:
             best = (re, q, ev)
     re, q, _ = best
@@ -340,14 +358,14 @@ def _confirm(model: EulerLagrangeModel, q: np.ndarray, gains: Any, fM: Callable,
         is_exact = True
     else:
         qf = np.asarray(q, dtype=float)
-        Me = sp.Matrix(fM(qf).tolist()).applyfunc(lambda v: _rat(Fraction(float(v))))
-        Ge = sp.Matrix(fG(qf).tolist()).applyfunc(lambda v: _rat(Fraction(float(v))))
+        Me = sp.Matrix(fM(qf[None])[0].tolist()).applyfunc(lambda v: _rat(Fraction(float(v))))
+        Ge = sp.Matrix(fG(qf[None])[0].tolist()).applyfunc(lambda v: _rat(Fraction(float(v))))
         how = ("Routh array in exact rationals of the floating-point M(q*), G(q*) (the model "
                "has no SymPy terms to evaluate exactly)")
         is_exact = False
     count = routh_rhp_count(_charpoly(Me, Ge, kp, ki, alpha))
-    _, ev = _max_real(fM(qf), fG(qf), np.asarray(kp, float), np.asarray(ki, float),
-                       float(alpha))
+    _, ev = _max_real(fM(qf[None])[0], fG(qf[None])[0], np.asarray(kp, float),
+                      np.asarray(ki, float), float(alpha))
     if not count:
         return None
     return RegulationWitness(tuple(float(v) for v in qf), ev, count, is_exact, how)

@@ -1,4 +1,5 @@
-"""``elgain certify``: Theorems 1 and 2, SDP certificates, exact re-checks, sound peak bounds."""
+"""``elgain certify``: the closed-loop certificate first, then Theorems 1 and 2, SDP
+certificates, exact re-checks and the peak bounds conditional on w being external."""
 
 from __future__ import annotations
 
@@ -19,10 +20,17 @@ EXAMPLE = ("elgain certify --kp 15,15 --ki 15,15 --alpha0 2 --alpha1 32 --model 
 def register(sub: argparse._SubParsersAction) -> None:
     p = sub.add_parser(
         "certify",
-        help="certify PID gains: lambda_min(T), the paper's measure, LMIs, exact re-checks",
+        help="certify PID gains: closed-loop certificate, lambda_min(T), LMIs, exact re-checks",
         description=(
             "Certify diagonal gains K_P, K_I and alpha = alpha0 + alpha1 of the PID law (4.2). "
-            "From the gains alone: lambda_min(T) of Theorem 2 (per-joint 3x3 blocks), the "
+            "First, with --model, the closed-loop certificate of the nonlinear loop: 'proved' "
+            "with a priori bounds on ||eps||, ||e||, ||edot||, ||tau|| for every run of the "
+            "reference (--reference; default the paper's for paper_2dof, regulation anywhere "
+            "in the joint ranges otherwise) and every disturbance with |d|_2 <= "
+            "--disturbance-bound, 'not_proved' naming the inequality that failed, or "
+            "'disproved' with a configuration q* where regulation is unstable. Then, from the "
+            "gains alone (conditional on w of (4.3) being external, which it is not): "
+            "lambda_min(T) of Theorem 2 (per-joint 3x3 blocks), the "
             "paper's measure sqrt(1/(alpha1 lambda_min(T))) (Table 1's last row) and L_inf gain "
             "(4.22) -- the paper's quantities, which bound gamma of Theorem 2, not ||x||_inf --, "
             "eta (4.20) and Theorem 1's conditions; SDP versions with cvxpy + Clarabel: (a) "
@@ -31,9 +39,12 @@ def register(sub: argparse._SubParsersAction) -> None:
             "every margin. With --model or --inertia also (c) P(M) > 0 over the inertia range "
             "and sound bounds on ||x||_inf (level set of V, and invariant ellipsoids by SDP), "
             "printed for --w-bound W = sup_t |w(t)|_2. Exit code 3 when a certificate does not "
-            "hold (an SDP not solved to 'optimal', a failed exact proof, uncertified inertia "
-            "bounds with --w-bound, or a bound above --x-max)."
+            "hold (the closed loop not proved -- or not computed, without --model --, an SDP "
+            "not solved to 'optimal', a failed exact proof, uncertified inertia bounds with "
+            "--w-bound, or a bound above --x-max)."
         ),
+        epilog="example: elgain certify --kp 15,15 --ki 15,15 --alpha0 2 --alpha1 32 "
+               "--model paper_2dof --disturbance-bound 0.7072 --dt 0.001",
     )
     p.add_argument("--kp", required=True, metavar="LIST", help="diagonal of K_P, e.g. 15,15")
     p.add_argument("--ki", required=True, metavar="LIST", help="diagonal of K_I, e.g. 15,15")
@@ -48,11 +59,62 @@ def register(sub: argparse._SubParsersAction) -> None:
                    help="bound on sup_t |w(t)|_2 (w of (4.3)) for the sound ||x||_inf bounds")
     p.add_argument("--x-max", metavar="X",
                    help="require the sound ||x||_inf bound for --w-bound to be <= X (else exit 3)")
+    p.add_argument("--reference", nargs="+", metavar="EXPR",
+                   help="closed loop: 'paper', 'regulation' or one expression in t per joint "
+                        "(default: paper for paper_2dof, regulation anywhere in the ranges "
+                        "otherwise)")
+    p.add_argument("--horizon", metavar="SECONDS",
+                   help="closed loop: length of the runs covered, for expression references "
+                        "and for the noise bound's union bound (default 16)")
+    p.add_argument("--disturbance-bound", default="0", metavar="D",
+                   help="closed loop: every disturbance with sup_t |d(t)|_2 <= D (default 0)")
+    p.add_argument("--dt", metavar="SECONDS",
+                   help="closed loop: controller period (zero-order hold); default the "
+                        "continuous law")
+    p.add_argument("--noise-std", default="0", metavar="S",
+                   help="closed loop: velocity noise std per sample (Gaussian), bounded with "
+                        "probability --noise-confidence over --horizon (needs --dt)")
+    p.add_argument("--noise-confidence", default="0.99", metavar="P",
+                   help="probability with which the noise bound holds (default 0.99)")
     p.add_argument("--no-sdp", action="store_true",
                    help="skip the SDPs (eigenvalues, exact re-checks and level-set bound only)")
     add_locked_joints_flag(p)
     add_json_flag(p)
     p.set_defaults(run=run)
+
+
+def _scenario(args: argparse.Namespace, model: Any) -> dict[str, Any]:
+    """The closed-loop certificate's reference, disturbance bound, period and noise bound."""
+    from ..certify.closed_loop import gaussian_noise_bound
+
+    D = number(args.disturbance_bound, "--disturbance-bound", "nonnegative")
+    dt = None if args.dt is None else number(args.dt, "--dt", "positive")
+    horizon = 16.0 if args.horizon is None else number(args.horizon, "--horizon", "positive")
+    std = number(args.noise_std, "--noise-std", "nonnegative")
+    conf = number(args.noise_confidence, "--noise-confidence", "positive")
+    if conf >= 1:
+        raise ValidationError("--noise-confidence", "a probability in (0, 1)",
+                              args.noise_confidence)
+    noise = None
+    if std > 0:
+        if dt is None:
+            raise ValidationError("--noise-std", "--dt as well (noise is drawn per sample)",
+                                  args.noise_std)
+        n = 0 if model is None else model.n
+        noise = gaussian_noise_bound(std, joints=max(n, 1), samples=round(horizon / dt),
+                                     confidence=conf)
+    reference = None
+    if args.reference is not None:
+        words = args.reference
+        if words == ["regulation"]:
+            reference = "regulation"
+        else:
+            from ..simulate.signals import make_reference
+
+            reference = make_reference("paper" if words == ["paper"] else words,
+                                       None if model is None else model.n, "--reference")
+    return {"reference": reference, "disturbance_bound": D, "dt": dt, "noise": noise,
+            "horizon": horizon}
 
 
 def _fmt(x: Any, digits: int = 6) -> str:
@@ -80,8 +142,9 @@ def run(args: argparse.Namespace) -> Output:
         raise ValidationError("--w-bound", "--model or --inertia as well (the sound bound "
                               "needs inertia bounds m_lo, m_hi)", args.w_bound)
     model = None if args.model is None else model_from_args(args)
+    scenario = _scenario(args, model)
     cert = certify(gains, model, inertia_bounds=inertia, sdp=not args.no_sdp,
-                   peak_sdp=not args.no_sdp)
+                   peak_sdp=not args.no_sdp, inertia_certified=inertia is not None, **scenario)
     data = cert.to_dict()
     problems = cert.failures()
     if W is not None:
@@ -100,14 +163,37 @@ def run(args: argparse.Namespace) -> Output:
                   else "")
 
 
+def _closed_loop_lines(cert) -> list[str]:
+    cl = cert.closed_loop
+    if cl is None:
+        return ["Closed loop: NOT COMPUTED (give --model): nothing below says the loop stays "
+                "bounded"]
+    lines = ["Closed loop: " + cl.summary().split("closed loop: ", 1)[-1]]
+    a = cl.assumptions
+    ref = a.get("reference", {})
+    lines.append(f"  for: {ref.get('method', '')}; |d|_2 <= {_fmt(a.get('disturbance_bound'))}; "
+                 f"dt = {_fmt(a.get('dt'))}; noise: {a.get('noise', {}).get('description')}")
+    if cl.bounds is not None:
+        b = cl.bounds
+        lines.append("  a priori bounds (every run of this class): "
+                     f"||eps||_inf <= {_fmt(max(b.eps), 4)}, ||e||_inf <= {_fmt(max(b.e), 4)}, "
+                     f"||edot||_inf <= {_fmt(max(b.edot), 4)}, ||x||_inf <= {_fmt(b.x_inf, 4)}, "
+                     f"||tau||_inf <= {_fmt(max(b.tau), 4)}")
+    return lines
+
+
 def _text(cert, data: dict[str, Any], W: float | None) -> str:
     g = cert.gains
     lo, hi = cert.lambda_min_T_interval
     lines = [
+        *_closed_loop_lines(cert),
         f"Gains: K_P = diag({', '.join(_fmt(v) for v in g.kp)}), "
         f"K_I = diag({', '.join(_fmt(v) for v in g.ki)}), alpha0 = {_fmt(g.alpha0)}, "
         f"alpha1 = {_fmt(g.alpha1)} (alpha = {_fmt(g.alpha)}), n = {cert.n}",
-        f"Theorem 1 (disturbance ISS): {'holds' if cert.iss else 'FAILS'}; "
+        "Conditional on w of (4.3) being external (it contains the error, so these are not "
+        "stability):",
+        f"Theorem 1 (disturbance ISS if w external): "
+        f"{'conditions hold' if cert.iss_if_w_external else 'conditions FAIL'}; "
         f"eta (4.20) = {_fmt(cert.eta)}",
         f"Theorem 2: lambda_min(T) = {cert.lambda_min_T:.10g}, proved exactly in "
         f"[{lo:.12g}, {hi:.12g}]",
@@ -142,7 +228,7 @@ def _text(cert, data: dict[str, Any], W: float | None) -> str:
     if W is not None and "x_bound" in data:
         xb = data["x_bound"]
         lines.append(f"Sound ||x||_inf bounds for sup_t |w(t)|_2 <= {_fmt(W)} "
-                     "(zero initial state):")
+                     "(zero initial state; conditional on w being external):")
         lines.append(f"  {'method':<10} {'||eps||':>11} {'||e||':>11} {'||edot||':>11} "
                      f"{'||x||':>11}  sound")
         for key, label in (("level_set", "level set"), ("sdp", "SDP")):

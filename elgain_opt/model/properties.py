@@ -457,11 +457,11 @@ class LoopConstantsEvaluator:
     interval arithmetic with outward rounding on each sub-box).
     """
 
-    def __init__(self, model: EulerLagrangeModel, splits: int = 16):
+    def __init__(self, model: EulerLagrangeModel, splits: int | None = None):
         from .bounds import interval_function
 
         self.model = model
-        self.splits = splits
+        self.splits = splits if splits is not None else (16 if model.n <= 3 else 1)
         q = list(model.q)
         slices = _coriolis_slices(model)
         dM = [sp.Matrix(model.M).diff(k) for k in q]

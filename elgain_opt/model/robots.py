@@ -15,7 +15,8 @@ from ..errors import Problems, ValidationError
 from .euler_lagrange import EulerLagrangeModel
 from .identities import exact_number
 
-__all__ = ["BUILTIN_MODELS", "paper_2dof", "paper_2dof_nominal", "planar_arm"]
+__all__ = ["BUILTIN_MODELS", "paper_2dof", "paper_2dof_nominal", "paper_reference_pieces",
+           "planar_arm"]
 
 
 def _q_qd(n: int) -> tuple[tuple[sp.Symbol, ...], tuple[sp.Symbol, ...]]:
@@ -65,6 +66,24 @@ def paper_2dof() -> EulerLagrangeModel:
     """
     return _two_link_printed("7.96", "2.4", "0.96", "5.96", "1.2", "19.62", "11.77",
                              "paper_2dof", paper_2dof.__doc__ or "")
+
+
+def paper_reference_pieces() -> tuple[sp.Symbol, list[tuple[float, float, list[sp.Expr]]], bool]:
+    """The reference trajectories of Section 5 as exact pieces over their common period [0, 8].
+
+    q_d1 = -sin(pi t / 2) / pi^2 + t / (2 pi) on [0, 4], sin(pi t / 2) / pi^2 - (t - 8) / (2 pi)
+    on [4, 8]; q_d2 the same shape with period 4. Returns (t, [(t0, t1, [q_d1, q_d2])], True):
+    the pieces repeat with period 8. The numeric signal is
+    :class:`elgain_opt.simulate.signals.PaperReference`; the closed-loop certificate bounds the
+    reference and its derivatives on these pieces.
+    """
+    t, pi = sp.Symbol("t", real=True), sp.pi
+    a = 1 / pi ** 2
+    j1 = (-a * sp.sin(pi * t / 2) + t / (2 * pi), a * sp.sin(pi * t / 2) - (t - 8) / (2 * pi))
+    j2 = (-a * sp.sin(pi * t) + t / pi, a * sp.sin(pi * t) - (t - 4) / pi)
+    later = [e.subs(t, t - 4) for e in j2]
+    return t, [(0.0, 2.0, [j1[0], j2[0]]), (2.0, 4.0, [j1[0], j2[1]]),
+               (4.0, 6.0, [j1[1], later[0]]), (6.0, 8.0, [j1[1], later[1]])], True
 
 
 def paper_2dof_nominal() -> EulerLagrangeModel:

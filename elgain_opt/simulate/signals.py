@@ -107,13 +107,9 @@ class PaperReference(Reference):
     def sympy_pieces(self, horizon: float | None = None
                      ) -> tuple[sp.Symbol, list[tuple[float, float, list[sp.Expr]]], bool]:
         """The exact pieces over one common period [0, 8] (for the closed-loop certificate)."""
-        t, pi = T_SYMBOL, sp.pi
-        a = 1 / pi ** 2
-        j1 = (-a * sp.sin(pi * t / 2) + t / (2 * pi), a * sp.sin(pi * t / 2) - (t - 8) / (2 * pi))
-        j2 = (-a * sp.sin(pi * t) + t / pi, a * sp.sin(pi * t) - (t - 4) / pi)
-        later = [e.subs(t, t - 4) for e in j2]
-        return t, [(0.0, 2.0, [j1[0], j2[0]]), (2.0, 4.0, [j1[0], j2[1]]),
-                   (4.0, 6.0, [j1[1], later[0]]), (6.0, 8.0, [j1[1], later[1]])], True
+        from ..model.robots import paper_reference_pieces
+
+        return paper_reference_pieces()
 
     def describe(self) -> str:
         return "paper (Section 5): periodic q_d1 (period 8 s), q_d2 (period 4 s)"
