@@ -236,7 +236,10 @@ def run(args: argparse.Namespace) -> Output:
         files = write_outputs(result, out)
         data["files"] = files
         text += "\n  wrote: " + ", ".join(files)
-    violated = [b["method"] for b in result.x_bound if not b["held"]]
+    if result.diverged:
+        return Output(data=data, text=text, exit_code=3,
+                      message=f"diverged at t = {result.diverged_at:.4g} s")
+    violated = [b["method"] for b in result.x_bound if b["held"] is False]
     return Output(data=data, text=text, exit_code=3 if violated else 0,
                   message=(f"sound bound(s) violated in simulation: {', '.join(violated)} "
                            "(a bug in a bound or in the simulation)") if violated else "")

@@ -105,6 +105,8 @@ SAMPLINGS = ("zoh", "continuous")
 #: Horizon output sets: every time series, or only the peaks and the final state.
 OUTPUT_SETS = ("series", "peaks")
 MAX_STEPS = 20_000_000
+#: A run whose error state exceeds this (rad, rad/s, rad s) is reported as diverged.
+DIVERGENCE_THRESHOLD = 1e3
 _SERIES = ("q", "qd", "eps", "e", "edot", "tau")
 
 
@@ -1054,6 +1056,14 @@ class SimulationResult:
     paper_bound: dict[str, Any] | None = None
     tau_applied: np.ndarray | None = None
     q_measured: np.ndarray | None = None
+    #: First sample instant at which the state was non-finite or past DIVERGENCE_THRESHOLD.
+    diverged_at: float | None = None
+    #: Whether q stayed inside the model's joint ranges over the run.
+    q_in_ranges: bool = True
+
+    @property
+    def diverged(self) -> bool:
+        return self.diverged_at is not None
 
     @property
     def x_inf(self) -> float:
@@ -1061,14 +1071,18 @@ class SimulationResult:
 
     @property
     def bounds_held(self) -> bool | None:
-        """True if every sound bound held, None if there was none to check."""
-        if not self.x_bound:
+        """True if every sound bound held, None if there was none to check (or q left the
+        ranges, where the bounds are not certified)."""
+        if not self.x_bound or any(b["held"] is None for b in self.x_bound):
             return None
         return all(b["held"] for b in self.x_bound)
 
     def to_dict(self, series: bool = False) -> dict[str, Any]:
         """JSON-ready: the metrics at top level, bounds, settings (docs/architecture.md keys)."""
-        out: dict[str, Any] = dict(self.metrics)
+        out: dict[str, Any] = {k: (v if v is None or math.isfinite(v) else None)
+                               for k, v in self.metrics.items()}
+        out["diverged_at"] = self.diverged_at
+        out["q_in_ranges"] = self.q_in_ranges
         out["x_bound"] = self.x_bound
         out["bounds_held"] = self.bounds_held
         out["paper_bound"] = self.paper_bound
@@ -1092,8 +1106,12 @@ class SimulationResult:
                  f"  disturbance:  {s['disturbance']}",
                  f"  noise:        {s['noise']}",
                  *([f"  effects:      {s['effects_description']}"]
-                   if not s.get("effects", {}).get("ideal", True) else []),
-                 f"  ||x||_inf     = {m['x_inf']:.4f}   (eps {m['eps_inf']:.4f}, e "
+                   if not s.get("effects", {}).get("ideal", True) else [])]
+        if self.diverged:
+            lines.append(f"  DIVERGED at t = {self.diverged_at:.4g} s (|x| non-finite or above "
+                         f"{DIVERGENCE_THRESHOLD:g}); peaks are not reported")
+            return "\n".join(lines)
+        lines += [f"  ||x||_inf     = {m['x_inf']:.4f}   (eps {m['eps_inf']:.4f}, e "
                  f"{m['e_inf']:.4f}, edot {m['edot_inf']:.4f})",
                  f"  ||tau||_inf   = {m['tau_inf']:.4f} N m,  ||Delta tau||_inf = "
                  f"{m['dtau_inf']:.4f} N m per period"]
@@ -1104,11 +1122,26 @@ class SimulationResult:
             lines.append(
                 f"  sound bound ({b['method']}) at W: ||eps||_inf <= {max(b['eps']):.4g}, "
                 f"||e||_inf <= {max(b['e']):.4g}, ||edot||_inf <= {max(b['edot']):.4g}, "
-                f"||x||_inf <= {b['x']:.4g}: {'held' if b['held'] else 'VIOLATED'} (largest "
+                f"||x||_inf <= {b['x']:.4g}: "
+                f"{_held_word(b['held'])} (largest "
                 f"peak/bound {b['worst_ratio']:.3g}{'' if b['sound'] else '; NOT sound'})")
         if self.controller is not None and not self.x_bound and m.get("w_inf") is None:
             lines.append("  (no certificate applies to this controller)")
         return "\n".join(lines)
+
+
+def _held_word(held: bool | None) -> str:
+    if held is None:
+        return "not applicable (q left the model's ranges, where the bound is certified)"
+    return "held" if held else "VIOLATED"
+
+
+def _divergence(t: np.ndarray, X: np.ndarray) -> float | None:
+    """First t_k with a non-finite state or |x|_inf above DIVERGENCE_THRESHOLD."""
+    bad = ~np.isfinite(X).all(axis=1) | (np.abs(np.nan_to_num(X, nan=np.inf)).max(axis=1)
+                                         > DIVERGENCE_THRESHOLD)
+    k = np.flatnonzero(bad)
+    return None if k.size == 0 else float(t[k[0]])
 
 
 def _as_controller(controller: Any) -> Controller:
@@ -1372,7 +1405,7 @@ def peak_certificate(gains: Any, model: EulerLagrangeModel, p: Any = None,
         if key_p is not None:
             names = [sym.name for sym in model.parametric.symbols]
             plant_model = model.with_parameters(**dict(zip(names, key_p, strict=True)))
-        return certify(gains, plant_model, sdp=False)
+        return certify(gains, plant_model, sdp=False, closed_loop=False)
 
     return memoized(("peak_certificate", gains, model.fingerprint, key_p), build)
 
@@ -1437,12 +1470,18 @@ def _result(hz: Horizon, out: Mapping[str, np.ndarray], r: np.ndarray, run: _Run
     ctrl, model = run.controller, run.model
     peaks = hz.peaks_of(out["peaks"])
     metrics, per = peaks.metrics(), peaks.per_joint()
+    diverged_at = _divergence(hz.times(), np.hstack([out["eps"], out["e"], out["edot"]]))
+    rng = model.ranges_float
+    qs = np.asarray(out["q"], dtype=float)
+    q_in = bool(np.all(np.isfinite(qs)) and np.all(qs >= rng[:, 0]) and np.all(qs <= rng[:, 1]))
     x_bound: list[dict[str, Any]] = []
     paper_bound = None
-    if bounds and isinstance(ctrl, ModelFreePID):
+    if bounds and isinstance(ctrl, ModelFreePID) and diverged_at is None:
         cert = peak_certificate(ctrl.gains, model, run.p, run.plant)
         x0_true = [*out["eps"][0], *out["e"][0], *out["edot"][0]]
         x_bound = check_bounds(cert, metrics["w_eff_sup2"], per, x0_true)
+        if not q_in:  # the bounds rest on model bounds over the ranges
+            x_bound = [dict(b, held=None) for b in x_bound]
         paper_bound = {
             "gamma_bound": cert.linf_gain * metrics["w_eff_inf"],
             "linf_gain": cert.linf_gain, "paper_measure": cert.paper_measure,
@@ -1464,4 +1503,5 @@ def _result(hz: Horizon, out: Mapping[str, np.ndarray], r: np.ndarray, run: _Run
         tau=out["tau"], w=out["w"] if hz.with_w else None,
         w_eff=out["w_eff"] if hz.with_w else None, metrics=metrics, per_joint=per,
         x_bound=x_bound, settings=settings, controller=ctrl, paper_bound=paper_bound,
-        tau_applied=out.get("tau_applied"), q_measured=out.get("q_measured"))
+        tau_applied=out.get("tau_applied"), q_measured=out.get("q_measured"),
+        diverged_at=diverged_at, q_in_ranges=q_in)
