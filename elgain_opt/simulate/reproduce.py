@@ -199,6 +199,10 @@ class PaperReproduction:
     conventional: SimulationResult
     search: OmegaSearch
     seeds: dict[str, Any] = field(default_factory=dict)
+    #: Per alpha1: the closed-loop certificate's status on the noise-free paper scenario.
+    closed_loop: dict[float, dict[str, Any]] = field(default_factory=dict)
+    #: Long noise-free runs of the gains the closed-loop certificate disproves (peaks per 8 s).
+    growth: dict[float, dict[str, Any]] = field(default_factory=dict)
 
     @property
     def checks(self) -> dict[str, Any]:
@@ -219,6 +223,8 @@ class PaperReproduction:
     def to_dict(self) -> dict[str, Any]:
         return {"table1": self.table1, "table2": self.table2, "checks": self.checks,
                 "seeds": self.seeds, "settings": self.scenario.describe(),
+                "closed_loop": {str(k): v for k, v in self.closed_loop.items()},
+                "growth": {str(k): v for k, v in self.growth.items()},
                 "paper_values": {"table1": {str(k): {"x_inf": v[0], "measure": v[1]}
                                             for k, v in PAPER_TABLE1.items()},
                                  "table2": PAPER_TABLE2,
@@ -235,12 +241,25 @@ class PaperReproduction:
                  "K_P = K_I = 15 I",
                  "  alpha1   ||x||_inf  (paper)   rel.diff   seeds min..max     measure  "
                  "(paper)"]
+        lines[-1] += "   closed loop"
         for row in self.table1:
             rng = row.get("x_inf_seed_range")
             rtxt = f"{rng[0]:.4f}..{rng[1]:.4f}" if rng else "-"
+            cl = self.closed_loop.get(row["alpha1"])
             lines.append(f"  {row['alpha1']:>6g}   {row['x_inf']:.4f}     "
                          f"({row['x_inf_paper']:.4f})  {row['relative_error']:+7.1%}   "
-                         f"{rtxt:17s}  {row['measure']:.4f}   ({row['measure_paper']:.4f})")
+                         f"{rtxt:17s}  {row['measure']:.4f}   ({row['measure_paper']:.4f})"
+                         f"   {'' if cl is None else cl['column']}")
+        if self.closed_loop:
+            lines.append("  closed loop: the closed-loop certificate on the noise-free scenario "
+                         "(this disturbance bound, 1 ms zero-order hold); 'unstable' = "
+                         "disproved: regulation at the witness q* has an eigenvalue with "
+                         "positive real part")
+        for a1, g in self.growth.items():
+            peaks = ", ".join(f"{v:.3g}" for v in g["window_peaks"])
+            lines.append(f"  FINDING: alpha1 = {a1:g} is unstable (the paper's Table 1 shows it "
+                         f"bounded over 16 s): noise-free, peak |x| per {g['window']:g} s over "
+                         f"{g['duration']:g} s: {peaks}")
         t2 = self.table2
         lines += ["", f"Table 2  proposed (alpha1 = 32) vs PID-CTC with w_c = {t2['omega_c']:.4f} "
                   "rad/s (matched ||x||_inf)",
@@ -267,7 +286,8 @@ class PaperReproduction:
 
 
 def reproduce_paper(scenario: PaperScenario | None = None, *, seeds: int = 10,
-                    progress: Callable[[str], None] | None = None) -> PaperReproduction:
+                    progress: Callable[[str], None] | None = None,
+                    closed_loop: bool = True) -> PaperReproduction:
     """Compute Table 1 and Table 2 of the paper by simulation (see the module docstring).
 
     Parameters
@@ -279,6 +299,9 @@ def reproduce_paper(scenario: PaperScenario | None = None, *, seeds: int = 10,
         0..seeds-1, to show how much the noise realisation moves the numbers (0: skip).
     progress : callable(str), optional
         Receives a line per stage.
+    closed_loop : bool
+        Add the closed-loop certificate per alpha1 (Table 1's closed-loop column) and, for the
+        gains it disproves, a long noise-free run that shows the growth.
     """
     from ..certify.certificate import certify
 
@@ -322,7 +345,55 @@ def reproduce_paper(scenario: PaperScenario | None = None, *, seeds: int = 10,
     if seeds:
         say(f"repeating over {seeds} noise seeds")
         seed_info = _seed_spread(sc, seeds, table1)
-    return PaperReproduction(sc, table1, table2, runs, conv, search, seed_info)
+    closed, growth = {}, {}
+    if closed_loop:
+        say("closed-loop certificates")
+        closed = {a1: _closed_loop(sc, a1) for a1 in sc.alpha1}
+        for a1, cl in closed.items():
+            if cl["status"] == "disproved":
+                say(f"long noise-free run of alpha1 = {a1:g}")
+                growth[a1] = _growth(sc, a1)
+    return PaperReproduction(sc, table1, table2, runs, conv, search, seed_info, closed, growth)
+
+
+#: sup |d(t)|_2 of PAPER_DISTURBANCE: each component is at most 0.5 (sound, not tight).
+PAPER_DISTURBANCE_BOUND = 0.5 * math.sqrt(2) * (1 + 1e-12)
+#: Length and window of the long runs that show the growth of the unstable loops.
+GROWTH_DURATION, GROWTH_WINDOW = 96.0, 8.0
+
+
+def _closed_loop(sc: PaperScenario, alpha1: float) -> dict[str, Any]:
+    """The closed-loop certificate of one Table 1 column (noise-free paper scenario)."""
+    from ..certify.certificate import PAPER_REFERENCE, closed_loop_step
+    from ..model.load import load_model
+
+    res = closed_loop_step(sc.gains(alpha1), load_model("paper_2dof"), PAPER_REFERENCE,
+                           PAPER_DISTURBANCE_BOUND if sc.disturbance == PAPER_DISTURBANCE
+                           else float("inf"), sc.dt, None, None)
+    out = {"status": res.status.value, "summary": res.summary()}
+    if res.witness is not None:
+        w = res.witness
+        out.update(witness_q=list(w.q), eigenvalue=[w.eigenvalue.real, w.eigenvalue.imag],
+                   column=f"unstable (Re {w.eigenvalue.real:+.3g} at q* = "
+                          f"({w.q[0]:.3g}, {w.q[1]:.3g}))")
+    elif res.bounds is not None:
+        out.update(x_inf_bound=res.bounds.x_inf,
+                   column=f"proved, ||x|| <= {res.bounds.x_inf:.3g}")
+    else:
+        out.update(failed=res.failed, column="not proved")
+    return out
+
+
+def _growth(sc: PaperScenario, alpha1: float) -> dict[str, Any]:
+    """Peak |x| per window of a long noise-free run (the growth of an unstable loop)."""
+    res = simulate("paper_2dof", ModelFreePID(sc.gains(alpha1)), "paper", GROWTH_DURATION,
+                   sc.dt, disturbance=list(sc.disturbance), bounds=False)
+    X = np.abs(np.hstack([res.eps, res.e, res.edot]))
+    X = np.where(np.isfinite(X), X, np.inf).max(axis=1)
+    k = round(GROWTH_WINDOW / sc.dt)
+    peaks = [float(X[i:i + k].max()) for i in range(0, len(X), k)]
+    return {"duration": GROWTH_DURATION, "window": GROWTH_WINDOW, "window_peaks": peaks,
+            "diverged_at": res.diverged_at, "noise": "none"}
 
 
 def _seed_spread(sc: PaperScenario, count: int, table1: list[dict[str, Any]]) -> dict[str, Any]:
