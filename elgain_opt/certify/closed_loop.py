@@ -1102,6 +1102,16 @@ def _gains(gains: Any) -> PIDGains:
                           type(gains).__name__)
 
 
+def _attempt(template: _Problem, lams: Sequence[float], best: Any) -> Any:
+    """Solve the SDP at each decay rate; keep the smallest bound (problem, solution, lambda)."""
+    for lam in lams:
+        cand = replace(template, co=replace(template.co, lam=lam))
+        found = _solve_sdp(cand)
+        if found is not None and (best is None or found["t"] < best[1]["t"]):
+            best = (cand, found, lam)
+    return best
+
+
 def _lambda_grid(lam_max: float) -> list[float]:
     return [float(v) for v in lam_max * np.array([0.15, 0.4, 0.7])]
 
@@ -1223,19 +1233,18 @@ def closed_loop_certificate(gains: Any, model: EulerLagrangeModel, *, reference:
             return _not_proved("sampling: alpha dt < m_* fails", -room, method, reg,
                                assumptions, timings)
         phi0 = np.array(rb_it.ID0) / (alpha * ki)
+        template = _Problem(kp, ki, alpha, dec, verts, co, phi0)
         best = None
-        grid = _lambda_grid(lam_max) if lam is None or sol is None else [lam]
-        for lm_try in grid:
-            cand = _Problem(kp, ki, alpha, dec, verts, replace(co, lam=lm_try), phi0)
-            s = _solve_sdp(cand)
-            if s is not None and (best is None or s["t"] < best[1]["t"]):
-                best = (cand, s, lm_try)
-        if best is None and len(grid) == 1:
-            for lm_try in _lambda_grid(lam_max):
-                cand = _Problem(kp, ki, alpha, dec, verts, replace(co, lam=lm_try), phi0)
-                s = _solve_sdp(cand)
-                if s is not None and (best is None or s["t"] < best[1]["t"]):
-                    best = (cand, s, lm_try)
+        if lam is not None and sol is not None:
+            best = _attempt(template, [lam], None)
+        if best is None:  # a line search on the decay rate: grid, then the two midpoints
+            grid = _lambda_grid(lam_max)
+            best = _attempt(template, grid, None)
+            if best is not None:
+                k = grid.index(best[2])
+                lo = grid[k - 1] if k > 0 else best[2] / 2
+                hi = grid[k + 1] if k + 1 < len(grid) else (best[2] + lam_max) / 2
+                best = _attempt(template, [(lo + best[2]) / 2, (best[2] + hi) / 2], best)
         if best is None:
             last_fail = (f"the LMI is infeasible for every decay rate tried (region E_v = "
                          f"{region.Ev:.4g}, E_e = {region.Ee:.4g}, H = {region.H:.4g})", None)

@@ -1,0 +1,256 @@
+"""The closed-loop certificate: statuses, exactness, and tests that can catch a wrong proof.
+
+Whenever the certificate says ``proved``, long simulations -- the README's disturbance,
+bang-bang disturbances built from frozen-M impulse responses, fast q2 sweeps -- must stay
+inside its a priori bounds; whenever it says ``disproved``, the witness's linearisation must
+be unstable. The tightness tests fail when a bound becomes much looser than today's figure.
+"""
+
+from __future__ import annotations
+
+import math
+
+import numpy as np
+import pytest
+from hypothesis import given, settings
+from hypothesis import strategies as st
+
+import elgain_opt as eo
+from elgain_opt.certify.certificate import PAPER_REFERENCE
+from elgain_opt.certify.closed_loop import (
+    Status,
+    closed_loop_certificate,
+    gaussian_noise_bound,
+)
+from elgain_opt.certify.regulation import numeric_terms, regulation_matrix
+from elgain_opt.simulate.signals import ExpressionReference, Signal
+
+D_README = ["0.5*sin(t)", "0.5*sin(2*t)"]
+D_BOUND = 0.5 * math.sqrt(2) * (1 + 1e-12)   # sup |d|_2 of the README disturbance
+DT = 1e-3
+SHIPPED = ([100, 100], [23.67, 23.67], 2, 27.16)   # `elgain design` on the shipped example
+
+
+@pytest.fixture(scope="module")
+def paper():
+    return eo.load_model("paper_2dof")
+
+
+def _cert(model, gains, **kw):
+    kw.setdefault("reference", PAPER_REFERENCE)
+    kw.setdefault("disturbance_bound", D_BOUND)
+    kw.setdefault("dt", DT)
+    return closed_loop_certificate(eo.PIDGains(*gains), model, **kw)
+
+
+@pytest.fixture(scope="module")
+def proved32(paper):
+    return _cert(paper, ([15, 15], [15, 15], 2, 32))
+
+
+@pytest.fixture(scope="module")
+def shipped(paper):
+    return _cert(paper, SHIPPED)
+
+
+def _inside(run, bounds, slack=1.0):
+    """Every simulated peak (eps, e, edot, tau per joint) within its a priori bound."""
+    for key in ("eps", "e", "edot", "tau"):
+        sim = np.asarray(run.per_joint[key])
+        bnd = np.asarray(getattr(bounds, key))
+        assert np.all(sim <= bnd * slack), (key, sim, bnd)
+    return max(float(np.max(np.asarray(run.per_joint[k]) / np.asarray(getattr(bounds, k))))
+               for k in ("eps", "e", "edot"))
+
+
+# ---- statuses -------------------------------------------------------------------------------
+
+def test_paper_alpha1_32_is_proved_and_reproved_exactly(proved32):
+    c = proved32
+    assert c.status is Status.PROVED and c.exact_verified and c.method == "vertex"
+    assert all(v > 0 for v in c.margins.values() if isinstance(v, float))
+    d = c.to_dict()
+    for key in ("status", "method", "witness", "region", "x_inf_bound", "eps_bound", "e_bound",
+                "edot_bound", "tau_bound", "margins", "exact_verified"):
+        assert key in d
+    assert d["region"]["level_c"] > 0 and d["x_inf_bound"] == max(*d["eps_bound"],
+                                                                  *d["e_bound"],
+                                                                  *d["edot_bound"])
+
+
+def test_shipped_design_gains_are_proved(shipped):
+    assert shipped.status is Status.PROVED and shipped.exact_verified
+
+
+@pytest.mark.parametrize("gains", [([15, 15], [15, 15], 2, 4), ([50, 50], [400, 400], 2, 32)])
+def test_diverging_gains_are_disproved(paper, gains):
+    c = _cert(paper, gains)
+    assert c.status is Status.DISPROVED and c.witness.exact and c.witness.rhp_roots >= 1
+    assert c.bounds is None and not c.proved
+
+
+def test_not_proved_names_the_failed_inequality(paper):
+    c = _cert(paper, ([15, 15], [15, 15], 2, 16))
+    assert c.status is Status.NOT_PROVED and c.failed and c.bounds is None
+
+
+def test_sampling_needs_alpha_dt_below_m_lo(paper):
+    # alpha dt / m_* >= 1: the sampling argument has no room; said so, not "proved"
+    c = _cert(paper, ([15, 15], [15, 15], 2, 32), dt=0.2)
+    assert c.status is Status.NOT_PROVED and "alpha dt" in c.failed
+
+
+def test_noise_bound_is_a_union_bound():
+    nb = gaussian_noise_bound(0.07, joints=2, samples=16000, confidence=0.99)
+    z = nb.velocity / 0.07
+    # P(|n| > z s) = 2 (1 - Phi(z)) per draw; times the draws it is 1 - confidence
+    tail = math.erfc(z / math.sqrt(2))
+    assert tail * 2 * 16000 == pytest.approx(0.01, rel=1e-6)
+    assert nb.probability == 0.99 and "union bound" in nb.description
+
+
+# ---- tightness (today's figures; fail if a bound becomes much looser) -------------------------
+
+def _noise_free_peak(model, gains, duration=16.0, **kw):
+    run = eo.simulate(model, eo.PIDGains(*gains), "paper", duration=duration, dt=DT,
+                      disturbance=D_README, bounds=False, **kw)
+    return run
+
+
+def test_tightness_paper_alpha1_32(paper, proved32):
+    run = _noise_free_peak(paper, ([15, 15], [15, 15], 2, 32))
+    ratio = proved32.bounds.x_inf / run.metrics["x_inf"]
+    assert ratio <= 10.0, ratio          # today 9.0 (issue 13's target: within 10x)
+    b = proved32.bounds
+    assert max(b.eps) <= 0.105 * 1.25 and max(b.e) <= 0.0881 * 1.25
+    assert max(b.edot) <= 0.571 * 1.25 and max(b.tau) <= 52.7 * 1.25
+
+
+def test_tightness_shipped_design(paper, shipped):
+    run = _noise_free_peak(paper, SHIPPED)
+    ratio = shipped.bounds.x_inf / run.metrics["x_inf"]
+    assert ratio <= 65.0, ratio          # today about 50 (its simulated peak is small)
+    b = shipped.bounds
+    assert max(b.eps) <= 0.390 * 1.25 and max(b.e) <= 0.0915 * 1.25
+    assert max(b.edot) <= 0.712 * 1.25 and max(b.tau) <= 110.8 * 1.25
+
+
+# ---- adversarial runs against the a priori bounds --------------------------------------------
+
+@pytest.mark.parametrize("seed", [3, 7])
+def test_long_runs_stay_inside(paper, proved32, seed):
+    # 96 s with the README disturbance (the certificate covers every |d|_2 <= D, noise-free);
+    # the seed only sets a random phase of the disturbance
+    phase = np.random.default_rng(seed).uniform(0, 2 * np.pi, 2)
+    d = [f"0.5*sin(t + {phase[0]})", f"0.5*sin(2*t + {phase[1]})"]
+    run = eo.simulate(paper, eo.PIDGains([15, 15], [15, 15], 2, 32), "paper", duration=96.0,
+                      dt=DT, disturbance=d, bounds=False)
+    assert not run.diverged
+    _inside(run, proved32.bounds)
+
+
+class _Table(Signal):
+    """A disturbance given by samples (zero-order hold on a fine grid)."""
+
+    def __init__(self, t: np.ndarray, values: np.ndarray):
+        self.t, self.values, self.n = t, values, values.shape[1]
+
+    def evaluate(self, t):
+        idx = np.clip(np.searchsorted(self.t, np.atleast_1d(t), side="right") - 1, 0,
+                      len(self.t) - 1)
+        return self.values[idx]
+
+    def casadi(self, t):  # pragma: no cover - the zero-order-hold horizon samples in numpy
+        raise NotImplementedError
+
+    def describe(self):
+        return "bang-bang (tabulated)"
+
+
+def _bang_bang(model, gains, D, T, horizon):
+    """d(t) = D sign(h(T - t)) per joint, h the impulse response from d_j to edot_j of the
+    loop with M frozen at its heaviest vertex (q2 = 0) and G at q = 0: the disturbance that
+    drives edot_j(T) to its worst value, repeated with period T."""
+    from scipy.signal import impulse, lti
+
+    fM, fG = numeric_terms(model)
+    g = eo.PIDGains(*gains)
+    n = model.n
+    A = regulation_matrix(fM(np.zeros((1, n)))[0], fG(np.zeros((1, n)))[0], g.kp, g.ki,
+                          g.alpha)
+    Minv = np.linalg.inv(fM(np.zeros((1, n)))[0])
+    ts = np.linspace(0, T, 4001)
+    vals = np.zeros((len(ts), n))
+    for j in range(n):
+        B = np.zeros((3 * n, 1))
+        B[2 * n:, 0] = -Minv[:, j]
+        C = np.zeros((1, 3 * n))
+        C[0, 2 * n + j] = 1.0
+        _, h = impulse(lti(A, B, C, np.zeros((1, 1))), T=ts)
+        vals[:, j] = D / math.sqrt(n) * np.sign(h[::-1])
+    reps = int(math.ceil(horizon / T))
+    tt = np.concatenate([ts[:-1] + k * T for k in range(reps)])
+    vv = np.vstack([vals[:-1]] * reps)
+    return _Table(tt, vv)
+
+
+@pytest.mark.parametrize("gains_fixture", ["proved32", "shipped"])
+def test_bang_bang_disturbances_stay_inside(paper, request, gains_fixture):
+    cert = request.getfixturevalue(gains_fixture)
+    gains = ([15, 15], [15, 15], 2, 32) if gains_fixture == "proved32" else SHIPPED
+    d = _bang_bang(paper, gains, D_BOUND * (1 - 1e-9), 4.0, 48.0)
+    run = eo.simulate(paper, eo.PIDGains(*gains), "paper", duration=48.0, dt=DT,
+                      disturbance=d, bounds=False)
+    assert not run.diverged
+    _inside(run, cert.bounds)
+
+
+def test_fast_q2_sweep_stays_inside(paper):
+    # M varies in time: q2 sweeps 0..0.6 at 2 rad/s; the certificate covers this reference
+    ref = ExpressionReference(["0.2*sin(0.5*t)", "0.3 + 0.3*sin(2*t)"])
+    c = _cert(paper, ([15, 15], [15, 15], 2, 32), reference=ref, horizon=32.0)
+    assert c.status is Status.PROVED
+    run = eo.simulate(paper, eo.PIDGains([15, 15], [15, 15], 2, 32), ref, duration=32.0,
+                      dt=DT, disturbance=D_README, bounds=False)
+    _inside(run, c.bounds)
+
+
+# ---- property: random gains ----------------------------------------------------------------
+
+@settings(max_examples=5, deadline=None)
+@given(st.floats(8, 100), st.floats(0.05, 0.45), st.floats(6, 80))
+def test_random_gains_proved_runs_stay_inside_disproved_witnesses_unstable(kp, ki_ratio, a1):
+    paper = eo.load_model("paper_2dof")
+    ki = kp * kp * ki_ratio            # K_P^2 > 2 K_I
+    gains = ([kp, kp], [ki, ki], 2.0, a1)
+    c = _cert(paper, gains)
+    if c.status is Status.PROVED:
+        run = eo.simulate(paper, eo.PIDGains(*gains), "paper", duration=48.0, dt=DT,
+                          disturbance=D_README, bounds=False)
+        assert not run.diverged
+        _inside(run, c.bounds)
+    elif c.status is Status.DISPROVED:
+        fM, fG = numeric_terms(paper)
+        q = np.asarray(c.witness.q)[None]
+        g = eo.PIDGains(*gains)
+        A = regulation_matrix(fM(q)[0], fG(q)[0], g.kp, g.ki, g.alpha)
+        assert np.linalg.eigvals(A).real.max() > 0
+    else:
+        assert c.failed
+
+
+def test_three_link_arm_proved_runs_stay_inside():
+    arm = eo.robots.planar_arm([1.0, 1.0, 1.0], [0.5, 0.5, 0.5], rotor_inertias=[2.0] * 3)
+    ref = ExpressionReference(["0.3*sin(t)", "0.3*sin(0.7*t)", "0.2*sin(0.5*t)"])
+    gains = ([15] * 3, [5] * 3, 2, 40)
+    c = closed_loop_certificate(eo.PIDGains(*gains), arm, reference=ref, horizon=64.0,
+                                disturbance_bound=0.5, dt=DT)
+    assert c.status is Status.PROVED and c.exact_verified
+    run = eo.simulate(arm, eo.PIDGains(*gains), ref, duration=64.0, dt=DT,
+                      disturbance=["0.3*sin(t)", "0.3*cos(1.3*t)", "0.2*sin(2*t)"],
+                      bounds=False)
+    _inside(run, c.bounds)
+    # a diverging set on the same arm is disproved with an unstable witness
+    bad = closed_loop_certificate(eo.PIDGains([50] * 3, [400] * 3, 2, 4), arm, reference=ref,
+                                  horizon=64.0, disturbance_bound=0.5, dt=DT)
+    assert bad.status is Status.DISPROVED
