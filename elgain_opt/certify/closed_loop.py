@@ -107,6 +107,7 @@ from ..model.properties import (
     inertia_bounds,
     loop_constants,
     numeric_only,
+    trig_reduced,
 )
 from .exact import fraction, ldl_psd, solve_exact, sqrt_up
 from .regulation import RegulationTest, RegulationWitness, regulation_test
@@ -515,7 +516,7 @@ class _LoopModel:
             self._G = (G + G.T) / 2
             Cv = sp.Matrix(model.C).xreplace(dict(zip(model.qd, v, strict=True))) * sp.Matrix(v)
             self._K = Cv.jacobian(v)
-            self._M = sp.Matrix(model.M)
+            self._M = sp.Matrix(trig_reduced(model.M, q))
             self.periodic = [self._trig_only(s) for s in q]
         else:
             self._lc = None

@@ -18,6 +18,7 @@ verified", never "proved"; the symbolic Lyapunov proof is skipped with a stateme
 
 from __future__ import annotations
 
+from collections.abc import Sequence
 from dataclasses import dataclass, replace
 from typing import TYPE_CHECKING, Any
 
@@ -31,6 +32,7 @@ from .bounds import (
     _vertex_box_bound,
     eig_extremes_bnb,
     interval_sup,
+    trig_affine_decomposition,
     vertex_matrices,
 )
 from .identities import prove_zero
@@ -184,7 +186,8 @@ def inertia_vertices(model: EulerLagrangeModel, *, exact: bool = False):
         return None
     if model.M.free_symbols - set(model.q):
         return None
-    res = vertex_matrices(model.M, model.q, model.ranges_float, exact=exact)
+    res = vertex_matrices(trig_reduced(model.M, model.q), model.q, model.ranges_float,
+                          exact=exact)
     return None if res is None else res[1]
 
 
@@ -206,7 +209,8 @@ def inertia_bounds(model: EulerLagrangeModel, *, samples: int = 2000, seed: int 
         lo, hi, _ = _numeric_inertia_bounds(model, samples, seed)
         return _structural(model, lo, hi)
     est_lo, est_hi = _sampled_eigs(model, samples, seed)
-    vertex = _vertex_box_bound(model.M, model.q)
+    Mx = trig_reduced(model.M, model.q)
+    vertex = _vertex_box_bound(Mx, model.q)
     if vertex is not None:
         evaluate, atoms = vertex
         if not atoms:
@@ -214,8 +218,8 @@ def inertia_bounds(model: EulerLagrangeModel, *, samples: int = 2000, seed: int 
             method = "M is constant"
             return Bound(lo, True, method, est_lo), Bound(hi, True, method, est_hi)
         what = f"vertices of the box of ({', '.join(map(str, atoms))}), M being affine in them"
-    elif sp.count_ops(model.M) <= INTERVAL_MAX_OPS:
-        evaluate = _interval_box_bound(model.M, model.q)
+    elif sp.count_ops(Mx) <= INTERVAL_MAX_OPS:
+        evaluate = _interval_box_bound(Mx, model.q)
         what = "centred interval arithmetic"
     else:
         method = f"sampling {samples} points and the range corners (not a proof)"
@@ -223,11 +227,37 @@ def inertia_bounds(model: EulerLagrangeModel, *, samples: int = 2000, seed: int 
                            Bound(est_hi, False, method, est_hi))
     floor = _floor_bound(model)
     floor_tight = floor is not None and floor >= est_lo - 1e-3 * abs(est_lo)
-    lo, hi, boxes = eig_extremes_bnb(model.M, model.q, model.ranges_float,
+    lo, hi, boxes = eig_extremes_bnb(Mx, model.q, model.ranges_float,
                                      (-np.inf if floor_tight else est_lo, est_hi),
                                      evaluate, max_boxes=max_boxes)
     method = f"{what}, branch and bound over {boxes} box{'es' if boxes != 1 else ''}"
-    return _structural(model, Bound(lo, True, method, est_lo), Bound(hi, True, method, est_hi))
+    lower, upper = _structural(model, Bound(lo, True, method, est_lo),
+                               Bound(hi, True, method, est_hi))
+    if lower.value <= 0 < est_lo:
+        lower = Bound(lower.value, lower.certified, lower.method + VACUOUS_M_LO, lower.estimate)
+    return lower, upper
+
+
+#: What a vacuous m_* says (a bound <= 0 proves nothing about (3.3)).
+VACUOUS_M_LO = ("; m_* could not be proved positive over the ranges: give rotor "
+                "inertias/armature or narrower ranges")
+
+
+def trig_reduced(M: sp.Matrix, q: Sequence[sp.Symbol]) -> sp.ImmutableMatrix:
+    """M with products of sines and cosines turned into sums (SymPy's TR8), when that makes it
+    affine in trigonometric atoms; M itself otherwise.
+
+    A model file written in Cartesian form (|v|^2 of each link from x, y) gives entries such as
+    cos(q1) cos(q1 + q2) + sin(q1) sin(q1 + q2), which are cos(q2): the identity is exact, and
+    the reduced form lets the vertex bounds apply (instead of a centred interval form whose
+    bound on m_* can be far below zero).
+    """
+    from sympy.simplify.fu import TR8
+
+    if trig_affine_decomposition(M, q) is not None:
+        return sp.ImmutableMatrix(M)
+    R = sp.ImmutableMatrix(sp.Matrix(M).applyfunc(lambda e: sp.expand(TR8(sp.expand(e)))))
+    return R if trig_affine_decomposition(R, q) is not None else sp.ImmutableMatrix(M)
 
 
 def _structural(model: EulerLagrangeModel, lower: Bound, upper: Bound) -> tuple[Bound, Bound]:
