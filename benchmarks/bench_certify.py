@@ -105,20 +105,23 @@ def run() -> dict:
     for label, g, inertia in _cases():
         n = g.n
         first = time.perf_counter()
-        cert = certify(g, inertia_bounds=inertia)
+        cert = certify(g, inertia_bounds=inertia, inertia_certified=True)
         first = time.perf_counter() - first
-        if not cert.holds:
-            raise RuntimeError(f"{label}: certificate does not hold: {cert.failures()}")
+        # no model here: the closed-loop certificate is benchmarked apart (closed_loop_table)
+        bad = [f for f in cert.failures() if not f.startswith("closed-loop certificate not")]
+        if bad:
+            raise RuntimeError(f"{label}: certificate does not hold: {bad}")
 
         t_np = _median_time(lambda g=g: lambda_min_T(g.kp, g.ki), 200)
         T = dense_T(g.kp, g.ki)
         t_dense = _median_time(lambda T=T: np.linalg.eigvalsh(T)[0], 200)
 
-        runs = [certify(g, inertia_bounds=inertia) for _ in range(5)]
+        runs = [certify(g, inertia_bounds=inertia, inertia_certified=True) for _ in range(5)]
         t_sdp = min(r.timings["sdp"] for r in runs)
         t_exact = min(r.timings["exact"] for r in runs)
         t_peak = min(r.timings["peak"] for r in runs)
-        t_full = _median_time(lambda g=g, inertia=inertia: certify(g, inertia_bounds=inertia), 5)
+        t_full = _median_time(lambda g=g, inertia=inertia: certify(
+            g, inertia_bounds=inertia, inertia_certified=True), 5)
         full_times[label] = t_full
 
         dense = _dense_sdps(g, inertia[0])
@@ -170,6 +173,7 @@ def run() -> dict:
         "column is full-certify time / 1 s. 'first call' includes building the cvxpy problems "
         "(cvxpy import excluded)."
     )
+    notes += "\n\n" + closed_loop_table()
     return {
         "title": "certify(): per-joint structure vs dense matrices",
         "columns": ["case", "numpy path: blocks / dense", "SDP path (ms): ours / dense",
@@ -178,6 +182,64 @@ def run() -> dict:
         "rows": rows,
         "notes": notes,
     }
+
+
+def closed_loop_table() -> str:
+    """The closed-loop certificate: time (first call / again) and tightness.
+
+    Tightness = the a priori ||x||_inf bound / the simulated peak of a noise-free run (16 s,
+    the README disturbance (0.5 sin t, 0.5 sin 2t), sup|d|_2 <= 0.7072, 1 ms zero-order hold)
+    on the paper's reference; the n = 7 rows certify regulation anywhere in the ranges with
+    |d|_2 <= 0.5.
+    """
+    import math
+
+    import elgain_opt as eo
+    from elgain_opt.certify.certificate import PAPER_REFERENCE
+    from elgain_opt.certify.closed_loop import closed_loop_certificate
+    from elgain_opt.numeric.cache import clear_cache
+
+    D = 0.5 * math.sqrt(2) * (1 + 1e-12)
+    paper = eo.load_model("paper_2dof")
+    arm7 = eo.load_model(str(Path(__file__).resolve().parents[1] / "examples" / "arm7.urdf"),
+                         armature=0.3)
+    planar7 = eo.robots.planar_arm([1.0] * 7, [0.3] * 7, rotor_inertias=[5.0] * 7)
+    cases = [
+        ("paper_2dof (2), paper gains alpha1 = 32", paper, ([15, 15], [15, 15], 2, 32),
+         PAPER_REFERENCE, D),
+        ("paper_2dof (2), shipped design gains", paper, ([100, 100], [23.67, 23.67], 2, 27.16),
+         PAPER_REFERENCE, D),
+        ("arm7.urdf (7), armature 0.3, regulation", arm7, ([20] * 7, [5] * 7, 2, 60), None,
+         0.5),
+        ("planar_7link (7), rotor 5, regulation", planar7, ([20] * 7, [5] * 7, 2, 60), None,
+         0.5),
+    ]
+    lines = ["| case | status | method | first call (s) | again (s) | a priori x_inf | "
+             "simulated x_inf | bound / simulated |", "|---|---|---|---|---|---|---|---|"]
+    for label, model, gains, ref, dbound in cases:
+        g = eo.PIDGains(*gains)
+        clear_cache(memory=True, disk=False)
+        t0 = time.perf_counter()
+        c = closed_loop_certificate(g, model, reference=ref, disturbance_bound=dbound, dt=1e-3)
+        first = time.perf_counter() - t0
+        t0 = time.perf_counter()
+        closed_loop_certificate(g, model, reference=ref, disturbance_bound=dbound, dt=1e-3)
+        again = time.perf_counter() - t0
+        sim = ratio = "-"
+        if c.bounds is not None and ref is not None:
+            run = eo.simulate(model, g, "paper", duration=16.0, dt=1e-3,
+                              disturbance=["0.5*sin(t)", "0.5*sin(2*t)"], bounds=False)
+            sim = f"{run.metrics['x_inf']:.4f}"
+            ratio = f"{c.bounds.x_inf / run.metrics['x_inf']:.1f}"
+        xb = "-" if c.bounds is None else f"{c.bounds.x_inf:.4f}"
+        status = c.status.value + ("" if c.bounds is not None else f" ({c.failed[:60]})")
+        lines.append(f"| {label} | {status} | {c.method} | {first:.2f} | {again:.2f} | {xb} | "
+                     f"{sim} | {ratio} |")
+    return ("Closed-loop certificate (issue 13): time at n = 2 and n = 7 and tightness "
+            "(targets: under 2 s at n = 7; a priori bound within 10x of the simulated peak on "
+            "the noise-free paper scenario at alpha1 = 32). 'first call' builds the model's "
+            "interval forms and the reference's bounds; 'again' is the same call with those "
+            "cached.\n\n" + "\n".join(lines))
 
 
 if __name__ == "__main__":

@@ -1105,9 +1105,12 @@ def _gains(gains: Any) -> PIDGains:
 
 def _attempt(template: _Problem, lams: Sequence[float], best: Any) -> Any:
     """Solve the SDP at each decay rate; keep the smallest bound (problem, solution, lambda)."""
-    for lam in lams:
-        cand = replace(template, co=replace(template.co, lam=lam))
-        found = _solve_sdp(cand)
+    for lam0 in lams:
+        for lam in (lam0, lam0 * 0.93):  # a solve that ends inaccurate: try a nearby rate
+            cand = replace(template, co=replace(template.co, lam=lam))
+            found = _solve_sdp(cand)
+            if found is not None:
+                break
         if found is not None and (best is None or found["t"] < best[1]["t"]):
             best = (cand, found, lam)
     return best
@@ -1242,7 +1245,7 @@ def closed_loop_certificate(gains: Any, model: EulerLagrangeModel, *, reference:
             grid = _lambda_grid(lam_max)
             best = _attempt(template, grid, None)
             if best is not None:
-                k = grid.index(best[2])
+                k = int(np.argmin([abs(v - best[2]) for v in grid]))
                 lo = grid[k - 1] if k > 0 else best[2] / 2
                 hi = grid[k + 1] if k + 1 < len(grid) else (best[2] + lam_max) / 2
                 best = _attempt(template, [(lo + best[2]) / 2, (best[2] + hi) / 2], best)

@@ -188,7 +188,7 @@ def _bang_bang(model, gains, D, T, horizon):
         C[0, 2 * n + j] = 1.0
         _, h = impulse(lti(A, B, C, np.zeros((1, 1))), T=ts)
         vals[:, j] = D / math.sqrt(n) * np.sign(h[::-1])
-    reps = int(math.ceil(horizon / T))
+    reps = math.ceil(horizon / T)
     tt = np.concatenate([ts[:-1] + k * T for k in range(reps)])
     vv = np.vstack([vals[:-1]] * reps)
     return _Table(tt, vv)
