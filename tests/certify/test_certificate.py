@@ -28,11 +28,18 @@ def _dense_dissipation(g: PIDGains, rho: float) -> np.ndarray:
     return np.block([[top, -H.T], [-H, eye / g.alpha0]])
 
 
+def _others_hold(c) -> bool:
+    """Every check holds apart from the closed-loop certificate (not computed without model)."""
+    return not [f for f in c.failures() if not f.startswith("closed-loop certificate not")]
+
+
 @pytest.mark.parametrize("alpha1", [4, 8, 16, 32])
 def test_table1_last_row_is_reproduced(alpha1):
     c = certify(PIDGains([15, 15], [15, 15], 2, alpha1))
     assert round(c.paper_measure, 4) == PAPER_TABLE1_MEASURE[alpha1]
-    assert c.exact_verified and c.holds
+    assert c.exact_verified and _others_hold(c)
+    # without a model nothing says the loop stays bounded: the certificate does not hold
+    assert c.closed_loop is None and not c.holds
     assert c.lmi["status"] == "optimal"
 
 
@@ -48,7 +55,7 @@ def test_every_claimed_margin_recomputed_from_the_gains():
     assert c.paper_measure == pytest.approx(math.sqrt(1 / (g.alpha1 * lam)), rel=1e-12)
     assert c.linf_gain == pytest.approx(math.sqrt(3 / g.alpha0) * c.paper_measure, rel=1e-12)
     eta = min(np.min(g.ki ** 2), np.min(g.kp ** 2 - 2 * g.ki), 1.0)
-    assert c.eta == eta and c.iss
+    assert c.eta == eta and c.iss_if_w_external and c.iss
     # (a) the SDP value against numpy
     assert abs(c.lmi["lambda"] - lam) < 1e-6
     assert c.lmi["certified_lower"] <= lam
@@ -122,8 +129,13 @@ def test_paper_model_inertia_and_positivity_of_P():
 
 
 def test_explicit_inertia_without_vertices_uses_m_lo():
-    c = certify(PIDGains([15, 15], [15, 15], 2, 32), inertia_bounds=(5.0, 11.3))
-    assert c.holds
+    c = certify(PIDGains([15, 15], [15, 15], 2, 32), inertia_bounds=(5.0, 11.3),
+                inertia_certified=True)
+    assert _others_hold(c)
+    # plain numbers count as proved only when the caller says so
+    c_unsaid = certify(PIDGains([15, 15], [15, 15], 2, 32), inertia_bounds=(5.0, 11.3))
+    assert not c_unsaid.inertia.certified
+    assert any("estimates, not proved" in f for f in c_unsaid.failures())
     assert "m_lo" in c.lmi["inertia"]["method"]
     Plo = dense_P([15, 15], [15, 15], 34.0, 5.0 * np.eye(2))
     assert c.inertia_P_min <= np.linalg.eigvalsh(Plo)[0]
@@ -184,9 +196,10 @@ def test_to_dict_is_json_ready():
     c = certify(PIDGains([15, 15], [15, 15], 2, 32), inertia_bounds=(5.0, 11.3))
     text = json.dumps(jsonable(c.to_dict()), allow_nan=False)
     d = json.loads(text)
-    for key in ("n", "lambda_min_T", "paper_measure", "linf_gain", "eta", "iss", "lmi",
-                "exact_verified"):
+    for key in ("n", "lambda_min_T", "paper_measure", "linf_gain", "eta", "iss_if_w_external",
+                "lmi", "exact_verified", "closed_loop"):
         assert key in d
+    assert "iss" not in d  # renamed: Theorem 1 is conditional on w being external
     assert set(d["lmi"]) >= {"lambda", "status"}
 
 
@@ -202,12 +215,15 @@ def _cli(capsys, *argv):
 def test_cli_json_table1(capsys, alpha1):
     code, out, err = _cli(capsys, "certify", "--kp", "15,15", "--ki", "15,15", "--alpha0", "2",
                           "--alpha1", str(alpha1), "--json")
-    assert code == 0, err
+    # without --model the closed loop is not certified: exit 3, and the JSON says why
+    assert code == 3, err
     d = json.loads(out)
-    for key in ("n", "lambda_min_T", "paper_measure", "linf_gain", "eta", "iss", "lmi",
-                "exact_verified"):
+    for key in ("n", "lambda_min_T", "paper_measure", "linf_gain", "eta", "iss_if_w_external",
+                "lmi", "exact_verified", "closed_loop"):
         assert key in d
-    assert d["n"] == 2 and d["iss"] is True and d["exact_verified"] is True
+    assert d["n"] == 2 and d["iss_if_w_external"] is True and d["exact_verified"] is True
+    assert d["closed_loop"] is None and d["holds"] is False
+    assert d["failures"][0].startswith("closed-loop certificate not computed")
     assert d["lmi"]["status"] == "optimal" and isinstance(d["lmi"]["lambda"], float)
     assert round(d["paper_measure"], 4) == PAPER_TABLE1_MEASURE[alpha1]
 
@@ -215,9 +231,10 @@ def test_cli_json_table1(capsys, alpha1):
 def test_cli_text_and_peak_bounds(capsys):
     code, out, _ = _cli(capsys, "certify", "--kp", "15,15", "--ki", "15,15", "--alpha0", "2",
                         "--alpha1", "32", "--inertia", "5,11.3", "--w-bound", "20")
-    assert code == 0
+    assert code == 3  # no model: no closed-loop certificate
+    assert out.startswith("Closed loop: NOT COMPUTED")
     assert "paper's measure" in out and "0.1541" in out
-    assert "Sound ||x||_inf bounds" in out and "certificate holds" in out
+    assert "Sound ||x||_inf bounds" in out and "conditional on w being external" in out
 
 
 def test_cli_x_max_exit_3(capsys):
@@ -226,8 +243,27 @@ def test_cli_x_max_exit_3(capsys):
                           "--x-max", "1e-6", "--json")
     assert code == 3
     d = json.loads(out)
-    assert d["holds"] is False and "exceeds --x-max" in d["failures"][0]
+    assert d["holds"] is False and any("exceeds --x-max" in f for f in d["failures"])
     assert "certificate does not hold" in err
+
+
+def test_cli_closed_loop_disproved_exit_3(capsys):
+    code, out, err = _cli(capsys, "certify", "--kp", "15,15", "--ki", "15,15", "--alpha0", "2",
+                          "--alpha1", "4", "--model", "paper_2dof", "--json")
+    assert code == 3
+    cl = json.loads(out)["closed_loop"]
+    assert cl["status"] == "disproved" and cl["witness"]["rhp_roots"] >= 1
+    assert cl["witness"]["exact"] and "disproved" in err
+
+
+def test_cli_closed_loop_proved_leads_the_text(capsys):
+    code, out, err = _cli(capsys, "certify", "--kp", "15,15", "--ki", "15,15", "--alpha0", "2",
+                          "--alpha1", "32", "--model", "paper_2dof", "--disturbance-bound",
+                          "0.7072", "--dt", "0.001")
+    assert code == 0, err
+    first = out.splitlines()[0]
+    assert first.startswith("Closed loop: PROVED") and "a priori ||x||_inf <=" in first
+    assert "Conditional on w of (4.3) being external" in out
 
 
 @pytest.mark.parametrize(("argv", "message"), [
