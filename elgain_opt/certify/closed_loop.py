@@ -88,12 +88,13 @@ from __future__ import annotations
 import itertools
 import math
 import time
+import warnings
 from collections.abc import Callable, Mapping, Sequence
 from dataclasses import dataclass, field, replace
 from enum import StrEnum
 from fractions import Fraction
 from statistics import NormalDist
-from typing import Any, Protocol
+from typing import Any, ClassVar, Protocol
 
 import numpy as np
 import sympy as sp
@@ -216,6 +217,8 @@ class ReferenceBounds:
         sup |d/dt ID(t)|_2.
     ID0 : tuple of float
         |ID_i(0)| (bounded; exact zero when the reference starts at rest where g = 0).
+    dID_joint : tuple of float or None
+        sup |d/dt ID_i(t)| per joint (None: only the 2-norm bound ``dID`` is known).
     horizon : float
         The bounds hold on [0, horizon] (inf: for all t).
     method : str
@@ -232,9 +235,11 @@ class ReferenceBounds:
     ID0: tuple[float, ...]
     horizon: float
     method: str
+    dID_joint: tuple[float, ...] | None = None
 
     def to_dict(self) -> dict[str, Any]:
         return {"box": [list(b) for b in self.box], "qd_joint": list(self.qd_joint),
+                "dID_joint": None if self.dID_joint is None else list(self.dID_joint),
                 "Q1": self.Q1, "Q2": self.Q2, "Q3": self.Q3, "ID_joint": list(self.ID_joint),
                 "dID": self.dID, "ID0": list(self.ID0), "horizon": self.horizon,
                 "method": self.method}
@@ -330,6 +335,7 @@ def reference_bounds(model: EulerLagrangeModel, reference: Any = None, *,
     Q = np.zeros(3)
     IDj = np.zeros(n)
     dID = 0.0
+    dIDj = np.zeros(n)
     ID0 = None
     if symbolic:
         q, qd = list(model.q), list(model.qd)
@@ -350,7 +356,10 @@ def reference_bounds(model: EulerLagrangeModel, reference: Any = None, *,
                   (Mx * sp.Matrix(d2) + Cx * sp.Matrix(d1) + gx).xreplace(rep)]
             for i in range(n):
                 IDj[i] = max(IDj[i], _piece_sup([ID[i]], t, t0, t1, _lmax))
-            dID = max(dID, _piece_sup([sp.diff(e, t) for e in ID], t, t0, t1, _l2))
+            dIDt = [sp.diff(e, t) for e in ID]
+            dID = max(dID, _piece_sup(dIDt, t, t0, t1, _l2))
+            for i in range(n):
+                dIDj[i] = max(dIDj[i], _piece_sup([dIDt[i]], t, t0, t1, _lmax))
             if t0 == 0:
                 ID0 = [abs(float(e.subs(t, 0))) for e in ID]
     if not symbolic:
@@ -367,7 +376,8 @@ def reference_bounds(model: EulerLagrangeModel, reference: Any = None, *,
                            tuple(_up(v) for v in qdj), *(_up(v) for v in Q),
                            tuple(_up(v) for v in IDj), _up(dID),
                            tuple(_up(v) if v > 0 else 0.0 for v in ID0),
-                           math.inf if periodic else max(p[1] for p in pieces), how)
+                           math.inf if periodic else max(p[1] for p in pieces), how,
+                           tuple(_up(v) for v in dIDj) if symbolic else None)
 
 
 # ---- results ------------------------------------------------------------------------------------
@@ -833,6 +843,75 @@ def _p_lo(pb: _Problem, Pi, S_list, block: int, exact: bool = False):
     return P
 
 
+class _SDP:
+    """One SDP shape, built once with cvxpy Parameters (DPP) and re-solved with new data.
+
+    The data that change between solves -- the LMI blocks' matrices (lambda, the region's
+    sector gains, the gains), the input bounds, m_lo, m_hi, phi(0) -- are Parameters, so
+    cvxpy canonicalises the problem once per shape instead of once per solve.
+    """
+
+    _cache: ClassVar[dict[tuple, _SDP]] = {}
+
+    def __init__(self, n: int, nb: int, nblocks: int, sizes: tuple[int, ...], ntau: int,
+                 phi: bool):
+        import cvxpy as cp
+
+        self.n, self.nb, self.nblocks, self.ntau = n, nb, nblocks, ntau
+        self.ns = ns = (2 * nb) * (2 * nb + 1) // 2
+        self.n_theta = n_theta = 6 + ns * nblocks + 4 + ntau
+        self.theta = theta = cp.Variable(n_theta)
+        self.t = t = cp.Variable()
+        sig = theta[6 + ns * nblocks: 10 + ns * nblocks]
+        tau = theta[10 + ns * nblocks:]
+        self.U2 = cp.Parameter(4, nonneg=True)
+        self.lam = cp.Parameter(nonneg=True)
+        self.eps = cp.Parameter(nonneg=True)
+        self.m_lo = cp.Parameter(nonneg=True)
+        self.m_hi = cp.Parameter(nonneg=True)
+        cons = [sig >= 0, tau >= 0, sig @ self.U2 <= self.lam]
+        Pi = cp.bmat(_pi_matrix([theta[k] for k in range(6)]))
+        cons.append(Pi >> self.eps * np.eye(3))
+        self.A = []
+        for N in sizes:
+            A = cp.Parameter((N * N, n_theta))
+            self.A.append((A, N))
+            F = cp.reshape(A @ theta, (N, N), order="C")
+            cons.append((F + F.T) / 2 << -self.eps * np.eye(N))
+        S_blocks = [cp.bmat(_s_matrix([theta[6 + ns * b + k] for k in range(ns)], 2 * nb))
+                    for b in range(nblocks)]
+        self.phi2 = None
+        if phi:
+            self.phi2 = cp.Parameter(n, nonneg=True)
+            D = cp.Variable(n, nonneg=True)
+            if nblocks > 1:
+                for j in range(n):
+                    cons.append(S_blocks[j][0, 0] + self.m_hi * Pi[0, 0] <= D[j])
+            else:
+                cons.append(cp.diag(D) - S_blocks[0][:n, :n] - self.m_hi * Pi[0, 0] * np.eye(n)
+                            >> 0)
+            cons.append(D @ self.phi2 <= 2)
+        Z1 = np.zeros((2 * nb, nb))
+        for blk in range(nblocks):
+            P = cp.bmat([[S_blocks[blk], Z1], [Z1.T, np.zeros((nb, nb))]]) + \
+                self.m_lo * cp.kron(Pi, np.eye(nb))
+            size = 3 * nb
+            for k in range(size):
+                ell = np.zeros((size, 1))
+                ell[k] = 1.0
+                cons.append(cp.bmat([[P, ell], [ell.T, cp.reshape(t / 2, (1, 1), order="C")]])
+                            >> 0)
+        self.problem = cp.Problem(cp.Minimize(t), cons)
+
+    @classmethod
+    def get(cls, n: int, nb: int, nblocks: int, sizes: tuple[int, ...], ntau: int,
+            phi: bool) -> _SDP:
+        key = (n, nb, nblocks, sizes, ntau, phi)
+        if key not in cls._cache:
+            cls._cache[key] = cls(*key)
+        return cls._cache[key]
+
+
 def _solve_sdp(pb: _Problem) -> dict[str, Any] | None:
     """The SDP of one (lambda, region): minimise the largest component bound (c = 1)."""
     import cvxpy as cp
@@ -840,64 +919,40 @@ def _solve_sdp(pb: _Problem) -> dict[str, Any] | None:
     n = len(pb.kp)
     nb = 1 if pb.decoupled else n
     nblocks = n if pb.decoupled else 1
-    ns = (2 * nb) * (2 * nb + 1) // 2
     built = list(_blocks_of(pb, exact=False))
     ntau = len(built[0][1]["tau"])
-    # theta = [Pi (6), S (ns per block), sigma (4), tau (ntau)]
-    n_theta = 6 + ns * nblocks + 4 + ntau
-    theta = cp.Variable(n_theta)
-    t = cp.Variable()
-    sig = theta[6 + ns * nblocks: 10 + ns * nblocks]
-    tau = theta[10 + ns * nblocks:]
-    scale = max(1.0, pb.alpha * float(np.max(pb.kp)))
-    eps = _MARGIN * scale
-    cons = [sig >= 0, tau >= 0, sig @ np.array([float(u) ** 2 for u in pb.co.U]) <= pb.co.lam]
-    Pi = cp.bmat(_pi_matrix([theta[k] for k in range(6)]))
-    cons.append(Pi >> eps * np.eye(3))
-    for blk, groups, N in built:
-        mats = _theta_groups(groups)
-        # columns of the block's matrix in theta: Pi, its own S, sigma, tau
+    phi = bool(np.any(pb.phi0 > 0))
+    sdp = _SDP.get(n, nb, nblocks, tuple(N for _, _, N in built), ntau, phi)
+    ns, n_theta = sdp.ns, sdp.n_theta
+    for (blk, groups, N), (A_par, _) in zip(built, sdp.A, strict=True):
         cols = [*range(6), *range(6 + ns * blk, 6 + ns * (blk + 1)),
                 *range(6 + ns * nblocks, n_theta)]
         A = np.zeros((N * N, n_theta))
-        for c, B in zip(cols, mats, strict=True):
+        for c, B in zip(cols, _theta_groups(groups), strict=True):
             A[:, c] = np.asarray(B, float).ravel()
-        F = cp.reshape(A @ theta, (N, N), order="C")
-        cons.append((F + F.T) / 2 << -eps * np.eye(N))
-    S_blocks = [cp.bmat(_s_matrix([theta[6 + ns * b + k] for k in range(ns)], 2 * nb))
-                for b in range(nblocks)]
-    if np.any(pb.phi0 > 0):
-        D = cp.Variable(n, nonneg=True)
-        if pb.decoupled:
-            for j in range(n):
-                cons.append(S_blocks[j][0, 0] + pb.co.m_hi * Pi[0, 0] <= D[j])
-        else:
-            cons.append(cp.diag(D) - S_blocks[0][:n, :n] - pb.co.m_hi * Pi[0, 0] * np.eye(n)
-                        >> 0)
-        cons.append(D @ (pb.phi0 ** 2) <= 2)
-    Z1 = np.zeros((2 * nb, nb))
-    for blk in range(nblocks):
-        P = cp.bmat([[S_blocks[blk], Z1], [Z1.T, np.zeros((nb, nb))]]) + \
-            cp.kron(Pi, pb.co.m_lo * np.eye(nb))
-        size = 3 * nb
-        for k in range(size):
-            ell = np.zeros((size, 1))
-            ell[k] = 1.0
-            cons.append(cp.bmat([[P, ell], [ell.T, cp.reshape(t / 2, (1, 1), order="C")]]) >> 0)
-    prob = cp.Problem(cp.Minimize(t), cons)
+        A_par.value = A
+    sdp.U2.value = np.array([float(u) ** 2 for u in pb.co.U])
+    sdp.lam.value = float(pb.co.lam)
+    sdp.eps.value = _MARGIN * max(1.0, pb.alpha * float(np.max(pb.kp)))
+    sdp.m_lo.value = float(pb.co.m_lo)
+    sdp.m_hi.value = float(pb.co.m_hi)
+    if sdp.phi2 is not None:
+        sdp.phi2.value = np.asarray(pb.phi0, float) ** 2
     try:
-        prob.solve(solver=cp.CLARABEL, warm_start=False)
+        with warnings.catch_warnings():
+            warnings.filterwarnings("ignore", message="Solution may be inaccurate")
+            sdp.problem.solve(solver=cp.CLARABEL, warm_start=False)
     except cp.error.SolverError:
-        return None
-    if prob.status != cp.OPTIMAL:
-        return None
-    th = np.array(theta.value, dtype=float)
+        return {"failed": "solver_error"}
+    if sdp.problem.status != cp.OPTIMAL:
+        return {"failed": str(sdp.problem.status)}
+    th = np.array(sdp.theta.value, dtype=float)
     th[6 + ns * nblocks:] = np.maximum(th[6 + ns * nblocks:], 0.0)
     Pi_v = np.array(_pi_matrix(th[:6]), dtype=float)
     S_v = [np.array(_s_matrix(th[6 + ns * b: 6 + ns * (b + 1)], 2 * nb), dtype=float)
            for b in range(nblocks)]
     return {"theta": th, "Pi": Pi_v, "S": S_v, "sig": th[6 + ns * nblocks: 10 + ns * nblocks],
-            "tau": th[10 + ns * nblocks:], "t": float(t.value), "ns": ns,
+            "tau": th[10 + ns * nblocks:], "t": float(sdp.t.value), "ns": ns,
             "nblocks": nblocks}
 
 
@@ -937,7 +992,11 @@ def _coeffs(num: Callable[[Any], Any], lam, lc: LoopConstants, rb: ReferenceBoun
     kappa = L_M * (Q1 + Ev) / 2
     a_e = L_M * Q2 + L_C * Q1 * Q1
     b = cst * Ev + (0 if k_vertex else 2 * cst * Q1)
-    U_p = f(rb.dID) / (a * kimin)
+    if rb.dID_joint is not None:  # |p|_2^2 = sum_i (ID_i' / (alpha K_I,i))^2
+        U_p = f(sqrt_up(sum((fraction(d) / (fraction(alpha) * fraction(k))) ** 2
+                            for d, k in zip(rb.dID_joint, ki, strict=True))))
+    else:
+        U_p = f(rb.dID) / (a * kimin)
     U_de = dtf * Ev + sq_n * Nq
     A_D = (a_e + L_g) * Ee + (cst * Ev + 2 * cst * Q1) * Ev
     room = 1 - a * dtf / mlo
@@ -1109,9 +1168,9 @@ def _attempt(template: _Problem, lams: Sequence[float], best: Any) -> Any:
         for lam in (lam0, lam0 * 0.93):  # a solve that ends inaccurate: try a nearby rate
             cand = replace(template, co=replace(template.co, lam=lam))
             found = _solve_sdp(cand)
-            if found is not None:
+            if "failed" not in found or "inaccurate" not in found["failed"]:
                 break
-        if found is not None and (best is None or found["t"] < best[1]["t"]):
+        if "failed" not in found and (best is None or found["t"] < best[1]["t"]):
             best = (cand, found, lam)
     return best
 
