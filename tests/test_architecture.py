@@ -26,7 +26,7 @@ def test_every_command_has_a_section_with_keys(cli_documented_keys):
 @pytest.mark.parametrize(("command", "argv"), [
     ("check-model", ["paper_2dof"]),
     ("certify", [*GAINS, "--model", "paper_2dof", "--w-bound", "20"]),
-    ("certify", [*GAINS, "--no-sdp"]),
+    ("certify", [*GAINS, "--no-sdp", "--model", "paper_2dof"]),
     ("simulate", [*GAINS, "--duration", "1", "--out", "{tmp}"]),
     ("simulate", ["--controller", "pid-ctc", "--omega-c", "3", "--duration", "0.5"]),
     ("codegen", ["paper_2dof", "--out", "{tmp}", "--gains", "15,15,2,32", "--no-verify"]),
