@@ -89,18 +89,18 @@ import itertools
 import math
 import time
 import warnings
-from collections.abc import Callable, Mapping, Sequence
+from collections.abc import Callable, Sequence
 from dataclasses import dataclass, field, replace
 from enum import StrEnum
 from fractions import Fraction
 from statistics import NormalDist
-from typing import Any, ClassVar, Protocol
+from typing import Any, Protocol
 
 import numpy as np
 import sympy as sp
 
 from ..errors import ValidationError
-from ..gains import PIDGains
+from ..gains import PIDGains, as_gains
 from ..model.euler_lagrange import EulerLagrangeModel
 from ..model.properties import (
     LoopConstants,
@@ -843,75 +843,6 @@ def _p_lo(pb: _Problem, Pi, S_list, block: int, exact: bool = False):
     return P
 
 
-class _SDP:
-    """One SDP shape, built once with cvxpy Parameters (DPP) and re-solved with new data.
-
-    The data that change between solves -- the LMI blocks' matrices (lambda, the region's
-    sector gains, the gains), the input bounds, m_lo, m_hi, phi(0) -- are Parameters, so
-    cvxpy canonicalises the problem once per shape instead of once per solve.
-    """
-
-    _cache: ClassVar[dict[tuple, _SDP]] = {}
-
-    def __init__(self, n: int, nb: int, nblocks: int, sizes: tuple[int, ...], ntau: int,
-                 phi: bool):
-        import cvxpy as cp
-
-        self.n, self.nb, self.nblocks, self.ntau = n, nb, nblocks, ntau
-        self.ns = ns = (2 * nb) * (2 * nb + 1) // 2
-        self.n_theta = n_theta = 6 + ns * nblocks + 4 + ntau
-        self.theta = theta = cp.Variable(n_theta)
-        self.t = t = cp.Variable()
-        sig = theta[6 + ns * nblocks: 10 + ns * nblocks]
-        tau = theta[10 + ns * nblocks:]
-        self.U2 = cp.Parameter(4, nonneg=True)
-        self.lam = cp.Parameter(nonneg=True)
-        self.eps = cp.Parameter(nonneg=True)
-        self.m_lo = cp.Parameter(nonneg=True)
-        self.m_hi = cp.Parameter(nonneg=True)
-        cons = [sig >= 0, tau >= 0, sig @ self.U2 <= self.lam]
-        Pi = cp.bmat(_pi_matrix([theta[k] for k in range(6)]))
-        cons.append(Pi >> self.eps * np.eye(3))
-        self.A = []
-        for N in sizes:
-            A = cp.Parameter((N * N, n_theta))
-            self.A.append((A, N))
-            F = cp.reshape(A @ theta, (N, N), order="C")
-            cons.append((F + F.T) / 2 << -self.eps * np.eye(N))
-        S_blocks = [cp.bmat(_s_matrix([theta[6 + ns * b + k] for k in range(ns)], 2 * nb))
-                    for b in range(nblocks)]
-        self.phi2 = None
-        if phi:
-            self.phi2 = cp.Parameter(n, nonneg=True)
-            D = cp.Variable(n, nonneg=True)
-            if nblocks > 1:
-                for j in range(n):
-                    cons.append(S_blocks[j][0, 0] + self.m_hi * Pi[0, 0] <= D[j])
-            else:
-                cons.append(cp.diag(D) - S_blocks[0][:n, :n] - self.m_hi * Pi[0, 0] * np.eye(n)
-                            >> 0)
-            cons.append(D @ self.phi2 <= 2)
-        Z1 = np.zeros((2 * nb, nb))
-        for blk in range(nblocks):
-            P = cp.bmat([[S_blocks[blk], Z1], [Z1.T, np.zeros((nb, nb))]]) + \
-                self.m_lo * cp.kron(Pi, np.eye(nb))
-            size = 3 * nb
-            for k in range(size):
-                ell = np.zeros((size, 1))
-                ell[k] = 1.0
-                cons.append(cp.bmat([[P, ell], [ell.T, cp.reshape(t / 2, (1, 1), order="C")]])
-                            >> 0)
-        self.problem = cp.Problem(cp.Minimize(t), cons)
-
-    @classmethod
-    def get(cls, n: int, nb: int, nblocks: int, sizes: tuple[int, ...], ntau: int,
-            phi: bool) -> _SDP:
-        key = (n, nb, nblocks, sizes, ntau, phi)
-        if key not in cls._cache:
-            cls._cache[key] = cls(*key)
-        return cls._cache[key]
-
-
 def _solve_sdp(pb: _Problem) -> dict[str, Any] | None:
     """The SDP of one (lambda, region): minimise the largest component bound (c = 1)."""
     import cvxpy as cp
@@ -919,40 +850,66 @@ def _solve_sdp(pb: _Problem) -> dict[str, Any] | None:
     n = len(pb.kp)
     nb = 1 if pb.decoupled else n
     nblocks = n if pb.decoupled else 1
+    ns = (2 * nb) * (2 * nb + 1) // 2
     built = list(_blocks_of(pb, exact=False))
     ntau = len(built[0][1]["tau"])
-    phi = bool(np.any(pb.phi0 > 0))
-    sdp = _SDP.get(n, nb, nblocks, tuple(N for _, _, N in built), ntau, phi)
-    ns, n_theta = sdp.ns, sdp.n_theta
-    for (blk, groups, N), (A_par, _) in zip(built, sdp.A, strict=True):
+    # theta = [Pi (6), S (ns per block), sigma (4), tau (ntau)]
+    n_theta = 6 + ns * nblocks + 4 + ntau
+    theta = cp.Variable(n_theta)
+    t = cp.Variable()
+    sig = theta[6 + ns * nblocks: 10 + ns * nblocks]
+    tau = theta[10 + ns * nblocks:]
+    scale = max(1.0, pb.alpha * float(np.max(pb.kp)))
+    eps = _MARGIN * scale
+    cons = [sig >= 0, tau >= 0, sig @ np.array([float(u) ** 2 for u in pb.co.U]) <= pb.co.lam]
+    Pi = cp.bmat(_pi_matrix([theta[k] for k in range(6)]))
+    cons.append(Pi >> eps * np.eye(3))
+    for blk, groups, N in built:
+        mats = _theta_groups(groups)
+        # columns of the block's matrix in theta: Pi, its own S, sigma, tau
         cols = [*range(6), *range(6 + ns * blk, 6 + ns * (blk + 1)),
                 *range(6 + ns * nblocks, n_theta)]
         A = np.zeros((N * N, n_theta))
-        for c, B in zip(cols, _theta_groups(groups), strict=True):
+        for c, B in zip(cols, mats, strict=True):
             A[:, c] = np.asarray(B, float).ravel()
-        A_par.value = A
-    sdp.U2.value = np.array([float(u) ** 2 for u in pb.co.U])
-    sdp.lam.value = float(pb.co.lam)
-    sdp.eps.value = _MARGIN * max(1.0, pb.alpha * float(np.max(pb.kp)))
-    sdp.m_lo.value = float(pb.co.m_lo)
-    sdp.m_hi.value = float(pb.co.m_hi)
-    if sdp.phi2 is not None:
-        sdp.phi2.value = np.asarray(pb.phi0, float) ** 2
+        F = cp.reshape(A @ theta, (N, N), order="C")
+        cons.append((F + F.T) / 2 << -eps * np.eye(N))
+    S_blocks = [cp.bmat(_s_matrix([theta[6 + ns * b + k] for k in range(ns)], 2 * nb))
+                for b in range(nblocks)]
+    if np.any(pb.phi0 > 0):
+        D = cp.Variable(n, nonneg=True)
+        if pb.decoupled:
+            for j in range(n):
+                cons.append(S_blocks[j][0, 0] + pb.co.m_hi * Pi[0, 0] <= D[j])
+        else:
+            cons.append(cp.diag(D) - S_blocks[0][:n, :n] - pb.co.m_hi * Pi[0, 0] * np.eye(n)
+                        >> 0)
+        cons.append(D @ (pb.phi0 ** 2) <= 2)
+    Z1 = np.zeros((2 * nb, nb))
+    for blk in range(nblocks):
+        P = cp.bmat([[S_blocks[blk], Z1], [Z1.T, np.zeros((nb, nb))]]) + \
+            cp.kron(Pi, pb.co.m_lo * np.eye(nb))
+        size = 3 * nb
+        for k in range(size):
+            ell = np.zeros((size, 1))
+            ell[k] = 1.0
+            cons.append(cp.bmat([[P, ell], [ell.T, cp.reshape(t / 2, (1, 1), order="C")]]) >> 0)
+    prob = cp.Problem(cp.Minimize(t), cons)
     try:
         with warnings.catch_warnings():
             warnings.filterwarnings("ignore", message="Solution may be inaccurate")
-            sdp.problem.solve(solver=cp.CLARABEL, warm_start=False)
+            prob.solve(solver=cp.CLARABEL, warm_start=False)
     except cp.error.SolverError:
         return {"failed": "solver_error"}
-    if sdp.problem.status != cp.OPTIMAL:
-        return {"failed": str(sdp.problem.status)}
-    th = np.array(sdp.theta.value, dtype=float)
+    if prob.status != cp.OPTIMAL:
+        return {"failed": str(prob.status)}
+    th = np.array(theta.value, dtype=float)
     th[6 + ns * nblocks:] = np.maximum(th[6 + ns * nblocks:], 0.0)
     Pi_v = np.array(_pi_matrix(th[:6]), dtype=float)
     S_v = [np.array(_s_matrix(th[6 + ns * b: 6 + ns * (b + 1)], 2 * nb), dtype=float)
            for b in range(nblocks)]
     return {"theta": th, "Pi": Pi_v, "S": S_v, "sig": th[6 + ns * nblocks: 10 + ns * nblocks],
-            "tau": th[10 + ns * nblocks:], "t": float(sdp.t.value), "ns": ns,
+            "tau": th[10 + ns * nblocks:], "t": float(t.value), "ns": ns,
             "nblocks": nblocks}
 
 
@@ -992,11 +949,11 @@ def _coeffs(num: Callable[[Any], Any], lam, lc: LoopConstants, rb: ReferenceBoun
     kappa = L_M * (Q1 + Ev) / 2
     a_e = L_M * Q2 + L_C * Q1 * Q1
     b = cst * Ev + (0 if k_vertex else 2 * cst * Q1)
-    if rb.dID_joint is not None:  # |p|_2^2 = sum_i (ID_i' / (alpha K_I,i))^2
-        U_p = f(sqrt_up(sum((fraction(d) / (fraction(alpha) * fraction(k))) ** 2
-                            for d, k in zip(rb.dID_joint, ki, strict=True))))
-    else:
-        U_p = f(rb.dID) / (a * kimin)
+    U_p = f(rb.dID) / (a * kimin)
+    if rb.dID_joint is not None:  # also |p|_2^2 <= sum_i (sup|ID_i'| / (alpha K_I,i))^2
+        per_joint = f(sqrt_up(sum((fraction(d) / (fraction(alpha) * fraction(k))) ** 2
+                                  for d, k in zip(rb.dID_joint, ki, strict=True))))
+        U_p = min(U_p, per_joint)
     U_de = dtf * Ev + sq_n * Nq
     A_D = (a_e + L_g) * Ee + (cst * Ev + 2 * cst * Q1) * Ev
     room = 1 - a * dtf / mlo
@@ -1153,22 +1110,13 @@ def _not_proved(what: str, by: float | None, method: str, reg: RegulationTest | 
                             timings=timings)
 
 
-def _gains(gains: Any) -> PIDGains:
-    if isinstance(gains, PIDGains):
-        return gains
-    if isinstance(gains, Mapping):
-        return PIDGains.from_dict(gains)
-    raise ValidationError("gains", "PIDGains or a mapping with kp, ki, alpha0, alpha1",
-                          type(gains).__name__)
-
-
 def _attempt(template: _Problem, lams: Sequence[float], best: Any) -> Any:
     """Solve the SDP at each decay rate; keep the smallest bound (problem, solution, lambda)."""
     for lam0 in lams:
-        for lam in (lam0, lam0 * 0.93):  # a solve that ends inaccurate: try a nearby rate
+        for lam in (lam0, lam0 * 0.93):  # a solve that fails: try a nearby rate once
             cand = replace(template, co=replace(template.co, lam=lam))
             found = _solve_sdp(cand)
-            if "failed" not in found or "inaccurate" not in found["failed"]:
+            if "failed" not in found:
                 break
         if "failed" not in found and (best is None or found["t"] < best[1]["t"]):
             best = (cand, found, lam)
@@ -1212,7 +1160,7 @@ def closed_loop_certificate(gains: Any, model: EulerLagrangeModel, *, reference:
         priori bounds when the LMI, the region's fixed point and every exact re-check hold;
         ``not_proved`` naming what failed otherwise.
     """
-    g = _gains(gains)
+    g = as_gains(gains)
     if not isinstance(model, EulerLagrangeModel):
         raise ValidationError("model", "an EulerLagrangeModel", type(model).__name__)
     if model.n != g.n:
@@ -1284,6 +1232,10 @@ def closed_loop_certificate(gains: Any, model: EulerLagrangeModel, *, reference:
         dec = verts is None
         method = "decoupled" if dec else "vertex"
         m_lo, m_hi, m_how = lm.inertia(verts)
+        if verts is None and not (lm.m_global[0].certified and lm.m_global[1].certified):
+            return _not_proved("m_* and m^* are only estimated (sampled), not proved: give "
+                               "rotor inertias/armature", None, method, reg, assumptions,
+                               timings)
         if m_lo <= 0:
             return _not_proved("m_* could not be proved positive over the region's box: give "
                                "rotor inertias/armature or narrower ranges", m_lo, method, reg,

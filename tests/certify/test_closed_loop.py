@@ -239,6 +239,7 @@ def test_random_gains_proved_runs_stay_inside_disproved_witnesses_unstable(kp, k
         assert c.failed
 
 
+@pytest.mark.slow  # about 2 minutes (64 vertex LMIs of size 27); benchmarks/bench_certify.py
 def test_three_link_arm_proved_runs_stay_inside():
     arm = eo.robots.planar_arm([1.0, 1.0, 1.0], [0.5, 0.5, 0.5], rotor_inertias=[2.0] * 3)
     ref = ExpressionReference(["0.3*sin(t)", "0.3*sin(0.7*t)", "0.2*sin(0.5*t)"])
@@ -250,7 +251,18 @@ def test_three_link_arm_proved_runs_stay_inside():
                       disturbance=["0.3*sin(t)", "0.3*cos(1.3*t)", "0.2*sin(2*t)"],
                       bounds=False)
     _inside(run, c.bounds)
-    # a diverging set on the same arm is disproved with an unstable witness
-    bad = closed_loop_certificate(eo.PIDGains([50] * 3, [400] * 3, 2, 4), arm, reference=ref,
-                                  horizon=64.0, disturbance_bound=0.5, dt=DT)
-    assert bad.status is Status.DISPROVED
+
+
+def test_three_link_arm_diverging_gains_disproved():
+    arm = eo.robots.planar_arm([1.0, 1.0, 1.0], [0.5, 0.5, 0.5], rotor_inertias=[2.0] * 3)
+    ref = ExpressionReference(["0.3*sin(t)", "0.3*sin(0.7*t)", "0.2*sin(0.5*t)"])
+    g = eo.PIDGains([50] * 3, [400] * 3, 2, 4)
+    bad = closed_loop_certificate(g, arm, reference=ref, horizon=64.0, disturbance_bound=0.5,
+                                  dt=DT)
+    assert bad.status is Status.DISPROVED and bad.witness.rhp_roots >= 1
+    fM, fG = numeric_terms(arm)
+    q = np.asarray(bad.witness.q)[None]
+    A = regulation_matrix(fM(q)[0], fG(q)[0], g.kp, g.ki, g.alpha)
+    assert np.linalg.eigvals(A).real.max() > 0
+    run = eo.simulate(arm, g, ref, duration=16.0, dt=DT, bounds=False)
+    assert run.diverged
