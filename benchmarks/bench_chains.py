@@ -61,15 +61,16 @@ def _children_cpu() -> float:
     return r.ru_utime + r.ru_stime
 
 
-def _codegen(urdf: Path, out: Path, cache: Path) -> tuple[dict, float]:
+def _codegen(urdf: Path, out: Path, cache: Path) -> tuple[dict, float, float]:
+    """The codegen command's JSON, wall time and CPU time (itself and its compilers)."""
     env = {**os.environ, "ELGAIN_CACHE_DIR": str(cache)}
-    t0 = time.perf_counter()
+    cpu0, t0 = _children_cpu(), time.perf_counter()
     proc = subprocess.run([sys.executable, "-m", "elgain_opt", "codegen", str(urdf), "--out",
                            str(out), "--json"], env=env, capture_output=True, text=True)
-    wall = time.perf_counter() - t0
+    wall, cpu = time.perf_counter() - t0, _children_cpu() - cpu0
     if proc.returncode != 0:
         raise RuntimeError(f"elgain codegen failed: {proc.stderr.strip()[-500:]}")
-    return json.loads(proc.stdout), wall
+    return json.loads(proc.stdout), wall, cpu
 
 
 def _c_loop(out: Path, prefix: str, n: int, X: np.ndarray) -> tuple[float, np.ndarray]:
@@ -124,7 +125,7 @@ def run() -> dict:
             urdf = work / f"chain{n}.urdf"
             urdf.write_text(chain_urdf(n))
             out = work / f"cg{n}"
-            res, wall = _codegen(urdf, out, work / f"cache{n}")
+            res, wall, cpu = _codegen(urdf, out, work / f"cache{n}")
             prefix = res["prefix"]
             size = sum((out / f).stat().st_size for f in (f"{prefix}.c", f"{prefix}_casadi.c"))
             cpu0 = _children_cpu()
@@ -146,7 +147,8 @@ def run() -> dict:
                     ratio20 = t_pin / t_c
                 notes.append(f"n = {n}: generated C vs Pinocchio's ABA on the same 64 states: "
                              f"max rel. diff {diff:.1e}.")
-            rows.append([n, kind, f"{wall:.1f} s" + (" (target < 30 s)" if n == 20 else ""),
+            rows.append([n, kind, f"{wall:.1f} s (CPU {cpu:.1f} s)"
+                         + (" (target < 30 s)" if n == 20 else ""),
                          f"{res['max_error']:.1e}", f"{size / 1e3:.0f} kB", f"{t_gcc:.1f} s",
                          _fmt(t_c), pin_cell, ratio])
     target = "-" if ratio20 is None else ("met" if ratio20 >= 2 else "NOT met")
@@ -155,7 +157,9 @@ def run() -> dict:
         f"forward dynamics at least 2x faster than Pinocchio's ABA in C++: {target}.",
         "codegen: wall time of `elgain codegen chainN.urdf --out DIR --json` in a fresh "
         "interpreter with an empty compile cache (verification on: 8 states against the "
-        "40-digit Jacobian formula; the compiler runs while the reference is evaluated). "
+        "40-digit Jacobian formula; the compiler runs while the reference is evaluated), and "
+        "the CPU time of the process and its compilers (on a quiet 2-core machine the wall "
+        "time is at most that; under load it is what the load leaves). "
         "gcc: CPU time of the documented build of the example (one file, -O2). C loop: best of "
         "5 runs; Pinocchio: best of 5 repeats of its loop, -O3.",
     ]
