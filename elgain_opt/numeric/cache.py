@@ -83,12 +83,17 @@ def memoized(key: Any, build: Callable[[], T]) -> T:
 
 def find_compiler() -> str | None:
     """Path of the C compiler (``$CC`` if set, else gcc, cc or clang), or None."""
-    env = os.environ.get("CC", "").strip()
-    candidates = [env] if env else ["gcc", "cc", "clang"]
-    for name in candidates:
-        path = shutil.which(name)
-        if path:
-            return path
+    return _find_compiler(os.environ.get("CC", "").strip(), os.environ.get("PATH", ""))
+
+
+@functools.lru_cache(maxsize=8)
+def _find_compiler(cc: str, path: str) -> str | None:
+    # once per ($CC, $PATH): a search of PATH is a dozen stat calls, and every compiled
+    # simulation asks
+    for name in [cc] if cc else ["gcc", "cc", "clang"]:
+        found = shutil.which(name, path=path or None)
+        if found:
+            return found
     return None
 
 

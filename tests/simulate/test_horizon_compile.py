@@ -135,3 +135,15 @@ def test_simulate_by_default_does_not_wait_for_the_compiler(fresh_cache):
     later = H.simulate(PAPER, GAINS, "paper", 0.3, 1e-3, **kw)
     np.testing.assert_allclose(later.q, graph.q, rtol=1e-13, atol=1e-15)
     assert later.metrics == pytest.approx(graph.metrics, rel=1e-12)
+
+
+@pytest.mark.filterwarnings("ignore::RuntimeWarning")
+def test_signals_with_inf_are_still_rejected_when_cached():
+    hz = H.build_horizon(PAPER, "pid", 0.05, 1e-3)
+    good = hz.signal_samples(H.make_reference("paper", 2), H.expression_signal(None, 2))
+    bad = hz.signal_samples(H.make_reference(["1/(t - 0.02)", "0"], 2),
+                            H.expression_signal(None, 2))  # inf at t = 0.02, not at the start
+    gains = dict(kp=np.array([15.0, 15.0]), ki=np.array([15.0, 15.0]), alpha=34.0)
+    assert np.all(np.isfinite(hz.evaluate(r=good, **gains)["q"]))
+    with pytest.raises(H.ValidationError, match=r"^r: expected finite numbers"):
+        hz.evaluate(r=bad, **gains)
