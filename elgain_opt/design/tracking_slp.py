@@ -318,6 +318,10 @@ def solve_tracking(p: DesignProblem, start: PIDGains, *, metric: str = "x",
             last = (pt, lam_a, lam_x, radius)
             predicted = pt.value * (1 - pred)
             trial = _point(pt.problem, runs, pt.theta + step, own_load=False)
+            if not trial.feasible() and math.isfinite(trial.value):
+                # a step to the LP's vertex leaves a curved constraint by its linearisation
+                # error: bring alpha (and K_I) back onto it rather than shrink the region
+                trial = _restored(p, runs, _point(p, runs, trial.theta, states=trial.states))
             rho = (pt.value - trial.value) / predicted if predicted > 0 else -math.inf
             accepted = trial.feasible() and rho > 0.1
             history.append({"lp": lps, "radius": radius, "objective": pt.value,
@@ -328,7 +332,8 @@ def solve_tracking(p: DesignProblem, start: PIDGains, *, metric: str = "x",
                 if rho > 0.75 and np.abs(step).max() > 0.9 * radius:
                     radius = min(2 * radius, opts.max_radius)
                 converged = predicted < opts.rtol * pt.value
-                pt = _restored(p, runs, _point(p, runs, trial.theta, states=trial.states))
+                pt = trial if trial.problem is not pt.problem else _restored(
+                    p, runs, _point(p, runs, trial.theta, states=trial.states))
                 break
             radius /= 4
         else:
