@@ -81,8 +81,9 @@ def test_per_joint_gains_and_a_certificate(tmp_path, capsys):
                                         "alpha1": 32.0, "alpha": 34.0}
     assert "kp = [15.0, 20.0]" in (tmp_path / "c" / "paper_2dof.h").read_text().replace(
         "np.float64(", "").replace(")", "")
+    # without --model the closed loop is not certified (exit 3); the gains hand over anyway
     assert main(["certify", "--kp", "15,20", "--ki", "15,10", "--alpha0", "2", "--alpha1", "32",
-                 "--no-sdp", "--json"]) == 0
+                 "--no-sdp", "--json"]) == 3
     (tmp_path / "cert.json").write_text(capsys.readouterr().out)
     code, out, err = _run(capsys, "codegen", "paper_2dof", "--gains", str(tmp_path / "cert.json"),
                           "--out", str(tmp_path / "c"), "--no-verify", "--json")
