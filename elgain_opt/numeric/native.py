@@ -123,11 +123,19 @@ def _direct(f: ca.Function, body: str) -> list[str]:
 
 
 def _batch(f: ca.Function) -> list[str]:
-    """``int elgain_batch_<name>(N, in, stride, out)``: the direct entry over N states."""
+    """``int elgain_batch_<name>(N, in, stride, out)``: the direct entry over N states.
+
+    For an unrolled (SX) Function the loop is ``flatten``-ed: CasADi's code is inlined into it
+    (its static body is also called from CasADi's own entry point, so the compiler would keep
+    one shared out-of-line copy), which is what lets the local copy of the angles pay off
+    (one sincos per angle, no NULL tests) -- the documented C API's speed, per state, in a
+    batch. The loops of long chains (MX) call their joint steps many times and stay calls.
+    """
     name = f.name()
     args = [f"in[{i}] + (long)k * stride[{i}]" for i in range(f.n_in())]
     args += [f"out[{i}] + (long)k * {f.numel_out(i)}" for i in range(f.n_out())]
-    return [f"int elgain_batch_{name}(int N, const double** in, const int* stride, "
+    flatten = "ELGAIN_FLATTEN " if f.is_a("SXFunction") else ""
+    return [f"{flatten}int elgain_batch_{name}(int N, const double** in, const int* stride, "
             "double** out) {",
             "  int k, status;",
             "  for (k = 0; k < N; ++k) {",
@@ -285,6 +293,11 @@ def twin_source(fns: list[ca.Function], fast: dict[str, FastEntry], module: str)
         "#include <Python.h>",
         "#define NPY_NO_DEPRECATED_API NPY_1_7_API_VERSION",
         "#include <numpy/arrayobject.h>",
+        "#endif",
+        "#if defined(__GNUC__)",
+        "#define ELGAIN_FLATTEN __attribute__((flatten))",
+        "#else",
+        "#define ELGAIN_FLATTEN",
         "#endif",
         casadi_code,
     ]
