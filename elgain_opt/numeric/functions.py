@@ -31,9 +31,12 @@ methods (``M(q)``, ``forward_dynamics(q, qd, tau, d=None)``, ...) that take nump
 validate them, evaluate one state or many states per call (arrays of shape (N, n); one CasADi
 call through ``Function.map`` so Python's per-call overhead is paid once), and return numpy arrays.
 
-Models that carry their serial chain (``model.chain``, many-joint chains) are
-used as built, without reading their SymPy terms. :meth:`NumericModel.compiled` returns a twin
-whose Functions are compiled C (cached on disk) and whose numpy methods loop over a batch in C.
+One state goes through CasADi's low-overhead interface (:meth:`casadi.Function.buffer`, no DM
+conversion). Models that carry their serial chain (``model.chain``, many-joint chains) are used
+as built, without reading their SymPy terms (and chains of many joints are compiled as loops of
+joint steps, :meth:`NumericModel.codegen_functions`). :meth:`NumericModel.compiled` returns a
+twin whose Functions are compiled C (cached on disk): one-state calls through a generated
+CPython extension at the speed of a compiled binding, batches through a C loop.
 
 ``parametric=True`` keeps the physical parameters (``model.parametric.symbols``, in that
 order) as an extra input ``p`` instead of baking their values in, so Monte Carlo studies vary
