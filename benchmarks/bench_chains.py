@@ -37,7 +37,7 @@ import numpy as np
 sys.path.insert(0, str(Path(__file__).resolve().parent))
 from _table import markdown
 from _timing import C_FORWARD_DYNAMICS_LOOP
-from bench_urdf import _pinocchio_cpp
+from bench_urdf import _fmt, _pinocchio_cpp
 from chains import chain_urdf
 
 from elgain_opt.numeric.c_code import CFLAGS
@@ -46,14 +46,6 @@ from elgain_opt.numeric.chain_loops import LOOP_MIN_JOINTS
 
 SIZES = (7, 12, 20, 30)
 STATES = 64
-
-
-def _fmt(t: float) -> str:
-    if t < 1e-6:
-        return f"{t * 1e9:.0f} ns"
-    if t < 1e-3:
-        return f"{t * 1e6:.2f} us"
-    return f"{t * 1e3:.0f} ms" if t < 1 else f"{t:.1f} s"
 
 
 def _children_cpu() -> float:
