@@ -684,14 +684,17 @@ def verify_c(result: CodegenResult, model: EulerLagrangeModel | NumericModel, *,
     """
     nm = model if isinstance(model, NumericModel) else numeric_model(model, result.parametric)
     cc = find_compiler()
-    built: list[ctypes.CDLL | None] = [None]
+    built: list[Any] = [None, None]  # the library, or what the build raised
     build = None
     if cc is None:
         result.notes.append("no C compiler found: the CasADi SX functions were verified "
                             "instead of the generated C")
     else:  # the compiler runs while the reference is evaluated (it waits in a subprocess)
         def compile_and_run() -> None:
-            built[0] = _build_and_run(result, cc, flags, run_example)
+            try:
+                built[0] = _build_and_run(result, cc, flags, run_example)
+            except BaseException as exc:  # handed to the caller's thread below
+                built[1] = exc
 
         build = threading.Thread(target=compile_and_run, name="verify_c-build")
         build.start()
@@ -714,6 +717,8 @@ def verify_c(result: CodegenResult, model: EulerLagrangeModel | NumericModel, *,
     finally:
         if build is not None:
             build.join()
+    if built[1] is not None:
+        raise built[1]
     lib = built[0]
     errors = {f.name: 0.0 for f in result.functions}
     for f, vals, expected in cases:

@@ -957,13 +957,13 @@ def _load_or_compile(key: tuple, graph: Any, derivatives: bool, background: bool
 
 @functools.lru_cache(maxsize=1)
 def _code_version() -> str:
-    """A digest of what builds a horizon's graph: the simulate and numeric stages' sources and
-    CasADi's version (the model enters the memo key by its content fingerprint)."""
+    """A digest of what builds a horizon's graph: the package's sources and CasADi's version
+    (the model enters the memo key by its content fingerprint). Read once per process, a few
+    milliseconds."""
     h = hashlib.sha256(ca.__version__.encode())
     root = Path(__file__).resolve().parents[1]
-    for stage in ("simulate", "numeric"):
-        for path in sorted((root / stage).glob("*.py")):
-            h.update(path.name.encode() + b"\0" + path.read_bytes())
+    for path in sorted(root.rglob("*.py")):
+        h.update(str(path.relative_to(root)).encode() + b"\0" + path.read_bytes())
     return h.hexdigest()
 
 
