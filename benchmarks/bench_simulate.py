@@ -146,7 +146,7 @@ def _library_ready(cache: Path, timeout: float = 120.0) -> float:
     return math.nan
 
 
-def _first_runs(rows: list, notes: list, q_np) -> None:
+def _first_runs(rows: list, notes: list, q_np, t_np: float) -> None:
     with tempfile.TemporaryDirectory() as tmp:
         cache = Path(tmp) / "cache"
         cold, wall_cold = _fresh_process(cache)
@@ -157,11 +157,12 @@ def _first_runs(rows: list, notes: list, q_np) -> None:
     err = lambda q: f"{np.max(np.abs(np.array(q) - q_np)):.1e}"  # noqa: E731
     rows += [
         ["", "first run: fresh process, empty compile cache, simulate() call (CasADi VM while "
-             "gcc compiles in the background)", _fmt(cold["call"]), "", err(cold["q"])],
+             "gcc compiles in the background)", _fmt(cold["call"]),
+         f"{t_np / cold['call']:.2g}x", err(cold["q"])],
         ["", "first run: the same, whole process (start-up, imports, call)", _fmt(wall_cold),
          "", ""],
         ["", "second run: fresh process, library in the cache, simulate() call",
-         _fmt(warm["call"]), "", err(warm["q"])],
+         _fmt(warm["call"]), f"{t_np / warm['call']:.2g}x", err(warm["q"])],
     ]
     notes.append(f"First runs (issue 15, targets: first call in a fresh process with an empty "
                  f"cache under 300 ms, warm under 5 ms): call {cold['call'] * 1e3:.0f} ms "
@@ -207,7 +208,7 @@ def run() -> dict:
          err(q_ivp)],
     ]
     notes: list[str] = []
-    _first_runs(rows, notes, q_np)
+    _first_runs(rows, notes, q_np, t_np)
     arm = paper_arm_physical()
     t0 = time.perf_counter()
     mc = monte_carlo(arm, GAINS, "paper", 8.0, DT, runs=1000, disturbance=DIST, noise_std=STD,
