@@ -117,10 +117,12 @@ from elgain_opt.gains import PIDGains
 from elgain_opt.model.robots import paper_2dof
 from elgain_opt.simulate.horizon import simulate
 t1 = time.perf_counter()
-run = simulate(paper_2dof(), PIDGains([15, 15], [15, 15], 2, 32), "paper", DURATION, DT,
-               disturbance=DIST, noise_std=STD, seed=0, bounds=False)
+model, gains = paper_2dof(), PIDGains([15, 15], [15, 15], 2, 32)
 t2 = time.perf_counter()
-print(json.dumps({"imports": t1 - t0, "call": t2 - t1, "q": run.q.tolist()}))
+run = simulate(model, gains, "paper", DURATION, DT, disturbance=DIST, noise_std=STD, seed=0,
+               bounds=False)
+t3 = time.perf_counter()
+print(json.dumps({"imports": t1 - t0, "model": t2 - t1, "call": t3 - t2, "q": run.q.tolist()}))
 """
 
 
@@ -166,7 +168,8 @@ def _first_runs(rows: list, notes: list, q_np, t_np: float) -> None:
     ]
     notes.append(f"First runs (issue 15, targets: first call in a fresh process with an empty "
                  f"cache under 300 ms, warm under 5 ms): call {cold['call'] * 1e3:.0f} ms "
-                 f"(imports {cold['imports'] * 1e3:.0f} ms before it); the background build "
+                 f"(before it: imports {cold['imports'] * 1e3:.0f} ms, building the SymPy model "
+                 f"{cold['model'] * 1e3:.0f} ms); the background build "
                  f"published the library {t_ready:.2f} s after that process ended; a second "
                  f"fresh process called simulate() in {warm['call'] * 1e3:.0f} ms (imports "
                  f"{warm['imports'] * 1e3:.0f} ms).")
