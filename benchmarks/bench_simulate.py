@@ -117,10 +117,12 @@ from elgain_opt.gains import PIDGains
 from elgain_opt.model.robots import paper_2dof
 from elgain_opt.simulate.horizon import simulate
 t1 = time.perf_counter()
-run = simulate(paper_2dof(), PIDGains([15, 15], [15, 15], 2, 32), "paper", DURATION, DT,
-               disturbance=DIST, noise_std=STD, seed=0, bounds=False)
+model, gains = paper_2dof(), PIDGains([15, 15], [15, 15], 2, 32)
 t2 = time.perf_counter()
-print(json.dumps({"imports": t1 - t0, "call": t2 - t1, "q": run.q.tolist()}))
+run = simulate(model, gains, "paper", DURATION, DT, disturbance=DIST, noise_std=STD, seed=0,
+               bounds=False)
+t3 = time.perf_counter()
+print(json.dumps({"imports": t1 - t0, "model": t2 - t1, "call": t3 - t2, "q": run.q.tolist()}))
 """
 
 
@@ -146,7 +148,7 @@ def _library_ready(cache: Path, timeout: float = 120.0) -> float:
     return math.nan
 
 
-def _first_runs(rows: list, notes: list, q_np) -> None:
+def _first_runs(rows: list, notes: list, q_np, t_np: float) -> None:
     with tempfile.TemporaryDirectory() as tmp:
         cache = Path(tmp) / "cache"
         cold, wall_cold = _fresh_process(cache)
@@ -157,15 +159,17 @@ def _first_runs(rows: list, notes: list, q_np) -> None:
     err = lambda q: f"{np.max(np.abs(np.array(q) - q_np)):.1e}"  # noqa: E731
     rows += [
         ["", "first run: fresh process, empty compile cache, simulate() call (CasADi VM while "
-             "gcc compiles in the background)", _fmt(cold["call"]), "", err(cold["q"])],
+             "gcc compiles in the background)", _fmt(cold["call"]),
+         f"{t_np / cold['call']:.2g}x", err(cold["q"])],
         ["", "first run: the same, whole process (start-up, imports, call)", _fmt(wall_cold),
          "", ""],
         ["", "second run: fresh process, library in the cache, simulate() call",
-         _fmt(warm["call"]), "", err(warm["q"])],
+         _fmt(warm["call"]), f"{t_np / warm['call']:.2g}x", err(warm["q"])],
     ]
     notes.append(f"First runs (issue 15, targets: first call in a fresh process with an empty "
                  f"cache under 300 ms, warm under 5 ms): call {cold['call'] * 1e3:.0f} ms "
-                 f"(imports {cold['imports'] * 1e3:.0f} ms before it); the background build "
+                 f"(before it: imports {cold['imports'] * 1e3:.0f} ms, building the SymPy model "
+                 f"{cold['model'] * 1e3:.0f} ms); the background build "
                  f"published the library {t_ready:.2f} s after that process ended; a second "
                  f"fresh process called simulate() in {warm['call'] * 1e3:.0f} ms (imports "
                  f"{warm['imports'] * 1e3:.0f} ms).")
@@ -207,7 +211,7 @@ def run() -> dict:
          err(q_ivp)],
     ]
     notes: list[str] = []
-    _first_runs(rows, notes, q_np)
+    _first_runs(rows, notes, q_np, t_np)
     arm = paper_arm_physical()
     t0 = time.perf_counter()
     mc = monte_carlo(arm, GAINS, "paper", 8.0, DT, runs=1000, disturbance=DIST, noise_std=STD,
