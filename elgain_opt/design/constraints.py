@@ -36,6 +36,9 @@ class ConstraintKind(Enum):
     SIMULATED_TORQUE_RATE = "simulated torque rate"
     #: A limit the validation runs reach within 5 % (reported, not imposed).
     VALIDATION = "validation run (within 5%)"
+    #: alpha capped where an earlier stage's validation runs broke a limit (the torque model
+    #: was optimistic there): ``tracking`` does not go back above it.
+    VALIDATION_CAP = "validation back-off cap"
 
 
 class Side(Enum):

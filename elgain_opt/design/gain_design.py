@@ -163,6 +163,9 @@ def _tracking_stage(p: DesignProblem, paper: Outcome, metric: str, say: Progress
     t0 = time.perf_counter()
     say(f"design: tracking objective from the paper solution (design runs over {p.horizon:g} s "
         "on their own noise seeds; SLP with sensitivities of the compiled simulation)")
+    if paper.backoff:  # the torque model was optimistic above the backed-off alpha: stay below
+        p = replace(p, alpha_cap=(paper.gains.alpha, "a validation run broke "
+                                  + ", ".join(paper.backoff[-1]["reason"]) + " above it"))
     sol_t = solve_tracking(p, paper.gains, metric=metric, progress=say)
     timings["solve_tracking"] = time.perf_counter() - t0
     t0 = time.perf_counter()

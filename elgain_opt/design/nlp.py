@@ -26,7 +26,7 @@ if TYPE_CHECKING:
     from .problem import DesignProblem
 
 __all__ = ["ConstraintSet", "GainVariables", "NamedConstraint", "NlpResult", "Reading",
-           "Solution", "Solved", "active_set", "at_box", "binds", "raise_if_failed",
+           "Solution", "Solved", "active_set", "at_box", "binds", "bound_record", "raise_if_failed",
            "solve_and_read", "solve_nlp", "start_point", "var_names"]
 
 
@@ -96,9 +96,14 @@ class GainVariables:
         s = p.spec
         self.lbx = [math.log(s.kp_bounds[0])] * n + [math.log(s.ki_bounds[0])] * n + \
             [math.log(s.alpha1_bounds[0])]
-        a1_hi = min(s.alpha1_bounds[1], p.guards.alpha_max() - s.alpha0)
-        #: alpha1's upper bound is the loop guards' cap on alpha, not the spec's box
-        self.alpha1_capped_by_guards = a1_hi < s.alpha1_bounds[1]
+        caps = [(s.alpha1_bounds[1], ConstraintKind.GAIN_BOX),
+                (p.guards.alpha_max() - s.alpha0, ConstraintKind.SAMPLING_GUARD)]
+        if p.alpha_cap is not None:
+            caps.append((p.alpha_cap[0] - s.alpha0, ConstraintKind.VALIDATION_CAP))
+        a1_hi, cap_kind = min(caps, key=lambda c: c[0])
+        #: what alpha1's upper bound is: the spec's box, the loop guards' cap on alpha, or a
+        #: cap a validation back-off found
+        self.alpha1_cap = cap_kind
         if a1_hi <= s.alpha1_bounds[0]:
             raise SpecificationInfeasible(
                 "spec.period", p.alpha_max_sampling, s.alpha0 + s.alpha1_bounds[0],
@@ -234,17 +239,27 @@ def active_set(gv: GainVariables, res: NlpResult) -> list[ActiveConstraint]:
         slack = lim - res.x[k] if side is Side.UPPER else res.x[k] - lim
         if not binds(lam, slack):
             continue
-        if name == "alpha1" and side is Side.UPPER and gv.alpha1_capped_by_guards:
-            out.append(ActiveConstraint(gv.p.guards.alpha_max_name(),
-                                        ConstraintKind.SAMPLING_GUARD, side, lam,
-                                        float(gv.p.spec.alpha0 + math.exp(res.x[k])),
-                                        float(gv.p.guards.alpha_max()),
-                                        meaning="alpha = alpha0 + alpha1"))
-            continue
-        out.append(ActiveConstraint(
-            f"spec.gains.{name} {side.value} bound", ConstraintKind.GAIN_BOX, side, lam,
-            float(math.exp(res.x[k])), float(math.exp(lim)), joint=_joint_of(k, gv.n)))
+        out.append(bound_record(gv, k, name, side, lam, res.x[k], lim))
     return out
+
+
+def bound_record(gv: GainVariables, k: int, name: str, side: Side, lam: float, x: float,
+                 lim: float) -> ActiveConstraint:
+    """A binding variable bound, named for what it is: the spec's gain box, or alpha1's cap
+    by the loop guards or by a validation back-off."""
+    p = gv.p
+    if name == "alpha1" and side is Side.UPPER and gv.alpha1_cap is not ConstraintKind.GAIN_BOX:
+        alpha = float(p.spec.alpha0 + math.exp(x))
+        if gv.alpha1_cap is ConstraintKind.SAMPLING_GUARD:
+            label, cap = p.guards.alpha_max_name(), p.guards.alpha_max()
+        else:
+            cap = p.alpha_cap[0]
+            label = f"validation back-off: alpha <= {cap:.4g} ({p.alpha_cap[1]})"
+        return ActiveConstraint(label, gv.alpha1_cap, side, lam, alpha, float(cap),
+                                meaning="alpha = alpha0 + alpha1")
+    return ActiveConstraint(f"spec.gains.{name} {side.value} bound", ConstraintKind.GAIN_BOX,
+                            side, lam, float(math.exp(x)), float(math.exp(lim)),
+                            joint=_joint_of(k, gv.n))
 
 
 def at_box(gv: GainVariables, res: NlpResult) -> list[str]:

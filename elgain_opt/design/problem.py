@@ -83,6 +83,9 @@ class DesignProblem:
         is what the design simulates (:attr:`loop`).
     disturbance_exprs : tuple of str
         The simulated disturbance d(t), one expression per joint (empty: none).
+    alpha_cap : (float, str) or None
+        An upper bound on alpha found by a validation back-off, and why (the limit that a
+        validation run broke above it).
     """
 
     spec: PerformanceSpec
@@ -104,6 +107,7 @@ class DesignProblem:
     horizon: float
     scenarios: ScenarioSet
     disturbance_exprs: tuple[str, ...] = ()
+    alpha_cap: tuple[float, str] | None = None
     timings: dict[str, float] = field(default_factory=dict)
     load_source: str = "inverse dynamics along the reference minus the disturbance"
 

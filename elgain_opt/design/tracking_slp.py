@@ -49,7 +49,7 @@ import numpy as np
 from ..errors import ValidationError
 from ..gains import PIDGains
 from .constraints import ActiveConstraint, ConstraintKind, Side
-from .nlp import GainVariables, Solution, binds, var_names
+from .nlp import GainVariables, Solution, binds, bound_record, var_names
 from .problem import DesignProblem, with_simulated_load
 from .validation_plan import design_seeds
 
@@ -383,10 +383,5 @@ def _active(pt: _Point, lam_a: np.ndarray, lam_x: np.ndarray, radius: float
         side, lim = (Side.UPPER, pt.gv.ubx[k]) if lam > 0 else (Side.LOWER, pt.gv.lbx[k])
         slack = lim - pt.theta[k] if side is Side.UPPER else pt.theta[k] - lim
         if slack < radius and binds(lam, slack):
-            kind = ConstraintKind.GAIN_BOX
-            label = f"spec.gains.{name} {side.value} bound"
-            if name == "alpha1" and side is Side.UPPER and pt.gv.alpha1_capped_by_guards:
-                kind, label = ConstraintKind.SAMPLING_GUARD, pt.problem.guards.alpha_max_name()
-            out.append(ActiveConstraint(label, kind, side, lam, float(math.exp(pt.theta[k])),
-                                        float(math.exp(lim)), joint=k % n if k < 2 * n else None))
+            out.append(bound_record(pt.gv, k, name, side, lam, pt.theta[k], lim))
     return out
