@@ -38,3 +38,15 @@ def test_the_sampling_guard_is_named_for_what_it_is(spec_with):
     assert guard[0].value == pytest.approx(guard[0].limit, rel=1e-6)
     assert guard[0].limit == pytest.approx(p.guards.alpha_max(), rel=1e-12)
     assert not any("alpha1 upper bound" in a.name for a in sol.active)
+
+
+def test_an_alpha_cap_from_a_validation_back_off_binds_under_its_own_name(problem):
+    """tracking after a back-off: alpha stays below where a validation run broke a limit."""
+    from dataclasses import replace
+
+    p = replace(problem, alpha_cap=(20.0, "a validation run broke spec.limits.torque[1] "
+                                          "above it"))
+    sol = solve_paper(p)
+    assert sol.gains.alpha == pytest.approx(20.0, rel=1e-6)
+    cap = [a for a in sol.active if a.kind is ConstraintKind.VALIDATION_CAP]
+    assert len(cap) == 1 and cap[0].limit == 20.0 and "torque[1]" in cap[0].name
