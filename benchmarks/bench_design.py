@@ -53,6 +53,7 @@ from elgain_opt.design.bound_nlp import solve_bound
 from elgain_opt.design.gain_design import PAPER_HAND_PICKED, design
 from elgain_opt.design.paper_nlp import solve_paper
 from elgain_opt.design.problem import prepare, refine_load
+from elgain_opt.design.result import DesignNotAccepted
 from elgain_opt.design.spec import PerformanceSpec
 from elgain_opt.design.validation import validate
 from elgain_opt.design.validation_plan import ValidationPlan
@@ -217,6 +218,15 @@ def derivative_cost(p, gains, repeat: int = 3):
     return t_sim, t_fwd - t_call + t_sim
 
 
+def accepted(spec, **kw):
+    """design(), or the validated gains of a design not accepted (its loop not proved: the
+    7-link arm), for timing and comparison."""
+    try:
+        return design(spec, **kw)
+    except DesignNotAccepted as exc:
+        return exc.design
+
+
 def run() -> dict:
     rows = []
     notes = []
@@ -229,7 +239,7 @@ def run() -> dict:
         t_single, sol_one = best_of(lambda p=p: solve_paper(p))
         t_slsqp, (obj_slsqp, ok_slsqp) = best_of(lambda p=p: slsqp_paper(p))
         t_design, d = best_of(lambda spec=spec, model=model:
-                              design(spec, objective="paper", model=model), repeat=2)
+                              accepted(spec, objective="paper", model=model), repeat=2)
         target = 1.0 if p.n == 2 else 5.0
         rows.append([label, "paper", f"{t_paper:.3f}", f"{t_design:.2f}",
                      f"< {target:g} s: {'met' if t_paper < target else 'MISSED'}",
@@ -243,7 +253,7 @@ def run() -> dict:
         t_bound, bsol = best_of(lambda p=p, g=sol.gains: solve_bound(
             refine_load(p, solve_bound(p, start=g).gains), start=g))
         t_design_b, db = best_of(lambda spec=spec, model=model:
-                                 design(spec, objective="bound", model=model), repeat=1)
+                                 accepted(spec, objective="bound", model=model), repeat=1)
         rows.append([label, "bound", f"{t_bound:.3f}", f"{t_design_b:.2f}", "--",
                      f"{bsol.objective:.5g}", f"{db.validation['x_inf']:.4g}",
                      db.validation["all_limits_met"], "--"])
@@ -251,7 +261,7 @@ def run() -> dict:
         dts = []
         for _ in range(2):
             t0 = time.perf_counter()
-            dt_ = design(spec, objective="tracking", model=model)
+            dt_ = accepted(spec, objective="tracking", model=model)
             dts.append(time.perf_counter() - t0)
         sol_t = dt_.solution
         t_track = sol_t["time"]
@@ -327,9 +337,14 @@ def generalisation() -> dict:
         return float(np.mean([np.abs(X).max() for X in runs.states(th)]))
 
     rows = []
-    for label, g in (("paper", paper.gains), ("tracking", tracking.gains),
-                     (f"Nelder-Mead ({nm_sims} simulations, as tracking)", nm_gains),
-                     ("former tracking (8 s, one seed; not validated)", FORMER_TRACKING)):
+    own = sol_t.get("tracked")
+    cases = [("paper", paper.gains), ("tracking (returned)", tracking.gains)]
+    if own is not None:
+        cases.append(("tracking's own optimum (validated worse: not returned)",
+                      PIDGains(**{k: own["gains"][k] for k in ("kp", "ki", "alpha0", "alpha1")})))
+    cases += [(f"Nelder-Mead ({nm_sims} simulations, as tracking)", nm_gains),
+              ("former tracking (8 s, one seed; not validated)", FORMER_TRACKING)]
+    for label, g in cases:
         val = validate(p, g)
         o = out_of_sample(p, g, factors=(4,))
         (w32, m32, ok32), = o.values()

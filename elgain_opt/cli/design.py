@@ -78,7 +78,7 @@ def _progress(quiet: bool):
 
 def run(args: argparse.Namespace) -> Output:
     from ..design.gain_design import design  # the stages load when the command runs
-    from ..design.result import TargetNotMet
+    from ..design.result import DesignNotAccepted
     from ..design.spec import PerformanceSpec
 
     confidence = number(args.confidence, "--confidence")
@@ -92,7 +92,7 @@ def run(args: argparse.Namespace) -> Output:
     try:
         result = design(spec, objective=args.objective, progress=_progress(args.quiet),
                         confidence=confidence, validation_seed=seed, tracking_metric=args.metric)
-    except TargetNotMet as exc:  # the best gains are certified and meet every limit: keep them
+    except DesignNotAccepted as exc:  # validated gains (target missed / loop not proved): kept
         result, missed = exc.design, exc
     data = result.to_dict()
     text = result.summary()

@@ -39,6 +39,9 @@ class ConstraintKind(Enum):
     #: alpha capped where an earlier stage's validation runs broke a limit (the torque model
     #: was optimistic there): ``tracking`` does not go back above it.
     VALIDATION_CAP = "validation back-off cap"
+    #: K_I,i kept at least the ``paper`` start's in ``tracking``: the closed-loop proof shifts
+    #: the integrator by (alpha K_I)^{-1} ID(t), which grows as K_I falls, and fails beyond.
+    PROOF_GUARD = "proof guard"
 
 
 class Side(Enum):

@@ -48,8 +48,9 @@ from .constraints import ActiveConstraint, ConstraintKind
 from .nlp import Solution
 from .paper_nlp import solve_paper
 from .problem import DEFAULT_CONFIDENCE, DesignProblem, prepare, refine_load
+from .proof import certify_design, proof_scenario
 from .psd import psd3_minors
-from .result import GainDesign, TargetNotMet
+from .result import ClosedLoopNotProved, GainDesign, TargetNotMet
 from .spec import OBJECTIVES, PerformanceSpec
 from .validation import (
     BackOff,
@@ -92,6 +93,9 @@ class Outcome:
     backoff: tuple[dict[str, Any], ...] = ()
     extra: dict[str, Any] = field(default_factory=dict)
     notes: tuple[str, ...] = ()
+    #: the paper solution this outcome started from (validated, or still to validate), for
+    #: when this outcome's loop cannot be proved
+    paper: Outcome | tuple[DesignProblem, Solution] | None = None
 
     @property
     def gains(self) -> Any:
@@ -166,6 +170,10 @@ def _tracking_stage(p: DesignProblem, paper: Outcome, metric: str, say: Progress
     if paper.backoff:  # the torque model was optimistic above the backed-off alpha: stay below
         p = replace(p, alpha_cap=(paper.gains.alpha, "a validation run broke "
                                   + ", ".join(paper.backoff[-1]["reason"]) + " above it"))
+    # the closed-loop proof shifts the integrator by ID / (alpha K_I): it fails for gains whose
+    # K_I falls well below a proved start's, so tracking keeps them
+    p = replace(p, ki_floor=(tuple(paper.gains.ki.tolist()), "the paper start's: the "
+                             "closed-loop proof's shifted integrator grows as K_I falls"))
     sol_t = solve_tracking(p, paper.gains, metric=metric, progress=say)
     timings["solve_tracking"] = time.perf_counter() - t0
     t0 = time.perf_counter()
@@ -175,12 +183,15 @@ def _tracking_stage(p: DesignProblem, paper: Outcome, metric: str, say: Progress
     extra = {"paper_start": {"gains": paper.gains.to_dict(),
                              "validation_" + key: paper.validated.metrics[key]}}
     if tracked.validated.metrics[key] <= paper.validated.metrics[key]:
-        return replace(tracked, backoff=paper.backoff + tracked.backoff, extra=extra)
+        return replace(tracked, backoff=paper.backoff + tracked.backoff, extra=extra,
+                       paper=paper)
     note = (f"tracking's gains gave ||{metric}||_inf = {tracked.validated.metrics[key]:.5g} "
             f"on the validation runs, worse than its paper start "
             f"({paper.validated.metrics[key]:.5g}); the start is returned")
-    return Outcome(replace(sol_t, gains=paper.gains), paper.validated, p, paper.backoff, extra,
-                   (note,))
+    extra["tracked"] = {"gains": tracked.gains.to_dict(), "objective": sol_t.objective,
+                        "validation_" + key: tracked.validated.metrics[key]}
+    return Outcome(replace(sol_t, gains=paper.gains, objective=sol_t.extra["start_metric"]),
+                   paper.validated, p, paper.backoff, extra, (note,))
 
 
 def _solve(req: DesignRequest, p: DesignProblem, say: Progress,
@@ -188,6 +199,7 @@ def _solve(req: DesignRequest, p: DesignProblem, say: Progress,
     """The requested objective, validated (``paper`` always runs first: it is the start)."""
     say("design: solving the paper objective (max alpha1 lambda_min(T)) with IPOPT")
     p, sol = _paper_stage(p, timings)
+    p_paper, sol_paper = p, sol
     extra: dict[str, Any] = {}
     if req.objective == "bound":
         p, sol, extra = _bound_stage(p, sol, say, timings)
@@ -199,19 +211,41 @@ def _solve(req: DesignRequest, p: DesignProblem, say: Progress,
     timings["validate"] = time.perf_counter() - t0
     if req.objective == "tracking":
         out = _tracking_stage(p, out, req.tracking_metric, say, timings)
+    elif req.objective == "bound":
+        out = replace(out, paper=(p_paper, sol_paper))
     return out
 
 
 def _certify(p: DesignProblem, out: Outcome, sdp: bool, say: Progress,
              timings: dict[str, float]) -> tuple[Any, Validation]:
-    """The certificate of the validated gains, and the run with its sound bounds checked."""
-    from ..certify.certificate import certify
-
+    """The certificate of the validated gains (the closed loop proved for the design's
+    scenario first, :mod:`~elgain_opt.design.proof`), and the runs with their sound bounds
+    checked."""
     t0 = time.perf_counter()
-    say("design: certifying (Theorems 1-2, SDPs, exact re-check, sound peak bounds)")
-    cert = certify(out.gains, p.model, inertia_bounds=p.inertia, sdp=sdp, peak_sdp=sdp)
-    timings["certify"] = time.perf_counter() - t0
+    say("design: certifying (closed loop, Theorems 1-2, SDPs, exact re-check, sound bounds)")
+    cert = certify_design(p, out.gains, sdp)
+    timings["certify"] = timings.get("certify", 0.0) + time.perf_counter() - t0
     return cert, out.validated.with_bounds(cert)
+
+
+def _proved_outcome(out: Outcome, sdp: bool, say: Progress, timings: dict[str, float]
+                    ) -> tuple[Outcome, Any, Validation]:
+    """The outcome, certified; if its closed loop is not proved, the paper solution it started
+    from when that one is (only proved gains are returned)."""
+    cert, run = _certify(out.problem, out, sdp, say, timings)
+    if cert.closed_loop is None or cert.closed_loop.proved or out.paper is None:
+        return out, cert, run
+    paper = out.paper
+    if not isinstance(paper, Outcome):
+        paper = _validated(paper[0], paper[1], "paper", say)
+    say("design: the closed loop of these gains is not proved; certifying the paper solution")
+    cert_p, run_p = _certify(paper.problem, paper, sdp, say, timings)
+    if not cert_p.closed_loop.proved:
+        return out, cert, run
+    note = (f"the {out.solution.objective_name!r} gains' closed loop is not proved "
+            f"({cert.closed_loop.summary()}); the paper solution, proved, is returned")
+    return replace(paper, notes=(*paper.notes, note), extra={**out.extra, **paper.extra}), \
+        cert_p, run_p
 
 
 def _near_limits(run: Validation) -> list[ActiveConstraint]:
@@ -266,6 +300,10 @@ def design(spec: PerformanceSpec | str | None = None, *, objective: str | None =
     ------
     SpecificationInfeasible
         The spec cannot be met (names the binding limit and the best value reached).
+    ClosedLoopNotProved
+        (A SpecificationInfeasible.) The closed-loop certificate did not prove the loop of the
+        design (nor of its paper start); ``.design`` holds the validated gains and the
+        certificate naming what blocked the proof.
     TargetNotMet
         (A SpecificationInfeasible.) Every actuator limit is met but a [spec.targets] value is
         not; ``.design`` holds the certified, validated best gains.
@@ -291,7 +329,8 @@ def design(spec: PerformanceSpec | str | None = None, *, objective: str | None =
     if out.backoff:
         notes.append(f"the validation run broke a limit; alpha1 was backed off in "
                      f"{len(out.backoff)} step(s) (see 'backoff')")
-    cert, run = _certify(out.problem, out, certify_sdp, say, timings)
+    out, cert, run = _proved_outcome(out, certify_sdp, say, timings)
+    notes += [n for n in out.notes if n not in notes]
     if not cert.holds:
         notes.append("certificate: " + "; ".join(cert.failures()))
     timings["total"] = time.perf_counter() - t_all
@@ -303,7 +342,10 @@ def design(spec: PerformanceSpec | str | None = None, *, objective: str | None =
                         validated=run,
                         active_constraints=tuple(sol.active) + tuple(_near_limits(run)),
                         solution=solution, backoff=list(out.backoff), notes=notes,
-                        problem=out.problem, timings=timings)
+                        problem=out.problem, timings=timings,
+                        proof=proof_scenario(out.problem))
+    if not result.proved:
+        raise ClosedLoopNotProved(result)
     if not result.targets_met:
         raise TargetNotMet(result)
     return result

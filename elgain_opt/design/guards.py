@@ -1,25 +1,29 @@
-"""The loop guards: constraints that keep the *closed loop* of the design well behaved.
+"""The loop guards: the NLPs' smooth constraints on the *closed loop* of a design.
 
 Theorems 1 and 2 treat w of (4.3) as an external input, but w contains the error state itself
 (M (K_P edot + K_I e), the C terms, g(q_d - e)). Whether the loop stays bounded is therefore a
-question the paper's conditions do not answer, and the design needs constraints that do. They
-form one family, :class:`LoopGuards`, through which every NLP, the start point and the back-off
-reach them, so that a closed-loop certificate can replace the heuristic guards below without
-touching the objectives.
+question the paper's conditions do not answer. The closed-loop certificate
+(:mod:`elgain_opt.certify.closed_loop`) answers it, and has the last word: a design is returned
+only when it proves the loop (:mod:`elgain_opt.design.proof`). It is an SDP with an exact
+re-check, seconds per gain set, so the NLPs carry smooth proxies of what it needs, one family,
+:class:`LoopGuards`, through which every NLP, the start point and the back-off reach them.
 
-:class:`HeuristicGuards` (today's family, not a proof):
+:class:`HeuristicGuards` (the family in use):
 
-* stability: alpha K_P,i >= f m^* K_I,i (f = ``stability_factor``, default 2). The loop
-  M e''' + alpha e'' + alpha K_P e' + alpha K_I e = 0 (constant M, no gravity) is unstable when
-  alpha K_P < M K_I, whatever Theorem 1 says (K_P = 50, K_I = 400, alpha = 34 diverges on the
-  paper's arm). alpha K_P,i > m^* K_I,i is the Routh-Hurwitz condition with M = m^* I; for
-  constant M between m_* I and m^* I with diagonal gains it implies a Hurwitz loop in our
-  randomised tests; the factor f keeps room for the nonlinear terms.
+* stability: alpha K_P,i >= f m^* K_I,i (f = ``stability_factor``, default 2). With f = 1 this
+  is the certificate's own smooth *necessary* joint condition
+  (:func:`elgain_opt.certify.regulation.joint_condition` at decay rate 0: the Routh-Hurwitz
+  condition of m^* s^3 + alpha s^2 + alpha K_P s + alpha K_I); f = 2 keeps room for what the
+  sufficient proof also needs (K_P = 50, K_I = 400, alpha = 34 diverges on the paper's arm).
 * sampling: alpha dt <= m_* sin(pi / (2 (2D + 1))) with D whole periods of delay (the
   velocity loop of the zero-order-hold controller, M (qd_{k+1} - qd_k) = -alpha dt qd_{k-D},
   has the characteristic polynomial z^{D+1} - z^D + a, a = alpha dt / M, which is Schur stable
   iff a < 2 sin(pi / (2 (2D + 1))): a < 2 without delay, a < 1 with one sample; half of that is
-  kept). With one scalar alpha for all joints, the lightest mode of M limits it.
+  kept -- without delay exactly the certificate's own requirement alpha dt < m_*). With one
+  scalar alpha for all joints, the lightest mode of M limits it.
+
+A smooth *sufficient* form of the certificate would replace them; the certificate does not
+offer one yet (:func:`~elgain_opt.certify.regulation.joint_condition` is necessary only).
 """
 
 from __future__ import annotations

@@ -109,6 +109,13 @@ class GainVariables:
                 "spec.period", p.alpha_max_sampling, s.alpha0 + s.alpha1_bounds[0],
                 "the sampling guard alpha dt <= m_lo leaves no room for alpha1 in its box (the "
                 "lightest mode of M is too light for this controller period)")
+        #: joints whose K_I lower bound is the problem's floor, not the spec's box
+        self.ki_floored = [False] * n
+        if p.ki_floor is not None:
+            for i, v in enumerate(p.ki_floor[0]):
+                if math.log(v) > self.lbx[n + i]:
+                    self.lbx[n + i] = math.log(v)
+                    self.ki_floored[i] = True
         self.ubx = [math.log(s.kp_bounds[1])] * n + [math.log(s.ki_bounds[1])] * n + \
             [math.log(a1_hi)]
         self.a1_hi = a1_hi
@@ -257,6 +264,10 @@ def bound_record(gv: GainVariables, k: int, name: str, side: Side, lam: float, x
             label = f"validation back-off: alpha <= {cap:.4g} ({p.alpha_cap[1]})"
         return ActiveConstraint(label, gv.alpha1_cap, side, lam, alpha, float(cap),
                                 meaning="alpha = alpha0 + alpha1")
+    if side is Side.LOWER and gv.n <= k < 2 * gv.n and gv.ki_floored[k - gv.n]:
+        return ActiveConstraint(f"proof guard: {name} >= {math.exp(lim):.4g} ({p.ki_floor[1]})",
+                                ConstraintKind.PROOF_GUARD, side, lam, float(math.exp(x)),
+                                float(math.exp(lim)), joint=k - gv.n)
     return ActiveConstraint(f"spec.gains.{name} {side.value} bound", ConstraintKind.GAIN_BOX,
                             side, lam, float(math.exp(x)), float(math.exp(lim)),
                             joint=_joint_of(k, gv.n))

@@ -86,6 +86,8 @@ class DesignProblem:
     alpha_cap : (float, str) or None
         An upper bound on alpha found by a validation back-off, and why (the limit that a
         validation run broke above it).
+    ki_floor : (tuple of float, str) or None
+        Lower bounds on K_I per joint, and why (``tracking``: the proved start's).
     """
 
     spec: PerformanceSpec
@@ -108,6 +110,7 @@ class DesignProblem:
     scenarios: ScenarioSet
     disturbance_exprs: tuple[str, ...] = ()
     alpha_cap: tuple[float, str] | None = None
+    ki_floor: tuple[tuple[float, ...], str] | None = None
     timings: dict[str, float] = field(default_factory=dict)
     load_source: str = "inverse dynamics along the reference minus the disturbance"
 

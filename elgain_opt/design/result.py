@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import math
 from collections.abc import Sequence
 from dataclasses import dataclass
 from typing import Any
@@ -14,7 +15,8 @@ from .problem import DesignProblem
 from .spec import _DEFAULT_GAIN_BOX, PerformanceSpec
 from .validation import Validation, _label
 
-__all__ = ["GainDesign", "TargetNotMet", "gain_box", "gain_box_text"]
+__all__ = ["ClosedLoopNotProved", "DesignNotAccepted", "GainDesign", "TargetNotMet", "gain_box",
+           "gain_box_text"]
 
 
 @dataclass(frozen=True, eq=False)
@@ -38,6 +40,8 @@ class GainDesign:
     notes : list of str
     problem : DesignProblem
     timings : dict
+    proof : ProofScenario
+        What the closed-loop certificate assumed (and what it does not cover).
     """
 
     gains: PIDGains
@@ -50,6 +54,7 @@ class GainDesign:
     notes: list[str]
     problem: DesignProblem
     timings: dict[str, float]
+    proof: Any = None
 
     @property
     def validation(self) -> dict[str, Any]:
@@ -73,14 +78,28 @@ class GainDesign:
         return not self.missed_targets
 
     @property
+    def proved(self) -> bool:
+        """The closed-loop certificate proved the loop (for :attr:`proof`'s scenario)."""
+        cl = self.certificate.closed_loop
+        return cl is not None and cl.proved
+
+    @property
     def status(self) -> str:
-        """One line: what holds (certificate, limits, targets) and what does not."""
-        cert = "certified" if self.certificate.holds else "certificate does NOT hold"
+        """One line: what holds (closed-loop proof, certificate, limits, targets) and what not."""
+        cl = self.certificate.closed_loop
+        if cl is None:
+            loop = "closed loop NOT CERTIFIED"
+        elif cl.proved:
+            loop = f"closed loop proved (a priori ||x||_inf <= {cl.bounds.x_inf:.4g})"
+        else:
+            loop = f"CLOSED LOOP {cl.status.value.upper().replace('_', ' ')}"
+        cert = "certificate holds" if self.certificate.holds else "certificate does NOT hold"
+        head = f"{loop}; {cert}"
         if self.targets_met:
-            return f"{cert}; validated: every limit and target met"
+            return f"{head}; validated: every limit and target met"
         return "TARGET NOT MET: " + "; ".join(
             f"{c.name} = {c.value:.5g} > {c.limit:.5g}" for c in self.missed_targets) + \
-            f" ({cert}; validated: every actuator limit met)"
+            f" ({head}; validated: every actuator limit met)"
 
     @property
     def kp(self) -> list[float]:
@@ -108,7 +127,8 @@ class GainDesign:
         return {
             "kp": self.kp, "ki": self.ki, "alpha0": self.alpha0, "alpha1": self.alpha1,
             "objective": self.objective,
-            "status": self.status, "targets_met": self.targets_met,
+            "status": self.status, "targets_met": self.targets_met, "proved": self.proved,
+            "proof": None if self.proof is None else self.proof.to_dict(),
             "certificate": self.certificate.to_dict(),
             "validation": self.validation,
             "active_constraints": [a.to_dict() for a in self.active_constraints],
@@ -149,6 +169,15 @@ class GainDesign:
                  f"sqrt(1/(alpha1 lambda_min(T))) = {c.paper_measure:.4f}, ISS (Theorem 1): "
                  f"{'yes' if c.iss else 'NO'}, exact re-check: "
                  f"{'verified' if c.exact_verified else 'NOT verified'}"]
+        cl = c.closed_loop
+        if cl is not None:
+            lines.append(f"  {cl.summary()}")
+        if self.proof is not None:
+            pr = self.proof
+            lines.append(f"    proved for: {pr.reference.describe()}, |d(t)|_2 <= "
+                         f"{pr.disturbance_bound:.4g} N m, zero-order hold at dt = {pr.dt:g} s, "
+                         f"{pr.horizon:g} s; not in the proof (the validation runs cover it): "
+                         + (", ".join(pr.uncovered) or "nothing"))
         for b in v.x_bound or ():
             lines.append(f"  sound ||x||_inf bound ({b['method']}) at W = {b['W']:.4g} (the "
                          f"worst run): {b['x']:.4g} -- {'held' if b['held'] else 'VIOLATED'}")
@@ -207,11 +236,16 @@ def gain_box_text(spec: PerformanceSpec) -> str:
     return (f"search box (spec.gains): {', '.join(parts)}; K_P^2 >= (2 + {spec.margin:g}) K_I")
 
 
-class TargetNotMet(SpecificationInfeasible):
-    """A design meets every actuator limit but misses a [spec.targets] value (exit code 3).
+class DesignNotAccepted(SpecificationInfeasible):
+    """A design that meets every actuator limit in validation but is not accepted (exit 3);
+    ``design`` holds its gains, certificate and validation, which the CLI still writes,
+    marked with :attr:`GainDesign.status`."""
 
-    ``design`` holds the certified, validated best gains, which the CLI still writes, marked.
-    """
+    design: GainDesign
+
+
+class TargetNotMet(DesignNotAccepted):
+    """Every actuator limit is met but a [spec.targets] value is missed."""
 
     def __init__(self, design: GainDesign):
         self.design = design
@@ -221,3 +255,18 @@ class TargetNotMet(SpecificationInfeasible):
                          f"objective {obj!r} reaches {worst.value:.5g} on the validation run"
                          + ("" if obj == "tracking" else
                             "; objective 'tracking' minimises the simulated ||x||_inf directly"))
+
+
+class ClosedLoopNotProved(DesignNotAccepted):
+    """The closed-loop certificate did not prove the design's loop (issue 13: only proved gains
+    are returned); the message names what blocked the proof."""
+
+    def __init__(self, design: GainDesign):
+        self.design = design
+        cl = design.certificate.closed_loop
+        self.binding = "closed_loop"
+        self.best = math.nan if cl is None or cl.failed_by is None else float(cl.failed_by)
+        self.limit = 0.0
+        what = "not computed" if cl is None else cl.summary()
+        Exception.__init__(self, f"specification cannot be met: the closed loop is not proved "
+                                 f"({what}); gains are returned only with a proof")

@@ -99,17 +99,24 @@ def test_bad_options_exit_2(capsys, args, field):
     assert rc == 2 and field in err
 
 
-def test_design_runs_on_the_seven_joint_urdf_arm(capsys):
-    """Issue 8: the design command on examples/arm7.urdf (via its shipped spec)."""
+def test_design_on_the_seven_joint_urdf_arm_is_validated_but_not_proved(capsys, tmp_path):
+    """Issue 8's arm (examples/arm7.urdf via its shipped spec): the gains meet every limit in
+    every validation run, but the closed-loop certificate does not prove the 7-joint loop, so
+    the design exits 3 naming what blocked the proof (issue 13: only proved gains are returned)
+    and still writes the validated gains, marked."""
     from pathlib import Path
 
     spec = Path(__file__).resolve().parents[2] / "examples" / "arm7_spec.toml"
-    code = main(["design", str(spec), "--json", "--quiet"])
-    data = json.loads(capsys.readouterr().out)
-    assert code == 0
+    code = main(["design", str(spec), "--json", "--quiet", "--out", str(tmp_path / "d")])
+    out, err = capsys.readouterr()
+    data = json.loads(out)
+    assert code == 3 and "the closed loop is not proved" in err
+    assert data["proved"] is False and data["status"].startswith("CLOSED LOOP NOT PROVED")
     assert len(data["kp"]) == 7 and data["certificate"]["exact_verified"] is True
     limits = data["validation"]["limits"]
     assert limits and all(v["met"] for v in limits)
+    gains = json.loads((tmp_path / "d" / "gains.json").read_text())
+    assert gains["status"].startswith("CLOSED LOOP NOT PROVED")
 
 
 def test_a_missed_target_still_writes_the_best_gains_marked_and_exits_3(tmp_path, capsys):

@@ -57,3 +57,18 @@ def test_the_sampling_guard_with_delay_is_the_schur_boundary(D, frac, inside):
     roots = np.roots([1.0, -1.0, *([0.0] * (D - 1)), a] if D else [1.0, a - 1.0])
     assert (np.abs(roots).max() < 1) == inside
     assert g.alpha_max() == pytest.approx(bound / 2)
+
+
+@given(st.floats(0.5, 200), st.floats(0.05, 500), st.floats(0.5, 100), st.floats(0.5, 20))
+def test_the_stability_guard_at_factor_one_is_the_certificates_necessary_condition(kp, ki,
+                                                                                    alpha, m):
+    """alpha K_P >= m K_I (the guard with f = 1) holds iff the closed-loop certificate's smooth
+    necessary joint condition (Routh-Hurwitz at decay rate 0) is >= 0."""
+    from elgain_opt.certify.regulation import joint_condition
+    from elgain_opt.design.guards import HeuristicGuards
+
+    margin = alpha * kp - m * ki
+    if abs(margin) < 1e-9 * alpha * kp:
+        return
+    assert (margin > 0) == (joint_condition([kp], [ki], alpha, m)[0] > 0)
+    assert np.allclose(HeuristicGuards(1.0, 1.0, m, 1e-3).ki_cap(alpha, [kp]), alpha * kp / m)

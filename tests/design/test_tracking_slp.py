@@ -32,12 +32,19 @@ def test_tracking_improves_on_its_start_by_true_maxima_and_stays_feasible(tracki
     accepted = [h["trial"] for h in sol["history"] if h["accepted"]]
     assert accepted == sorted(accepted, reverse=True)  # every accepted step lowers it
     # the reported objective is the true mean peak of the design runs at the returned gains
+    # (tracking's own, or its start's when those validated worse: then to 1e-5, the start
+    # having been brought onto its torque-model limit at its own simulated load)
     p = tracking.problem
     runs = DesignRuns(p, sol["design_seeds"], "x")
     theta = np.r_[np.log(tracking.gains.kp), np.log(tracking.gains.ki),
                   math.log(tracking.gains.alpha1)]
     peaks = [np.abs(X).max() for X in runs.states(theta)]
-    assert sol["objective"] == pytest.approx(np.mean(peaks), rel=1e-9)
+    assert sol["objective"] == pytest.approx(np.mean(peaks), rel=1e-9 if "tracked" not in sol
+                                             else 1e-5)
+    # the proof guard: no K_I below the start's
+    start = sol["paper_start"]["gains"]["ki"]
+    assert all(k >= s * (1 - 1e-9) for k, s in zip(tracking.ki, start, strict=True))
+    assert tracking.proved
 
 
 def test_tracking_generalises_out_of_sample(paper, tracking):
