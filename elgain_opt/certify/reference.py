@@ -1,0 +1,259 @@
+"""The inputs of the closed-loop certificate: sound bounds of a reference class and of the noise.
+
+The certificate (:mod:`elgain_opt.certify.closed_loop`) treats the reference q_d(t), its
+derivatives and the inverse dynamics along it as exogenous; it needs sound sup-bounds of each
+(interval arithmetic on the exact pieces) and per-sample bounds of the measurement noise.
+"""
+
+from __future__ import annotations
+
+import itertools
+import math
+from collections.abc import Callable
+from dataclasses import dataclass
+from statistics import NormalDist
+from typing import Any, Protocol
+
+import numpy as np
+import sympy as sp
+
+from ..errors import ValidationError
+from ..model.euler_lagrange import EulerLagrangeModel
+from ..model.properties import LoopConstants, inertia_bounds, loop_constants, numeric_only
+
+__all__ = ["NoiseBound", "ReferenceBounds", "SympyReference", "gaussian_noise_bound",
+           "reference_bounds"]
+
+
+@dataclass(frozen=True)
+class NoiseBound:
+    """Per-joint bounds on the measurement noise, per controller sample.
+
+    Attributes
+    ----------
+    position, velocity : float
+        |n_q,i(t_k)| <= position, |n_v,i(t_k)| <= velocity for every joint and sample.
+    probability : float
+        Probability with which the bounds hold over the stated horizon (1 for a hard bound).
+    description : str
+        Where the bounds come from.
+    """
+
+    position: float = 0.0
+    velocity: float = 0.0
+    probability: float = 1.0
+    description: str = "no measurement noise"
+
+    def to_dict(self) -> dict[str, Any]:
+        return {"position": self.position, "velocity": self.velocity,
+                "probability": self.probability, "description": self.description}
+
+
+def gaussian_noise_bound(velocity_std: float, position_std: float = 0.0, *, joints: int,
+                         samples: int, confidence: float = 0.99) -> NoiseBound:
+    """Bounds that Gaussian noise stays within over ``samples`` samples of ``joints`` joints.
+
+    For N(0, s^2), P(|n| > z s) = 2 (1 - Phi(z)); with the union bound over the k = samples x
+    joints x (number of noisy channels) draws, z = Phi^{-1}(1 - (1 - confidence) / (2 k))
+    gives P(every draw within z s) >= confidence.
+    """
+    channels = (velocity_std > 0) + (position_std > 0)
+    if channels == 0:
+        return NoiseBound()
+    k = samples * joints * channels
+    z = NormalDist().inv_cdf(1 - (1 - confidence) / (2 * k))
+    return NoiseBound(position=z * position_std, velocity=z * velocity_std,
+                      probability=confidence,
+                      description=f"Gaussian quantile z = {z:.4g} (union bound over {k} draws: "
+                                  f"{samples} samples x {joints} joints x {channels} channel(s));"
+                                  f" holds with probability >= {confidence}")
+
+
+class SympyReference(Protocol):
+    """What the certificate needs of a reference: exact pieces (see :func:`reference_bounds`)."""
+
+    def sympy_pieces(self, horizon: float | None = None
+                     ) -> tuple[sp.Symbol, list[tuple[float, float, list[sp.Expr]]], bool]:
+        """(t, [(t0, t1, [q_d,i(t)])], periodic): q_d on [t0, t1] per piece; periodic means
+        the pieces cover one period and repeat (else they cover [0, horizon])."""
+
+
+@dataclass(frozen=True)
+class ReferenceBounds:
+    """Sound bounds of a reference class used by the certificate.
+
+    Attributes
+    ----------
+    box : tuple of (lo, hi)
+        Per joint, an interval containing q_d(t) for all t.
+    qd_joint : tuple of float
+        sup |qd_d,i|.
+    Q1, Q2, Q3 : float
+        sup |qd_d|_2, sup |qdd_d|_2, sup |qddd_d|_2.
+    ID_joint : tuple of float
+        sup |ID_i(t)|, ID = M(q_d) qdd_d + C(q_d, qd_d) qd_d + g(q_d).
+    dID : float
+        sup |d/dt ID(t)|_2.
+    ID0 : tuple of float
+        |ID_i(0)| (bounded; exact zero when the reference starts at rest where g = 0).
+    dID_joint : tuple of float or None
+        sup |d/dt ID_i(t)| per joint (None: only the 2-norm bound ``dID`` is known).
+    horizon : float
+        The bounds hold on [0, horizon] (inf: for all t).
+    method : str
+        How they were computed.
+    """
+
+    box: tuple[tuple[float, float], ...]
+    qd_joint: tuple[float, ...]
+    Q1: float
+    Q2: float
+    Q3: float
+    ID_joint: tuple[float, ...]
+    dID: float
+    ID0: tuple[float, ...]
+    horizon: float
+    method: str
+    dID_joint: tuple[float, ...] | None = None
+
+    def to_dict(self) -> dict[str, Any]:
+        return {"box": [list(b) for b in self.box], "qd_joint": list(self.qd_joint),
+                "dID_joint": None if self.dID_joint is None else list(self.dID_joint),
+                "Q1": self.Q1, "Q2": self.Q2, "Q3": self.Q3, "ID_joint": list(self.ID_joint),
+                "dID": self.dID, "ID0": list(self.ID0), "horizon": self.horizon,
+                "method": self.method}
+
+
+def _up(x: float) -> float:
+    return math.nextafter(float(x), math.inf) * (1 + 1e-12) if x > 0 else 0.0
+
+
+def _regulation_bounds(model: EulerLagrangeModel, lc: LoopConstants,
+                       box: np.ndarray) -> ReferenceBounds:
+    n = model.n
+    return ReferenceBounds(tuple((float(lo), float(hi)) for lo, hi in box), (0.0,) * n,
+                           0.0, 0.0, 0.0, tuple(lc.g_joint), 0.0, tuple(lc.g_joint), math.inf,
+                           "regulation: constant q_d anywhere in the box (ID = g(q_d))")
+
+
+def _piece_sup(exprs: list[sp.Expr], t: sp.Symbol, lo: float, hi: float,
+               combine: Callable[[np.ndarray], float]) -> float:
+    from ..model.bounds import interval_sup
+
+    exprs = [e for e in exprs]
+    if all(not e.free_symbols for e in exprs):
+        return float(combine(np.abs(np.array([float(e) for e in exprs]))))
+    f = sp.lambdify([t], exprs, "numpy")
+    ts = np.linspace(lo, hi, 401)
+    vals = np.array([np.broadcast_to(np.asarray(v, float), ts.shape) for v in f(ts)])
+    est = max(combine(np.abs(vals[:, i])) for i in range(len(ts)))
+    ub, _ = interval_sup(exprs, [t], np.array([[lo, hi]], float), combine, est,
+                         max_boxes=120, rel_tol=2e-2)
+    return float(ub)
+
+
+def _range(expr: sp.Expr, t: sp.Symbol, lo: float, hi: float, pieces: int = 64
+           ) -> tuple[float, float]:
+    """An interval containing expr(t) for t in [lo, hi] (interval arithmetic on sub-intervals)."""
+    from mpmath import iv
+
+    from ..model.bounds import interval_function
+
+    if not expr.free_symbols:
+        v = float(expr)
+        return v, v
+    f = interval_function([expr], [t])
+    edges = np.linspace(lo, hi, pieces + 1)
+    a, b = math.inf, -math.inf
+    for u, w in itertools.pairwise(edges):
+        val = f(iv.mpf([float(u), float(w)]))[0]
+        a, b = min(a, float(val.a)), max(b, float(val.b))
+    return a, b
+
+
+def _l2(m: np.ndarray) -> float:
+    return float(np.sqrt(np.sum(np.asarray(m, float) ** 2)))
+
+
+def _lmax(m: np.ndarray) -> float:
+    return float(np.max(m))
+
+
+def reference_bounds(model: EulerLagrangeModel, reference: Any = None, *,
+                     constants: LoopConstants | None = None,
+                     inertia_upper: float | None = None,
+                     horizon: float | None = None) -> ReferenceBounds:
+    """Sound :class:`ReferenceBounds` of a reference for ``model``.
+
+    Parameters
+    ----------
+    reference : None, "regulation", ReferenceBounds or an object with ``sympy_pieces()``
+        None / "regulation": constant references anywhere in the joint ranges. Pieces
+        (e.g. :class:`elgain_opt.simulate.signals.PaperReference`): every bound by interval
+        arithmetic on the exact expressions of each piece and of their derivatives (the
+        inverse dynamics too when the model has SymPy terms; otherwise from the structural
+        constants: |ID_i| <= m^* Q2 + c^* Q1^2 + sup|g_i|, |ID'| <= m^* Q3 + (L_M + 2 c^*)
+        Q1 Q2 + L_C Q1^3 + L_g Q1).
+    """
+    lc = constants if constants is not None else loop_constants(model)
+    if reference is None or (isinstance(reference, str) and reference == "regulation"):
+        return _regulation_bounds(model, lc, model.ranges_float)
+    if isinstance(reference, ReferenceBounds):
+        return reference
+    if not hasattr(reference, "sympy_pieces"):
+        raise ValidationError("reference", "None, 'regulation', ReferenceBounds or a reference "
+                              "with exact pieces (sympy_pieces())", type(reference).__name__)
+    t, pieces, periodic = reference.sympy_pieces(horizon)
+    n = model.n
+    if any(len(ex) != n for _, _, ex in pieces):
+        raise ValidationError("reference", f"{n} joint trajectories", len(pieces[0][2]))
+    symbolic = not numeric_only(model)
+    lo = np.full(n, np.inf)
+    hi = np.full(n, -np.inf)
+    qdj = np.zeros(n)
+    Q = np.zeros(3)
+    IDj = np.zeros(n)
+    dID = 0.0
+    dIDj = np.zeros(n)
+    ID0 = None
+    if symbolic:
+        q, qd = list(model.q), list(model.qd)
+        Mx, Cx, gx = sp.Matrix(model.M), sp.Matrix(model.C), sp.Matrix(model.g)
+    for t0, t1, ex in pieces:
+        d1 = [sp.diff(e, t) for e in ex]
+        d2 = [sp.diff(e, t) for e in d1]
+        d3 = [sp.diff(e, t) for e in d2]
+        for i in range(n):
+            a, b = _range(ex[i], t, t0, t1)
+            lo[i], hi[i] = min(lo[i], a), max(hi[i], b)
+            qdj[i] = max(qdj[i], _piece_sup([d1[i]], t, t0, t1, _lmax))
+        for k, dd in enumerate((d1, d2, d3)):
+            Q[k] = max(Q[k], _piece_sup(dd, t, t0, t1, _l2))
+        if symbolic:
+            rep = dict(zip(q, ex, strict=True)) | dict(zip(qd, d1, strict=True))
+            ID = [sp.expand(e) for e in
+                  (Mx * sp.Matrix(d2) + Cx * sp.Matrix(d1) + gx).xreplace(rep)]
+            for i in range(n):
+                IDj[i] = max(IDj[i], _piece_sup([ID[i]], t, t0, t1, _lmax))
+            dIDt = [sp.diff(e, t) for e in ID]
+            dID = max(dID, _piece_sup(dIDt, t, t0, t1, _l2))
+            for i in range(n):
+                dIDj[i] = max(dIDj[i], _piece_sup([dIDt[i]], t, t0, t1, _lmax))
+            if t0 == 0:
+                ID0 = [abs(float(e.subs(t, 0))) for e in ID]
+    if not symbolic:
+        m_hi = inertia_upper if inertia_upper is not None else inertia_bounds(model)[1].value
+        IDj = np.array([m_hi * Q[1] + lc.c_star * Q[0] ** 2 + g for g in lc.g_joint])
+        dID = (m_hi * Q[2] + (lc.L_M + 2 * lc.c_star) * Q[0] * Q[1] + lc.L_C * Q[0] ** 3
+               + lc.L_g * Q[0])
+    if ID0 is None:
+        ID0 = list(IDj)
+    how = ("interval arithmetic on the exact pieces of q_d and their derivatives"
+           + (" and on the inverse dynamics along them" if symbolic else
+              "; inverse dynamics from the structural constants"))
+    return ReferenceBounds(tuple(zip(lo.tolist(), hi.tolist(), strict=True)),
+                           tuple(_up(v) for v in qdj), *(_up(v) for v in Q),
+                           tuple(_up(v) for v in IDj), _up(dID),
+                           tuple(_up(v) if v > 0 else 0.0 for v in ID0),
+                           math.inf if periodic else max(p[1] for p in pieces), how,
+                           tuple(_up(v) for v in dIDj) if symbolic else None)
