@@ -142,6 +142,18 @@ def _atom_range(atom: sp.Expr, q: Sequence[sp.Symbol], ranges: np.ndarray) -> tu
     return float(val.a), float(val.b)
 
 
+def _exact_corners(A0: sp.Matrix, mats: Sequence[sp.Matrix], corners: Sequence[Sequence[float]]
+                   ) -> list[sp.ImmutableMatrix]:
+    """A0 + sum_k c_k A_k at each corner c, the floats c_k taken exactly as Rationals."""
+    verts = []
+    for corner in corners:
+        Mv = sp.Matrix(A0)
+        for c, Ak in zip(corner, mats, strict=True):
+            Mv += sp.Rational(c) * Ak
+        verts.append(sp.ImmutableMatrix(Mv))
+    return verts
+
+
 def vertex_matrices(M: sp.Matrix, q: Sequence[sp.Symbol], ranges: np.ndarray,
                     max_atoms: int = 16, exact: bool = False):
     """Matrices whose convex hull contains M(q) for every q in the box ``ranges``.
@@ -160,13 +172,7 @@ def vertex_matrices(M: sp.Matrix, q: Sequence[sp.Symbol], ranges: np.ndarray,
     lo_hi = [_atom_range(a, q, ranges) for a in atoms]
     corners = list(itertools.product(*lo_hi)) if atoms else [()]
     if exact:
-        verts = []
-        for corner in corners:
-            Mv = sp.Matrix(M0)
-            for c, Ak in zip(corner, A, strict=True):
-                Mv += sp.Rational(c) * Ak
-            verts.append(sp.ImmutableMatrix(Mv))
-        return atoms, verts
+        return atoms, _exact_corners(M0, A, corners)
     M0f = np.array(M0.tolist(), dtype=float)
     if not atoms:
         return atoms, M0f[None]
@@ -379,11 +385,6 @@ def affine_vertices(M: sp.Matrix, symbols: Sequence[sp.Symbol], box: np.ndarray,
         for v in vals:
             lo_hi.append((float(v.a), float(v.b)) if hasattr(v, "a") else (float(v), float(v)))
     corners = list(itertools.product(*lo_hi)) if monos else [()]
-    exact = []
-    for corner in corners:
-        Mv = sp.Matrix(A0)
-        for c, Ak in zip(corner, mats, strict=True):
-            Mv += sp.Rational(c) * Ak
-        exact.append(sp.ImmutableMatrix(Mv))
+    exact = _exact_corners(A0, mats, corners)
     floats = np.array([np.array(m.tolist(), dtype=float) for m in exact])
     return floats, exact
