@@ -42,7 +42,8 @@ if TYPE_CHECKING:  # pragma: no cover
     from .euler_lagrange import EulerLagrangeModel
     from .lyapunov import LyapunovCheck
 
-__all__ = ["Bound", "PropertyReport", "check", "inertia_bounds", "inertia_vertices"]
+__all__ = ["Bound", "LoopConstants", "PropertyReport", "check", "inertia_bounds",
+           "inertia_vertices", "loop_constants", "tighter_constants"]
 
 #: Expressions larger than this (operation count) skip interval arithmetic, which would be
 #: slow, and report sampled estimates only.
@@ -462,6 +463,20 @@ class LoopConstants:
         True when every constant is proved (interval arithmetic or structure).
     method : str
         How they were obtained.
+    M_diag : tuple of (lo, hi) or None
+        Per joint, an interval containing M_ii(q) over the box.
+    M_off : n x n tuple or None
+        sup |M_ij(q)| over the box for i != j (zero diagonal).
+    M_floor : tuple of float or None
+        M(q) >= diag(M_floor) for every q (the armature: M minus it is the rigid-body part,
+        positive semidefinite).
+    G_diag, G_off : like M_diag, M_off, for G = dg/dq, or None
+    box : tuple of (lo, hi) or None
+        The box of q the constants hold on (None: the joint ranges, or everywhere).
+
+    The per-joint fields (None when not computed) let the decoupled LMI of the closed-loop
+    certificate treat each joint with its own inertia and gravity stiffness instead of one
+    scalar spread for all joints.
     """
 
     c_star: float
@@ -472,11 +487,30 @@ class LoopConstants:
     everywhere: bool
     certified: bool
     method: str
+    M_diag: tuple[tuple[float, float], ...] | None = None
+    M_off: tuple[tuple[float, ...], ...] | None = None
+    M_floor: tuple[float, ...] | None = None
+    G_diag: tuple[tuple[float, float], ...] | None = None
+    G_off: tuple[tuple[float, ...], ...] | None = None
+    box: tuple[tuple[float, float], ...] | None = None
+
+    @property
+    def per_joint(self) -> bool:
+        """True when the per-joint inertia and gravity data are present."""
+        return None not in (self.M_diag, self.M_off, self.M_floor, self.G_diag, self.G_off)
 
     def to_dict(self) -> dict[str, Any]:
-        return {"c_star": self.c_star, "L_M": self.L_M, "L_C": self.L_C, "L_g": self.L_g,
-                "g_joint": list(self.g_joint), "everywhere": self.everywhere,
-                "certified": self.certified, "method": self.method}
+        d = {"c_star": self.c_star, "L_M": self.L_M, "L_C": self.L_C, "L_g": self.L_g,
+             "g_joint": list(self.g_joint), "everywhere": self.everywhere,
+             "certified": self.certified, "method": self.method}
+        if self.per_joint:
+            d.update({"M_diag": [list(v) for v in self.M_diag],
+                      "M_off": [list(r) for r in self.M_off], "M_floor": list(self.M_floor),
+                      "G_diag": [list(v) for v in self.G_diag],
+                      "G_off": [list(r) for r in self.G_off]})
+        if self.box is not None:
+            d["box"] = [list(b) for b in self.box]
+        return d
 
 
 class LoopConstantsEvaluator:
@@ -558,11 +592,33 @@ def loop_constants(model: EulerLagrangeModel, box: Any = None) -> LoopConstants:
 
     SymPy models: interval arithmetic (:class:`LoopConstantsEvaluator`). Chains without SymPy
     terms: the structural bounds of :meth:`elgain_opt.model.chain.SerialChain.loop_constants`
-    (valid for every q). Otherwise a ``ValueError``.
+    (valid for every q) without ``box``; with it, the smaller of those and the interval
+    bounds over the box of :func:`elgain_opt.model.chain_bounds.box_loop_constants` (with
+    per-joint data). Otherwise a ``ValueError``.
     """
     if numeric_only(model):
         chain = getattr(model, "chain", None)
         if chain is None:
             raise ValueError(f"model {model.name} has neither SymPy terms nor a chain to bound")
-        return chain.loop_constants()
+        structural = chain.loop_constants()
+        if box is None:
+            return structural
+        from .chain_bounds import box_loop_constants
+
+        return tighter_constants(structural, box_loop_constants(chain, np.asarray(box, float)))
     return LoopConstantsEvaluator(model)(box)
+
+
+def tighter_constants(a: LoopConstants, b: LoopConstants) -> LoopConstants:
+    """The smaller of two sound sets of constants, constant by constant (each is an upper
+    bound of the same quantity, so the smaller is one too); the per-joint data and the box
+    of ``b`` (the set that holds on the smaller domain: ``b`` must hold where it is used)."""
+    pick = [min(x, y) for x, y in ((a.c_star, b.c_star), (a.L_M, b.L_M), (a.L_C, b.L_C),
+                                   (a.L_g, b.L_g))]
+    gj = tuple(min(x, y) for x, y in zip(a.g_joint, b.g_joint, strict=True))
+    names = [nm for nm, x, y in (("c_star", a.c_star, b.c_star), ("L_M", a.L_M, b.L_M),
+                                 ("L_C", a.L_C, b.L_C), ("L_g", a.L_g, b.L_g)) if x < y]
+    method = b.method if not names else \
+        f"{b.method}; {', '.join(names)} from: {a.method}"
+    return replace(b, c_star=pick[0], L_M=pick[1], L_C=pick[2], L_g=pick[3], g_joint=gj,
+                   everywhere=False, certified=a.certified and b.certified, method=method)
