@@ -126,6 +126,9 @@ __all__ = [
 #: Models with more joints get their constants once, over the ranges (interval arithmetic on
 #: their large SymPy derivatives is slow), instead of per region box.
 SMALL_MODEL = 3
+#: Chains without SymPy terms: the constants are bounded over the box widened by this much
+#: [rad or m] (at least), so the region's fixed point rarely needs a new bound.
+CHAIN_BOX_PAD = 0.05
 #: More vertices than this switch the LMI to its decoupled (per-joint) form.
 MAX_VERTICES = 64
 #: Relative margin of the SDP's strict inequalities (F <= -margin * scale * I).
@@ -278,6 +281,7 @@ class _LoopModel:
         self.model = model
         self.n = model.n
         self._global: LoopConstants | None = None
+        self._box_cache: tuple[np.ndarray, LoopConstants] | None = None
         self.symbolic = not numeric_only(model)
         self.ranges = model.ranges_float
         if self.symbolic:
@@ -309,11 +313,29 @@ class _LoopModel:
         return True
 
     def constants(self, box: np.ndarray) -> LoopConstants:
-        """Over ``box`` for small models; over the ranges (computed once) for large ones."""
+        """Over ``box`` for small models; over the ranges (computed once) for large SymPy
+        ones; for chains without SymPy terms over a box containing ``box`` (interval bounds
+        on the chain's Jacobian formula, :func:`loop_constants` with a box), recomputed only
+        when ``box`` leaves the last one (which is widened by a quarter of its width)."""
         if self._lc is None:
-            if self._global is None:
-                self._global = loop_constants(self.model)
-            return self._global
+            box = np.asarray(box, dtype=float)
+            if getattr(self.model, "chain", None) is None or np.array_equal(box, self.ranges):
+                if self._global is None:  # the structural constants (every q)
+                    self._global = loop_constants(self.model)
+                return self._global
+            held = self._box_cache
+            if held is not None and np.all(held[0][:, 0] <= box[:, 0]) and \
+                    np.all(box[:, 1] <= held[0][:, 1]):
+                return held[1]
+            # room for the region's growth: a quarter of the width and at least 0.05 rad
+            pad = np.maximum(0.25 * (box[:, 1] - box[:, 0]), CHAIN_BOX_PAD)[:, None] * \
+                np.array([-1.0, 1.0])
+            wide = np.clip(box + pad, self.ranges[:, :1], self.ranges[:, 1:])
+            wide = np.column_stack([np.minimum(wide[:, 0], box[:, 0]),
+                                    np.maximum(wide[:, 1], box[:, 1])])
+            lc = loop_constants(self.model, wide)
+            self._box_cache = (wide, lc)
+            return lc
         if self.n > SMALL_MODEL:
             if self._global is None:
                 self._global = self._lc(self.ranges)
@@ -417,13 +439,18 @@ def _quad(A: Rows, B: Rows, N: int, zero: Any, into: list | None = None, c: Any 
     return Q
 
 
-def _block(kp, ki, alpha, Mv, Gv, Kv, co: _Coeffs, decoupled: bool, exact: bool
-           ) -> tuple[dict[str, list[list[list[Any]]]], int]:
+def _block(kp, ki, alpha, Mv, Gv, Kv, co: _Coeffs, decoupled: bool, exact: bool,
+           jt: dict[str, Any] | None = None) -> tuple[dict[str, list[list[list[Any]]]], int]:
     """Constant matrices of one block's quadratic form, grouped by decision variable.
 
     The variables of a block of nb joints: eps~, e, edot (the state), p, d, nu, delta (the
     bounded inputs), D1, D2 (the sectors of Drho), and where needed dg (gravity as a sector)
     and v0, v1 (M's spread as norm-bounded inputs, decoupled form).
+
+    ``jt`` (decoupled form, one joint, see :func:`_joint_terms`): the joint's own inertia
+    centre (``Mv``), spread weight ``w_M``, Gershgorin ceiling ``mu_up``, gravity-stiffness
+    centre ``g_c`` and sector weight ``w_G``, replacing the scalar m^*, (m^* - m_*) / 2 and
+    L_g.
     """
     nb = len(kp)
     names = ["eps", "e", "ed", "p", "d", "nu", "de", "d1", "d2"]
@@ -441,10 +468,13 @@ def _block(kp, ki, alpha, Mv, Gv, Kv, co: _Coeffs, decoupled: bool, exact: bool
     R = _lin((-alpha, _mat(KI, V["eps"])), (-alpha, _mat(KP, V["e"])), (-alpha, V["ed"]),
              (1, V["d1"]), (1, V["d2"]), (-1, V["d"]), (-1, V["nu"]))
     R = _lin((1, R), (1, V["dg"]) if Gv is None else (-1, _mat(Gv, V["e"])))
+    if jt is not None and jt["g_c"]:  # the joint's own gravity stiffness, centre of G_jj
+        R = _lin((1, R), (-jt["g_c"], V["e"]))
     if Kv is not None:
         R = _lin((1, R), (-1, _mat(Kv, V["ed"])))
     I_nb = [[1 if i == j else 0 for j in range(nb)] for i in range(nb)]
-    Mlam = Mv if not decoupled else [[co.m_hi if i == j else 0 for j in range(nb)]
+    m_up = co.m_hi if jt is None else jt["mu_up"]
+    Mlam = Mv if not decoupled else [[m_up if i == j else 0 for j in range(nb)]
                                      for i in range(nb)]
 
     My = [_mat(Mv, y[0]), _mat(Mv, y[1])]
@@ -489,13 +519,17 @@ def _block(kp, ki, alpha, Mv, Gv, Kv, co: _Coeffs, decoupled: bool, exact: bool
     t2 = _quad(V["ed"], V["ed"], N, zero, None, co.b * co.b)
     _quad(V["d2"], V["d2"], N, zero, t2, -1)
     taus = [t1, t2]
-    if Gv is None:
+    if Gv is None and jt is not None:
+        tg = _quad(V["e"], V["e"], N, zero, None, jt["w_G"])
+        taus.append(_quad(V["dg"], V["dg"], N, zero, tg, -1))
+    elif Gv is None:
         taus.append(_quad(_lin((1, V["dg"]), (-co.L_g, V["e"])),
                           _lin((1, V["dg"]), (co.L_g, V["e"])), N, zero, None, -1))
     if decoupled:
         r = (co.m_hi - co.m_lo) / 2
+        r2 = r * r if jt is None else jt["w_M"]
         for b, nm in ((0, "v0"), (1, "v1")):
-            tb = _quad(y[b], y[b], N, zero, None, r * r)
+            tb = _quad(y[b], y[b], N, zero, None, r2)
             _quad(V[nm], V[nm], N, zero, tb, -1)
             taus.append(tb)
     groups["tau"] = taus
@@ -513,6 +547,53 @@ class _Problem:
     verts: _Vertices | None
     co: _Coeffs
     phi0: np.ndarray          # |phi_i(0)| bounds
+    joint: Any = None         # decoupled form: LoopConstants with per-joint data, or None
+
+
+def _joint_terms(lc: Any, conv: Callable[[Any], Any], m_lo: Any) -> list[dict[str, Any]]:
+    """Per-joint terms of the decoupled LMI from per-joint model bounds (``lc.per_joint``).
+
+    Inertia: M = diag(m_c) + Delta with m_c,j the centre of M_jj's interval, |Delta_jj| <=
+    r_j (its half-width), |Delta_jk| <= o_jk (off-diagonal magnitudes). For v = Delta y,
+    |v_j| <= sum_k mu_jk |y_k| (mu_jj = r_j, mu_jk = o_jk), so by Cauchy-Schwarz
+    |v_j|^2 <= s_j sum_k mu_jk y_k^2 (s_j = sum_k mu_jk) and, summed over j,
+    |v|^2 <= sum_k w_k y_k^2 with w_k = sum_j s_j mu_jk: the norm-bounded input of the scalar
+    form with r^2 |y|^2 replaced by a per-joint weight (one multiplier, shared by the blocks,
+    so the blocks' sum is the S-procedure term).
+    Ceiling: M <= diag(M_jj^hi + sum_k o_jk) (Gershgorin: the difference is diagonally
+    dominant with a non-negative diagonal, so PSD; and Pi (x) PSD is PSD for Pi >= 0).
+    Floor: M >= diag(M_floor) (armature; the rigid-body rest is PSD) when every floor_j is at
+    least the scalar m_*, else m_* I.
+    Gravity: the mean Gbar of G on the segment [q_d, q] has entries in the hulls over the box
+    (a mean of values in a convex set), so (Gbar e)_j = g_c,j e_j + dg_j with g_c,j the centre
+    of G_jj's interval and |dg_j| <= rho_j |e_j| + sum_k Goff_jk |e_k|; the same
+    Cauchy-Schwarz step gives |dg|^2 <= sum_k wG_k e_k^2.
+    Every number is formed in ``conv``'s arithmetic (exact Fractions in the re-proof).
+    """
+    n = len(lc.M_diag)
+    lo = [conv(a) for a, _ in lc.M_diag]
+    hi = [conv(b) for _, b in lc.M_diag]
+    mu = [[(hi[j] - lo[j]) / 2 if j == k else conv(lc.M_off[j][k]) for k in range(n)]
+          for j in range(n)]
+    glo = [conv(a) for a, _ in lc.G_diag]
+    ghi = [conv(b) for _, b in lc.G_diag]
+    gm = [[(ghi[j] - glo[j]) / 2 if j == k else conv(lc.G_off[j][k]) for k in range(n)]
+          for j in range(n)]
+    s = [sum(row) for row in mu]
+    sg = [sum(row) for row in gm]
+    floors = [conv(v) for v in lc.M_floor]
+    use_floor = all(f >= m_lo for f in floors)
+    out = []
+    for k in range(n):
+        out.append({
+            "m_c": (hi[k] + lo[k]) / 2,
+            "w_M": sum(s[j] * mu[j][k] for j in range(n)),
+            "mu_up": hi[k] + sum(mu[k][j] for j in range(n) if j != k),
+            "floor": floors[k] if use_floor else m_lo,
+            "g_c": (ghi[k] + glo[k]) / 2,
+            "w_G": sum(sg[j] * gm[j][k] for j in range(n)),
+        })
+    return out
 
 
 def _blocks_of(pb: _Problem, exact: bool):
@@ -526,8 +607,12 @@ def _blocks_of(pb: _Problem, exact: bool):
         kp, ki, alpha = [float(v) for v in pb.kp], [float(v) for v in pb.ki], pb.alpha
     if pb.decoupled:
         mc = (pb.co.m_hi + pb.co.m_lo) / 2
+        jts = None if pb.joint is None else \
+            _joint_terms(pb.joint, fraction if exact else float, pb.co.m_lo)
         for j in range(n):
-            g, N = _block([kp[j]], [ki[j]], alpha, [[mc]], None, None, pb.co, True, exact)
+            jt = None if jts is None else jts[j]
+            g, N = _block([kp[j]], [ki[j]], alpha, [[mc if jt is None else jt["m_c"]]], None,
+                          None, pb.co, True, exact, jt)
             yield j, g, N
         return
     conv = fraction if exact else float
@@ -590,6 +675,8 @@ def _p_lo(pb: _Problem, Pi, S_list, block: int, exact: bool = False):
     """The lower form P_lo of V in (eps~, e, edot) order (component-major)."""
     nb = 1 if pb.decoupled else len(pb.kp)
     m_lo = pb.co.m_lo
+    if pb.decoupled and pb.joint is not None:
+        m_lo = _joint_terms(pb.joint, fraction if exact else float, m_lo)[block]["floor"]
     if exact:
         P = [[Fraction(0)] * (3 * nb) for _ in range(3 * nb)]
         for a in range(3):
@@ -642,16 +729,20 @@ def _solve_sdp(pb: _Problem) -> dict[str, Any] | None:
     if np.any(pb.phi0 > 0):
         D = cp.Variable(n, nonneg=True)
         if pb.decoupled:
+            ups = [pb.co.m_hi] * n if pb.joint is None else \
+                [t["mu_up"] for t in _joint_terms(pb.joint, float, pb.co.m_lo)]
             for j in range(n):
-                cons.append(S_blocks[j][0, 0] + pb.co.m_hi * Pi[0, 0] <= D[j])
+                cons.append(S_blocks[j][0, 0] + ups[j] * Pi[0, 0] <= D[j])
         else:
             cons.append(cp.diag(D) - S_blocks[0][:n, :n] - pb.co.m_hi * Pi[0, 0] * np.eye(n)
                         >> 0)
         cons.append(D @ (pb.phi0 ** 2) <= 2)
     Z1 = np.zeros((2 * nb, nb))
+    floors = [pb.co.m_lo] * nblocks if not (pb.decoupled and pb.joint is not None) else \
+        [t["floor"] for t in _joint_terms(pb.joint, float, pb.co.m_lo)]
     for blk in range(nblocks):
         P = cp.bmat([[S_blocks[blk], Z1], [Z1.T, np.zeros((nb, nb))]]) + \
-            cp.kron(Pi, pb.co.m_lo * np.eye(nb))
+            cp.kron(Pi, floors[blk] * np.eye(nb))
         size = 3 * nb
         for k in range(size):
             ell = np.zeros((size, 1))
@@ -783,7 +874,9 @@ def _exact_proof(pb_float: _Problem, sol: dict[str, Any], reg: _Region, num_inpu
     v0 = Fraction(0)
     if any(phi0):
         if pb.decoupled:
-            v0 = sum(abs(S[j][0][0] + co.m_hi * Pi[0][0]) * phi0[j] ** 2 for j in range(n)) / 2
+            ups = [co.m_hi] * n if pb.joint is None else \
+                [t["mu_up"] for t in _joint_terms(pb.joint, fraction, co.m_lo)]
+            v0 = sum(abs(S[j][0][0] + ups[j] * Pi[0][0]) * phi0[j] ** 2 for j in range(n)) / 2
         else:
             Q = [[S[0][i][j] + (co.m_hi * Pi[0][0] if i == j else 0) for j in range(n)]
                  for i in range(n)]
@@ -848,9 +941,19 @@ def _ref_bounds(model: EulerLagrangeModel, reference: Any, lm: _LoopModel,
 
     if reference is None or isinstance(reference, (str, ReferenceBounds)):
         return reference_bounds(model, reference, constants=lm.constants(lm.ranges))
-    return memoized(("closed_loop_reference", model.fingerprint, reference, horizon),
-                    lambda: reference_bounds(model, reference, horizon=horizon,
-                                             constants=lm.constants(lm.ranges)))
+
+    def build() -> ReferenceBounds:
+        rb = reference_bounds(model, reference, horizon=horizon,
+                              constants=lm.constants(lm.ranges))
+        if lm.symbolic:
+            return rb
+        # chains: the inverse dynamics along q_d need the constants only on q_d's box (those
+        # of a box containing it, shared with the region's first iterations)
+        box = np.clip(np.array(rb.box, dtype=float), lm.ranges[:, :1], lm.ranges[:, 1:])
+        return reference_bounds(model, reference, horizon=horizon,
+                                constants=lm.constants(box))
+
+    return memoized(("closed_loop_reference", model.fingerprint, reference, horizon), build)
 
 
 def _box_check(box: np.ndarray, lm: _LoopModel) -> tuple[bool, float, str]:
@@ -1011,7 +1114,8 @@ def closed_loop_certificate(gains: Any, model: EulerLagrangeModel, *, reference:
             return _not_proved("sampling: alpha dt < m_* fails", -room, method, reg,
                                assumptions, timings)
         phi0 = np.array(rb_it.ID0) / (alpha * ki)
-        template = _Problem(kp, ki, alpha, dec, verts, co, phi0)
+        template = _Problem(kp, ki, alpha, dec, verts, co, phi0,
+                            lc if dec and getattr(lc, "per_joint", False) else None)
         best = None
         if lam is not None and sol is not None:
             best = _attempt(template, [lam], None)

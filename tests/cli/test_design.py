@@ -103,7 +103,16 @@ def test_design_on_the_seven_joint_urdf_arm_is_validated_but_not_proved(capsys, 
     """Issue 8's arm (examples/arm7.urdf via its shipped spec): the gains meet every limit in
     every validation run, but the closed-loop certificate does not prove the 7-joint loop, so
     the design exits 3 naming what blocked the proof (issue 13: only proved gains are returned)
-    and still writes the validated gains, marked."""
+    and still writes the validated gains, marked.
+
+    Why (issue 14's diagnosis): the decoupled per-joint LMI, over sound box bounds of M, C, g
+    (model.chain_bounds), has no solution for these gains (K_I / K_P ~ 0.1 s^-1): the
+    integrator starts ID(0) / (alpha K_I) ~ 0.16 rad from its shifted equilibrium and the
+    reference drives it by up to sup|ID'| / (alpha K_I) ~ 0.2 rad/s, which an invariant
+    ellipsoid must absorb over the 10 s integrator time constant; with the input treated as
+    that bound (not as the zero-mean sinusoid it is) the LMI is infeasible even with sampled
+    (unsound, ideal) constants. A 7-joint chain the certificate does prove:
+    tests/certify/test_closed_loop_chain.py."""
     from pathlib import Path
 
     spec = Path(__file__).resolve().parents[2] / "examples" / "arm7_spec.toml"
@@ -111,6 +120,7 @@ def test_design_on_the_seven_joint_urdf_arm_is_validated_but_not_proved(capsys, 
     out, err = capsys.readouterr()
     data = json.loads(out)
     assert code == 3 and "the closed loop is not proved" in err
+    assert data["certificate"]["closed_loop"]["method"] == "decoupled"
     assert data["proved"] is False and data["status"].startswith("CLOSED LOOP NOT PROVED")
     assert len(data["kp"]) == 7 and data["certificate"]["exact_verified"] is True
     limits = data["validation"]["limits"]
