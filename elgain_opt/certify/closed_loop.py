@@ -316,7 +316,8 @@ class _LoopModel:
         """Over ``box`` for small models; over the ranges (computed once) for large SymPy
         ones; for chains without SymPy terms over a box containing ``box`` (interval bounds
         on the chain's Jacobian formula, :func:`loop_constants` with a box), recomputed only
-        when ``box`` leaves the last one (which is widened by a quarter of its width)."""
+        when ``box`` leaves the last one (which is widened by a tenth of its width, at least
+        CHAIN_BOX_PAD)."""
         if self._lc is None:
             box = np.asarray(box, dtype=float)
             if getattr(self.model, "chain", None) is None or np.array_equal(box, self.ranges):
@@ -327,8 +328,8 @@ class _LoopModel:
             if held is not None and np.all(held[0][:, 0] <= box[:, 0]) and \
                     np.all(box[:, 1] <= held[0][:, 1]):
                 return held[1]
-            # room for the region's growth: a quarter of the width and at least 0.05 rad
-            pad = np.maximum(0.25 * (box[:, 1] - box[:, 0]), CHAIN_BOX_PAD)[:, None] * \
+            # room for the region's growth: a tenth of the width and at least CHAIN_BOX_PAD
+            pad = np.maximum(0.1 * (box[:, 1] - box[:, 0]), CHAIN_BOX_PAD)[:, None] * \
                 np.array([-1.0, 1.0])
             wide = np.clip(box + pad, self.ranges[:, :1], self.ranges[:, 1:])
             wide = np.column_stack([np.minimum(wide[:, 0], box[:, 0]),

@@ -554,8 +554,8 @@ def chain_box_bounds(chain: Any, box: np.ndarray, *, max_boxes: int = 32,
         L_g=b["L_g"], boxes=a["boxes"] + b["boxes"])
 
 
-def box_loop_constants(chain: Any, box: np.ndarray, *, max_boxes: int = 32,
-                       max_boxes_second: int = 4):
+def box_loop_constants(chain: Any, box: np.ndarray, *, max_boxes: int = 16,
+                       max_boxes_second: int = 2):
     """:class:`~elgain_opt.model.properties.LoopConstants` of a chain over ``box``, with the
     per-joint data (M's diagonal hull and off-diagonal magnitudes, G's) the decoupled LMI of
     the closed-loop certificate uses (see :func:`chain_box_bounds` for soundness)."""

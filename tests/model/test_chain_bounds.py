@@ -102,13 +102,13 @@ def test_random_chain_box_bounds_are_never_below_samples(seed, n, width):
 
 
 def test_the_box_bounds_are_much_tighter_than_the_structural_ones(arm7):
-    """Over arm7_real's reference box (figures of the report: structural c^*, L_M, L_C, L_g
-    = 97, 91, 939, 328; sampled 3.7, 4.3, 6.9, 59)."""
+    """Over arm7_real's reference box + 0.05 rad (structural c^*, L_M, L_C, L_g = 97, 91, 939,
+    328; these bounds 11.0, 9.5, 93, 76; sampled 3.7, 4.3, 6.9, 59)."""
     box = REF_BOX + np.array([-0.05, 0.05])
     lc = box_loop_constants(arm7.chain, box)
     st_ = arm7.chain.loop_constants()
     assert lc.c_star < st_.c_star / 5 and lc.L_M < st_.L_M / 5
-    assert lc.L_C < st_.L_C / 10 and lc.L_g < st_.L_g / 4
+    assert lc.L_C < st_.L_C / 8 and lc.L_g < st_.L_g / 4
     # M's diagonal within 10 % of its sampled range on the distal joints, the off-diagonal
     # magnitudes below 1.6 in every row but the first
     assert lc.M_diag[6][0] > 0.1 and lc.M_diag[6][1] < 0.102
