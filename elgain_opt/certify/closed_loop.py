@@ -324,6 +324,11 @@ class _LoopModel:
                 if self._global is None:  # the structural constants (every q)
                     self._global = loop_constants(self.model)
                 return self._global
+            if np.any((box[:, 1] - box[:, 0] > math.pi) & np.array(self.periodic)):
+                # Taylor models over more than half a turn bound nothing useful
+                if self._global is None:
+                    self._global = loop_constants(self.model)
+                return self._global
             held = self._box_cache
             if held is not None and np.all(held[0][:, 0] <= box[:, 0]) and \
                     np.all(box[:, 1] <= held[0][:, 1]):
@@ -549,6 +554,17 @@ class _Problem:
     co: _Coeffs
     phi0: np.ndarray          # |phi_i(0)| bounds
     joint: Any = None         # decoupled form: LoopConstants with per-joint data, or None
+
+
+def _per_joint_tighter(lc: Any, co: _Coeffs) -> bool:
+    """Use the per-joint terms only where each is at least as tight as the scalar one it
+    replaces (over a wide box the per-joint hulls can be worse; both forms are sound)."""
+    if not getattr(lc, "per_joint", False):
+        return False
+    jt = _joint_terms(lc, float, co.m_lo)
+    r2 = ((co.m_hi - co.m_lo) / 2) ** 2
+    return all(t["mu_up"] <= co.m_hi and t["w_M"] <= r2 and t["w_G"] <= co.L_g ** 2
+               for t in jt)
 
 
 def _joint_terms(lc: Any, conv: Callable[[Any], Any], m_lo: Any) -> list[dict[str, Any]]:
@@ -1116,7 +1132,7 @@ def closed_loop_certificate(gains: Any, model: EulerLagrangeModel, *, reference:
                                assumptions, timings)
         phi0 = np.array(rb_it.ID0) / (alpha * ki)
         template = _Problem(kp, ki, alpha, dec, verts, co, phi0,
-                            lc if dec and getattr(lc, "per_joint", False) else None)
+                            lc if dec and _per_joint_tighter(lc, co) else None)
         best = None
         if lam is not None and sol is not None:
             best = _attempt(template, [lam], None)
