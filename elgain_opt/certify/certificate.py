@@ -31,6 +31,7 @@ import numpy as np
 from ..errors import CertificateFailed, ValidationError
 from ..gains import PIDGains, as_gains
 from ..model.euler_lagrange import EulerLagrangeModel
+from .cache import cached_closed_loop, cached_reference_bounds
 from .closed_loop import ClosedLoopResult, NoiseBound, Status, closed_loop_certificate
 from .exact import (
     ExactBound,
@@ -43,6 +44,7 @@ from .exact import (
 )
 from .joint_blocks import d_block, dissipation_block, p_block, p_dense, stack, t_block
 from .peak import PeakBounds, peak_bounds
+from .reference import ReferenceBounds, reference_bounds
 
 __all__ = ["Certificate", "InertiaData", "certify", "lambda_min_T", "paper_measure"]
 
@@ -581,7 +583,8 @@ PAPER_REFERENCE = _PaperPieces()
 def closed_loop_step(g: PIDGains, model: EulerLagrangeModel | None, reference: Any,
                      disturbance_bound: float, dt: float | None, noise: NoiseBound | None,
                      horizon: float | None) -> ClosedLoopResult | None:
-    """The closed-loop certificate (memoized per gains, model and scenario)."""
+    """The closed-loop certificate (memoized per gains, model and scenario in the process, and
+    on disk across processes: :mod:`elgain_opt.certify.cache`)."""
     if model is None:
         return None
     from ..numeric.cache import memoized
@@ -592,9 +595,28 @@ def closed_loop_step(g: PIDGains, model: EulerLagrangeModel | None, reference: A
         ref = PAPER_REFERENCE  # the same trajectories: share the cached bounds
     key = ("closed_loop", g, model.fingerprint, ref, float(disturbance_bound), dt, noise,
            horizon)
-    return memoized(key, lambda: closed_loop_certificate(
+    return memoized(key, lambda: cached_closed_loop(
         g, model, reference=ref, disturbance_bound=disturbance_bound, dt=dt, noise=noise,
-        horizon=horizon))
+        horizon=horizon, compute=lambda: closed_loop_certificate(
+            g, model, reference=_reference_bounds(model, ref, horizon),
+            disturbance_bound=disturbance_bound, dt=dt, noise=noise, horizon=horizon)))
+
+
+def _reference_bounds(model: EulerLagrangeModel, ref: Any, horizon: float | None) -> Any:
+    """The sound bounds of a reference with exact pieces (memoized, and on disk:
+    :func:`elgain_opt.certify.cache.cached_reference_bounds`), computed exactly as the
+    certificate would (with its loop constants over the ranges); other references as given."""
+    if not hasattr(ref, "sympy_pieces") or isinstance(ref, (str, ReferenceBounds)):
+        return ref
+    from ..numeric.cache import memoized
+    from .closed_loop import _loop_model
+
+    def compute() -> ReferenceBounds:
+        lc = _loop_model(model).constants(model.ranges_float)
+        return reference_bounds(model, ref, horizon=horizon, constants=lc)
+
+    return memoized(("closed_loop_reference", model.fingerprint, ref, horizon),
+                    lambda: cached_reference_bounds(model, ref, horizon, compute))
 
 
 def certify(gains: PIDGains | Mapping[str, Any], model: EulerLagrangeModel | str | None = None,

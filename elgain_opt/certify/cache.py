@@ -1,0 +1,270 @@
+"""A disk cache of closed-loop certificates and of reference bounds, keyed by every input.
+
+The closed-loop certificate (:func:`elgain_opt.certify.closed_loop.closed_loop_certificate`) of
+the paper's design takes seconds to tens of seconds: sound interval bounds of the reference
+(:func:`elgain_opt.certify.reference.reference_bounds`) and a fixed point of SDP solves each
+re-proved in rational arithmetic. Both are deterministic functions of their inputs, so a
+second ``elgain design`` of the same specification need not redo them. This module keeps
+
+* certificates: ``cache_dir() / "certificates" / <key>.json``, the result's JSON
+  (:meth:`ClosedLoopResult.to_dict`) rebuilt into a :class:`ClosedLoopResult`; only a result
+  whose exact rational re-check passed when it was made (``exact_verified``) is stored or
+  returned;
+* reference bounds: ``cache_dir() / "reference_bounds" / <key>.json``
+  (:meth:`ReferenceBounds.to_dict`).
+
+The key is the SHA-256 of every input: the gains exactly (``float.hex``), the model's content
+(its fingerprint, its inertia floor and ceiling, joint kinds, name), the reference (the
+SymPy ``srepr`` of the exact pieces the certificate reads, or the bounds themselves), the
+disturbance bound, the controller period, the noise bound, the horizon -- and the version of
+the code that made the record: the package's own sources and the versions of SymPy, NumPy,
+mpmath, cvxpy, Clarabel and SciPy. Any change of these is a miss, and a miss recomputes.
+
+A record that cannot be read, does not parse, names another key or does not rebuild is
+ignored (recomputed and overwritten), never an error; a record that cannot be written only
+costs the next process the computation. ``ELGAIN_CERT_CACHE=0`` bypasses the cache (nothing
+read, nothing written); ``elgain cache --clear`` (:func:`elgain_opt.numeric.cache.clear_cache`)
+empties it with the compiled code.
+"""
+
+from __future__ import annotations
+
+import functools
+import hashlib
+import json
+import math
+import os
+import time
+from collections.abc import Callable
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+
+from ..gains import PIDGains
+from ..model.euler_lagrange import EulerLagrangeModel
+from .closed_loop import ClosedLoopBounds, ClosedLoopResult, Status
+from .reference import NoiseBound, ReferenceBounds
+from .regulation import RegulationTest, RegulationWitness
+
+__all__ = ["cache_enabled", "cached_closed_loop", "cached_reference_bounds", "code_version",
+           "record_path"]
+
+#: The record format; a change of it (or of anything in :func:`code_version`) is a miss.
+FORMAT = 1
+_ENV = "ELGAIN_CERT_CACHE"
+_LIBRARIES = ("sympy", "numpy", "mpmath", ("cvxpy", "cvxpy-base"), "clarabel", "scipy")
+
+
+def cache_enabled() -> bool:
+    """False when ``$ELGAIN_CERT_CACHE`` is ``0``, ``no``, ``off`` or ``false``."""
+    return os.environ.get(_ENV, "").strip().lower() not in {"0", "no", "off", "false"}
+
+
+@functools.lru_cache(maxsize=1)
+def code_version() -> str:
+    """SHA-256 of the package's sources and of the versions of the libraries a certificate
+    depends on: a record made by other code is never read. Once per process (a few ms)."""
+    from importlib import metadata
+
+    h = hashlib.sha256(f"format {FORMAT}".encode())
+    for lib in _LIBRARIES:
+        version = "absent"
+        for name in (lib,) if isinstance(lib, str) else lib:
+            try:
+                version = metadata.version(name)
+                break
+            except metadata.PackageNotFoundError:
+                continue
+        h.update(f"{lib}={version}\0".encode())
+    root = Path(__file__).resolve().parents[1]
+    for path in sorted(root.rglob("*.py")):
+        h.update(str(path.relative_to(root)).encode() + b"\0" + path.read_bytes() + b"\0")
+    return h.hexdigest()
+
+
+# ---- keys ---------------------------------------------------------------------------------------
+
+def _num(x: Any) -> Any:
+    """An exact, hashable spelling of a number (None stays None)."""
+    if x is None:
+        return None
+    return float(x).hex()
+
+
+def _model_key(model: EulerLagrangeModel) -> list[Any]:
+    """Everything of the model the certificate reads: its terms and ranges (fingerprint) and
+    the structural facts the fingerprint leaves out."""
+    import sympy as sp
+
+    floor = None if model.inertia_floor is None else sp.srepr(model.inertia_floor)
+    return [model.fingerprint, model.name, floor, _num(model.inertia_ceiling),
+            None if model.joint_kinds is None else list(model.joint_kinds)]
+
+
+def _reference_key(reference: Any, horizon: float | None) -> Any:
+    """What the certificate reads of a reference: the exact pieces of q_d on the horizon
+    (``sympy_pieces(horizon)``), the bounds themselves, or the regulation class."""
+    import sympy as sp
+
+    if reference is None or isinstance(reference, str):
+        return ["name", reference]
+    if isinstance(reference, ReferenceBounds):
+        return ["bounds", json.dumps(reference.to_dict(), sort_keys=True)]
+    pieces = getattr(reference, "sympy_pieces", None)
+    if pieces is None:
+        return None  # not a reference the certificate reads: no key, no cache
+    return ["pieces", sp.srepr(pieces(horizon))]
+
+
+def _digest(kind: str, parts: list[Any]) -> str:
+    body = json.dumps([kind, code_version(), parts], sort_keys=True)
+    return hashlib.sha256(body.encode()).hexdigest()
+
+
+def record_path(kind: str, key: str) -> Path:
+    """Where the record of ``key`` lives (``kind``: ``certificates`` or ``reference_bounds``)."""
+    from ..numeric.cache import cache_dir
+
+    return cache_dir() / kind / f"{key[:40]}.json"
+
+
+def _read(kind: str, key: str) -> dict[str, Any] | None:
+    try:
+        record = json.loads(record_path(kind, key).read_text())
+        if record.get("key") != key or record.get("format") != FORMAT:
+            return None
+        return record["value"]
+    except Exception:  # missing, unreadable or corrupted: a miss
+        return None
+
+
+def _write(kind: str, key: str, value: dict[str, Any]) -> None:
+    path = record_path(kind, key)
+    try:
+        path.parent.mkdir(parents=True, exist_ok=True)
+        tmp = path.with_suffix(f".{os.getpid()}.tmp")
+        tmp.write_text(json.dumps({"format": FORMAT, "key": key, "value": value}))
+        tmp.replace(path)  # atomic: a reader sees the old record or the new one
+    except (OSError, TypeError, ValueError):
+        pass
+
+
+# ---- rebuilding ---------------------------------------------------------------------------------
+
+def _tuple(v: Any) -> tuple:
+    return tuple(float(x) for x in v)
+
+
+def _witness(d: dict[str, Any] | None) -> RegulationWitness | None:
+    if d is None:
+        return None
+    re_, im = d["eigenvalue"]
+    return RegulationWitness(_tuple(d["q"]), complex(re_, im), d["rhp_roots"], bool(d["exact"]),
+                             d["how"])
+
+
+def _regulation(d: dict[str, Any] | None) -> RegulationTest | None:
+    if d is None:
+        return None
+    return RegulationTest(bool(d["disproved"]), float(d["max_real"]), _tuple(d["worst_q"]),
+                          _witness(d["witness"]), int(d["points"]), d["searched"])
+
+
+def result_from_dict(d: dict[str, Any], timings: dict[str, float] | None = None
+                     ) -> ClosedLoopResult:
+    """The :class:`ClosedLoopResult` whose :meth:`~ClosedLoopResult.to_dict` is ``d``."""
+    bounds = None
+    if d["eps_bound"] is not None:
+        bounds = ClosedLoopBounds(_tuple(d["eps_bound"]), _tuple(d["e_bound"]),
+                                  _tuple(d["edot_bound"]), _tuple(d["tau_bound"]))
+    return ClosedLoopResult(
+        Status(d["status"]), d["method"], bounds, d["region"], dict(d["margins"]),
+        bool(d["exact_verified"]), failed=d["failed"], failed_by=d["failed_by"],
+        witness=_witness(d["witness"]), regulation=_regulation(d["regulation"]),
+        assumptions=d["assumptions"], timings=dict(d["timings"] if timings is None else timings))
+
+
+def bounds_from_dict(d: dict[str, Any]) -> ReferenceBounds:
+    """The :class:`ReferenceBounds` whose :meth:`~ReferenceBounds.to_dict` is ``d``."""
+    return ReferenceBounds(
+        tuple((float(lo), float(hi)) for lo, hi in d["box"]), _tuple(d["qd_joint"]),
+        float(d["Q1"]), float(d["Q2"]), float(d["Q3"]), _tuple(d["ID_joint"]), float(d["dID"]),
+        _tuple(d["ID0"]), float(d["horizon"]), d["method"],
+        None if d["dID_joint"] is None else _tuple(d["dID_joint"]))
+
+
+def _round_trips(value: dict[str, Any], rebuild: Callable[[dict], Any]) -> dict | None:
+    """``value`` as JSON, if it parses back to the same object (else it is not cached)."""
+    try:
+        text = json.dumps(value)
+        back = json.loads(text)
+        if json.dumps(rebuild(back).to_dict()) != text:
+            return None
+        return back
+    except (TypeError, ValueError, KeyError):
+        return None
+
+
+# ---- the cached calls ---------------------------------------------------------------------------
+
+def cached_reference_bounds(model: EulerLagrangeModel, reference: Any, horizon: float | None,
+                            compute: Callable[[], ReferenceBounds]) -> ReferenceBounds:
+    """``compute()`` (the reference's sound bounds for ``model``), from the disk cache when a
+    record of the same model, pieces and horizon made by the same code exists."""
+    ref_key = _reference_key(reference, horizon)
+    if not cache_enabled() or ref_key is None or ref_key[0] != "pieces":
+        return compute()
+    key = _digest("reference_bounds", [_model_key(model), ref_key, _num(horizon)])
+    found = _read("reference_bounds", key)
+    if found is not None:
+        try:
+            return bounds_from_dict(found)
+        except Exception:  # a record that does not rebuild: recompute
+            pass
+    rb = compute()
+    value = _round_trips(rb.to_dict(), bounds_from_dict)
+    if value is not None:
+        _write("reference_bounds", key, value)
+    return rb
+
+
+def cached_closed_loop(g: PIDGains, model: EulerLagrangeModel, *, reference: Any,
+                       disturbance_bound: float, dt: float | None, noise: NoiseBound | None,
+                       horizon: float | None, compute: Callable[[], ClosedLoopResult]
+                       ) -> ClosedLoopResult:
+    """``compute()`` (the closed-loop certificate of these inputs), from the disk cache when an
+    exactly verified record of the same inputs made by the same code exists.
+
+    A hit's ``timings`` are ``{"cache_load": seconds}``; everything else is the record's.
+    """
+    if not cache_enabled():
+        return compute()
+    t0 = time.perf_counter()
+    try:
+        ref_key = _reference_key(reference, horizon)
+        D = float(disturbance_bound)
+        parts = [
+            [g.n, [_num(v) for v in np.asarray(g.kp, float)],
+             [_num(v) for v in np.asarray(g.ki, float)], _num(g.alpha0), _num(g.alpha1)],
+            _model_key(model), ref_key, _num(D), _num(dt),
+            # the certificate reads None as NoiseBound(): one key for both
+            json.dumps((noise or NoiseBound()).to_dict(), sort_keys=True), _num(horizon),
+        ]
+    except Exception:  # inputs the certificate rejects (it names them): nothing to key
+        return compute()
+    if ref_key is None or not math.isfinite(D):
+        return compute()
+    key = _digest("closed_loop", parts)
+    found = _read("certificates", key)
+    if found is not None and found.get("exact_verified") is True:
+        try:
+            return result_from_dict(found, {"cache_load": time.perf_counter() - t0})
+        except Exception:  # a record that does not rebuild: recompute
+            pass
+    res = compute()
+    if res.exact_verified:
+        value = _round_trips(res.to_dict(), result_from_dict)
+        if value is not None:
+            _write("certificates", key, value)
+    return res

@@ -1,0 +1,181 @@
+"""The certificate cache: a hit is the same certificate, any changed input misses, a broken
+record is recomputed (elgain_opt.certify.cache)."""
+
+from __future__ import annotations
+
+import dataclasses
+import json
+
+import pytest
+import sympy as sp
+
+import elgain_opt as eo
+from elgain_opt.certify import cache, certificate
+from elgain_opt.certify.closed_loop import closed_loop_certificate
+from elgain_opt.certify.reference import NoiseBound, reference_bounds
+from elgain_opt.numeric.cache import clear_cache
+from elgain_opt.simulate.signals import ExpressionReference
+
+GAINS = eo.PIDGains([15, 15], [15, 15], 2, 32)
+REF = ExpressionReference(["0.2*sin(0.5*t)", "0.3 + 0.3*sin(2*t)"])
+
+
+@pytest.fixture(autouse=True)
+def _own_cache(tmp_path, monkeypatch):
+    """Each test starts with an empty disk cache and an empty memory cache."""
+    monkeypatch.setenv("ELGAIN_CACHE_DIR", str(tmp_path / "cache"))
+    monkeypatch.delenv("ELGAIN_CERT_CACHE", raising=False)
+    clear_cache(disk=False)
+    yield
+    clear_cache(disk=False)
+
+
+@pytest.fixture(scope="module")
+def paper():
+    return eo.load_model("paper_2dof")
+
+
+@pytest.fixture(scope="module")
+def regulation_result(paper):
+    """A real, exactly verified certificate (regulation: a few seconds)."""
+    res = closed_loop_certificate(GAINS, paper, reference="regulation", dt=1e-3)
+    assert res.proved and res.exact_verified
+    return res
+
+
+class Counter:
+    """A ``compute`` that counts its calls and returns ``result``."""
+
+    def __init__(self, result):
+        self.result, self.calls = result, 0
+
+    def __call__(self):
+        self.calls += 1
+        return self.result
+
+
+def _cached(compute, model, gains=GAINS, reference="regulation", **kw):
+    args = dict(disturbance_bound=0.0, dt=1e-3, noise=None, horizon=None) | kw
+    return cache.cached_closed_loop(gains, model, reference=reference, compute=compute, **args)
+
+
+def _same(a, b):
+    da, db = a.to_dict(), b.to_dict()
+    da.pop("timings"), db.pop("timings")
+    assert json.dumps(da) == json.dumps(db)
+    assert a.status is b.status and a.bounds == b.bounds and a.regulation == b.regulation
+
+
+def test_certify_hit_across_processes_is_the_same_certificate(paper, monkeypatch):
+    calls = []
+    real = certificate.closed_loop_certificate
+    monkeypatch.setattr(certificate, "closed_loop_certificate",
+                        lambda *a, **k: calls.append(1) or real(*a, **k))
+    first = eo.certify(GAINS, paper, reference="regulation", dt=1e-3, sdp=False)
+    assert len(calls) == 1 and first.closed_loop.proved
+    clear_cache(disk=False)  # a new process: only the disk remains
+    again = eo.certify(GAINS, paper, reference="regulation", dt=1e-3, sdp=False)
+    assert len(calls) == 1, "the second certify() recomputed the closed loop"
+    _same(first.closed_loop, again.closed_loop)
+    assert set(again.closed_loop.timings) == {"cache_load"}
+    assert again.holds == first.holds
+    # another controller period is another scenario
+    eo.certify(GAINS, paper, reference="regulation", dt=2e-3, sdp=False)
+    assert len(calls) == 2
+
+
+def test_changed_gain_model_reference_or_scenario_misses(paper, regulation_result):
+    c = Counter(regulation_result)
+    _cached(c, paper)
+    _cached(c, paper)
+    assert c.calls == 1
+    misses = [
+        lambda: _cached(c, paper, gains=eo.PIDGains([15, 15], [15, 15], 2, 32.000000001)),
+        lambda: _cached(c, paper, gains=eo.PIDGains([15, 15.5], [15, 15], 2, 32)),
+        lambda: _cached(c, eo.load_model("paper_2dof_nominal")),
+        # what the fingerprint leaves out but the certificate reads (m_* of a planar arm)
+        lambda: _cached(c, dataclasses.replace(paper, inertia_floor=sp.eye(2).as_immutable())),
+        lambda: _cached(c, paper, reference=REF, horizon=8.0),
+        lambda: _cached(c, paper, reference=REF, horizon=9.0),
+        lambda: _cached(c, paper, reference=ExpressionReference(["0.2*sin(0.5*t)",
+                                                                 "0.3 + 0.31*sin(2*t)"]),
+                        horizon=8.0),
+        lambda: _cached(c, paper, disturbance_bound=0.1),
+        lambda: _cached(c, paper, dt=None),
+        lambda: _cached(c, paper, noise=NoiseBound(velocity=0.01, probability=0.99)),
+    ]
+    for k, miss in enumerate(misses):
+        miss()
+        assert c.calls == k + 2, f"miss {k} was a hit"
+    # None and an empty NoiseBound are the same certificate input
+    _cached(c, paper, noise=NoiseBound())
+    assert c.calls == len(misses) + 1
+
+
+def test_a_code_change_misses(paper, regulation_result, monkeypatch):
+    c = Counter(regulation_result)
+    _cached(c, paper)
+    monkeypatch.setattr(cache, "code_version", lambda: "other sources")
+    _cached(c, paper)
+    assert c.calls == 2
+
+
+def test_only_exactly_verified_results_are_kept(paper, regulation_result):
+    c = Counter(dataclasses.replace(regulation_result, exact_verified=False))
+    _cached(c, paper)
+    _cached(c, paper)
+    assert c.calls == 2
+    assert not list((cache.record_path("certificates", "x").parent).glob("*.json"))
+
+
+@pytest.mark.parametrize("garbage", [b"", b"{not json", b'{"format": 1, "key": "wrong"}',
+                                     b"\x00\xff" * 10])
+def test_a_corrupted_record_is_recomputed(paper, regulation_result, garbage):
+    c = Counter(regulation_result)
+    _cached(c, paper)
+    (record,) = cache.record_path("certificates", "x").parent.glob("*.json")
+    record.write_bytes(garbage)
+    res = _cached(c, paper)
+    assert c.calls == 2
+    _same(res, regulation_result)
+    # the record is rewritten: the next call is a hit
+    _cached(c, paper)
+    assert c.calls == 2
+
+
+def test_a_record_that_no_longer_verifies_is_recomputed(paper, regulation_result):
+    c = Counter(regulation_result)
+    _cached(c, paper)
+    (record,) = cache.record_path("certificates", "x").parent.glob("*.json")
+    data = json.loads(record.read_text())
+    data["value"]["exact_verified"] = False
+    record.write_text(json.dumps(data))
+    _cached(c, paper)
+    assert c.calls == 2
+
+
+def test_env_var_bypasses_the_cache(paper, regulation_result, monkeypatch):
+    monkeypatch.setenv("ELGAIN_CERT_CACHE", "0")
+    c = Counter(regulation_result)
+    _cached(c, paper)
+    _cached(c, paper)
+    assert c.calls == 2
+    assert not cache.record_path("certificates", "x").parent.exists()
+
+
+def test_reference_bounds_hit_and_miss(paper):
+    calls = []
+
+    def compute(horizon):
+        calls.append(horizon)
+        return reference_bounds(paper, REF, horizon=horizon)
+
+    a = cache.cached_reference_bounds(paper, REF, 4.0, lambda: compute(4.0))
+    b = cache.cached_reference_bounds(paper, REF, 4.0, lambda: compute(4.0))
+    assert calls == [4.0] and a == b
+    cache.cached_reference_bounds(paper, REF, 5.0, lambda: compute(5.0))
+    assert calls == [4.0, 5.0]
+    for record in cache.record_path("reference_bounds", "x").parent.glob("*.json"):
+        record.write_text("[1, 2")
+    assert cache.cached_reference_bounds(paper, REF, 4.0, lambda: compute(4.0)) == a
+    assert calls == [4.0, 5.0, 4.0]
