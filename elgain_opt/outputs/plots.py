@@ -37,6 +37,35 @@ QUANTITIES: dict[str, tuple[str, str, str]] = {
 }
 
 
+#: Lines longer than twice this are drawn through the min and max of each of this many
+#: buckets of samples: a panel is ~500 pixels wide, so the figure shows the same envelope
+#: (every peak is kept) while matplotlib handles ~2000 points instead of 32 000 (drawing,
+#: clipping and the legend's "best" placement scale with the points: seconds per figure).
+PLOT_BUCKETS = 1000
+
+
+def envelope(t: np.ndarray, y: np.ndarray, buckets: int = PLOT_BUCKETS
+             ) -> tuple[np.ndarray, np.ndarray]:
+    """(t, y) reduced to the first and last sample and the minimum and maximum of each of
+    ``buckets`` consecutive groups, in time order (min/max decimation for drawing)."""
+    t, y = np.asarray(t), np.asarray(y)
+    n = y.shape[0]
+    if n <= 2 * buckets:
+        return t, y
+    m = -(-n // buckets)  # samples per bucket (the last bucket is padded with its end)
+    padded = np.concatenate([y, np.full(m * buckets - n, y[-1])]).reshape(buckets, m)
+    base = np.arange(buckets) * m
+    # argmin/argmax return the first NaN where there is one: a gap stays a gap
+    picks = np.concatenate([[0, n - 1], base + padded.argmin(axis=1),
+                            base + padded.argmax(axis=1)])
+    idx = np.unique(np.minimum(picks, n - 1))
+    return t[idx], y[idx]
+
+
+def _plot(ax: Any, t: np.ndarray, y: np.ndarray, **kw: Any) -> None:
+    ax.plot(*envelope(t, y), **kw)
+
+
 def _figure(rows: int, cols: int, height: float = 2.6) -> Figure:
     fig = Figure(figsize=(5.2 * cols, height * rows), layout="constrained")
     FigureCanvasAgg(fig)
@@ -58,8 +87,8 @@ def save(fig: Figure, path: str | Path, dpi: int = 110) -> Path:
 def _positions(ax: Any, res: Any, title: str) -> None:
     for i in range(res.q.shape[1]):
         c = _JOINT_COLORS[i % len(_JOINT_COLORS)]
-        ax.plot(res.t, res.q_d[:, i], color=c, lw=1.0, ls="--", label=f"$q_{{d{i + 1}}}$")
-        ax.plot(res.t, res.q[:, i], color=c, lw=1.0, label=f"$q_{i + 1}$")
+        _plot(ax, res.t, res.q_d[:, i], color=c, lw=1.0, ls="--", label=f"$q_{{d{i + 1}}}$")
+        _plot(ax, res.t, res.q[:, i], color=c, lw=1.0, label=f"$q_{i + 1}$")
     ax.set_title(title, fontsize=9)
     ax.set_xlabel("t [s]")
     ax.set_ylabel("position [rad]")
@@ -71,7 +100,7 @@ def _quantity(ax: Any, res: Any, key: str, title: str) -> None:
     attr, sym, unit = QUANTITIES[key]
     data = getattr(res, attr)
     for i in range(data.shape[1]):
-        ax.plot(res.t, data[:, i], color=_JOINT_COLORS[i % len(_JOINT_COLORS)], lw=0.8,
+        _plot(ax, res.t, data[:, i], color=_JOINT_COLORS[i % len(_JOINT_COLORS)], lw=0.8,
                 label=sym.replace("_i", f"_{i + 1}"))
     ax.set_title(title, fontsize=9)
     ax.set_xlabel("t [s]")
@@ -162,9 +191,9 @@ def run_figure_object(res: Any, title: str | None = None) -> Figure:
                                  "edot": "velocity error", "tau": "applied torque"}[key])
     if has_w:
         ax = axes[5]
-        ax.plot(res.t, np.linalg.norm(res.w_eff, axis=1), lw=0.6, alpha=0.7,
+        _plot(ax, res.t, np.linalg.norm(res.w_eff, axis=1), lw=0.6, alpha=0.7,
                 color="tab:orange", label=r"$|w_{eff}(t)|_2$")
-        ax.plot(res.t, np.linalg.norm(res.w, axis=1), lw=0.9, color="tab:blue",
+        _plot(ax, res.t, np.linalg.norm(res.w, axis=1), lw=0.9, color="tab:blue",
                 label=r"$|w(t)|_2$ (4.3)")
         W = res.metrics.get("w_eff_sup2")
         if W is not None:

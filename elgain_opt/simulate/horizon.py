@@ -1146,8 +1146,14 @@ def _held_word(held: bool | None) -> str:
     return "held" if held else "VIOLATED"
 
 
-def _divergence(t: np.ndarray, X: np.ndarray) -> float | None:
-    """First t_k with a non-finite state or |x|_inf above DIVERGENCE_THRESHOLD."""
+def _divergence(t: np.ndarray, *series: np.ndarray) -> float | None:
+    """First t_k with a non-finite state or |x|_inf above DIVERGENCE_THRESHOLD (the state's
+    ``series`` side by side, each (N, k))."""
+    # the common case first: a NaN makes max() NaN and the comparison False, so only a run
+    # with a non-finite or too large entry takes the row-by-row scan below
+    if all(np.max(np.abs(a), initial=0.0) <= DIVERGENCE_THRESHOLD for a in series):
+        return None
+    X = np.hstack(series)
     bad = ~np.isfinite(X).all(axis=1) | (np.abs(np.nan_to_num(X, nan=np.inf)).max(axis=1)
                                          > DIVERGENCE_THRESHOLD)
     k = np.flatnonzero(bad)
@@ -1365,7 +1371,7 @@ def _parameters(model: EulerLagrangeModel, plant: Any, p: Any) -> tuple[np.ndarr
 def _noise_input(hz: Horizon, run: _RunInputs, noise: Any) -> tuple[np.ndarray, str]:
     """The noise input (drawn from the seed, or given) and its description."""
     if noise is None:
-        return (hz.noise_samples(run.velocity_std, run.position_std, run.seed),
+        return (_seeded_noise(hz, run.velocity_std, run.position_std, run.seed),
                 noise_description(run.velocity_std, run.position_std, run.seed))
     arr = np.asarray(noise, dtype=float)
     if arr.shape != (hz.steps, 2 * hz.n) or not np.all(np.isfinite(arr)):
@@ -1373,6 +1379,33 @@ def _noise_input(hz: Horizon, run: _RunInputs, noise: Any) -> tuple[np.ndarray, 
                               "period: position noise, then velocity noise)",
                               f"shape {arr.shape}")
     return arr, "given sequence"
+
+
+#: Seeded noise kept for repeated runs (simulate() with the same seed and levels), read-only:
+#: drawing 16 000 x 2 normals costs more than the rest of a call outside the horizon.
+_NOISE: dict[tuple, np.ndarray] = {}
+_NOISE_LOCK = threading.Lock()
+_NOISE_MAX_BYTES = 8 << 20  # per entry; larger draws are not kept
+_NOISE_ENTRIES = 8
+
+
+def _seeded_noise(hz: Horizon, velocity_std: float, position_std: float, seed: int
+                  ) -> np.ndarray:
+    """:meth:`Horizon.noise_samples` (the same numbers), read-only and kept per
+    (steps, n, levels, seed) for the next call."""
+    key = (hz.steps, hz.n, float(velocity_std), float(position_std), int(seed))
+    with _NOISE_LOCK:
+        hit = _NOISE.get(key)
+    if hit is not None:
+        return hit
+    arr = hz.noise_samples(velocity_std, position_std, seed)
+    arr.setflags(write=False)
+    if arr.nbytes <= _NOISE_MAX_BYTES:
+        with _NOISE_LOCK:
+            while len(_NOISE) >= _NOISE_ENTRIES:
+                _NOISE.pop(next(iter(_NOISE)))
+            _NOISE[key] = arr
+    return arr
 
 
 def _horizon_args(hz: Horizon, run: _RunInputs, r: np.ndarray, noise: np.ndarray
@@ -1474,16 +1507,31 @@ def check_bounds(certificate: Any, W: float, per_joint: Mapping[str, Sequence[fl
     return out
 
 
+def _ranges(model: EulerLagrangeModel) -> np.ndarray:
+    """``model.ranges_float`` once per model content (it evaluates SymPy numbers: ~0.1 ms)."""
+    def build() -> np.ndarray:
+        arr = model.ranges_float
+        arr.setflags(write=False)
+        return arr
+
+    return memoized(("ranges_float", model.fingerprint), build)
+
+
 def _result(hz: Horizon, out: Mapping[str, np.ndarray], r: np.ndarray, run: _RunInputs,
             noise_text: str, bounds: bool) -> SimulationResult:
     n = hz.n
     ctrl, model = run.controller, run.model
     peaks = hz.peaks_of(out["peaks"])
     metrics, per = peaks.metrics(), peaks.per_joint()
-    diverged_at = _divergence(hz.times(), np.hstack([out["eps"], out["e"], out["edot"]]))
-    rng = model.ranges_float
+    t = hz.times()
+    diverged_at = _divergence(t, out["eps"], out["e"], out["edot"])
+    rng = _ranges(model)
     qs = np.asarray(out["q"], dtype=float)
-    q_in = bool(np.all(np.isfinite(qs)) and np.all(qs >= rng[:, 0]) and np.all(qs <= rng[:, 1]))
+    # per joint min and max: a NaN or inf anywhere makes them non-finite (two passes, no
+    # temporaries, instead of isfinite and two comparisons over the whole series)
+    q_lo, q_hi = qs.min(axis=0), qs.max(axis=0)
+    q_in = bool(np.all(np.isfinite(q_lo)) and np.all(np.isfinite(q_hi))
+                and np.all(q_lo >= rng[:, 0]) and np.all(q_hi <= rng[:, 1]))
     x_bound: list[dict[str, Any]] = []
     paper_bound = None
     if bounds and isinstance(ctrl, ModelFreePID) and diverged_at is None:
@@ -1508,7 +1556,7 @@ def _result(hz: Horizon, out: Mapping[str, np.ndarray], r: np.ndarray, run: _Run
         "effects": run.effects.to_dict(), "effects_description": run.effects.describe(),
     }
     return SimulationResult(
-        t=hz.times(), q=out["q"], qd=out["qd"], q_d=r[:, :n].copy(),
+        t=t, q=out["q"], qd=out["qd"], q_d=r[:, :n].copy(),
         qd_d=r[:, n:2 * n].copy(), eps=out["eps"], e=out["e"], edot=out["edot"],
         tau=out["tau"], w=out["w"] if hz.with_w else None,
         w_eff=out["w_eff"] if hz.with_w else None, metrics=metrics, per_joint=per,

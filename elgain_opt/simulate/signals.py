@@ -18,6 +18,7 @@ take steps that end on those instants; the controller period does (1 ms divides 
 
 from __future__ import annotations
 
+import functools
 import math
 from abc import ABC, abstractmethod
 from collections.abc import Sequence
@@ -115,6 +116,9 @@ class PaperReference(Reference):
         return "paper (Section 5): periodic q_d1 (period 8 s), q_d2 (period 4 s)"
 
 
+_PAPER = PaperReference()
+
+
 def _compile(exprs: Sequence[sp.Expr]):
     """numpy and CasADi evaluators of expressions in t (sharing one translation table)."""
     f_np = sp.lambdify([T_SYMBOL], list(exprs), modules="numpy")
@@ -197,6 +201,10 @@ class ExpressionReference(_Compiled, Reference):
         return out[:n], out[n:2 * n], out[2 * n:]
 
     def describe(self) -> str:
+        return self._description
+
+    @cached_property
+    def _description(self) -> str:  # printing SymPy expressions: once per reference
         return "expressions: " + ", ".join(f"q_d{i + 1}(t) = {e}" for i, e in
                                            enumerate(self.exprs))
 
@@ -267,7 +275,32 @@ class ExpressionSignal(_Compiled, Signal):
         return _compile(self.exprs)
 
     def describe(self) -> str:
+        return self._description
+
+    @cached_property
+    def _description(self) -> str:  # printing SymPy expressions: once per signal
         return ", ".join(f"d{i + 1}(t) = {e}" for i, e in enumerate(self.exprs))
+
+
+def _text_key(spec: Any) -> tuple[str, ...] | None:
+    """``spec`` as a hashable key when it is a list or tuple of expression strings."""
+    if isinstance(spec, (list, tuple)) and all(isinstance(e, str) for e in spec):
+        return tuple(spec)
+    return None
+
+
+# Parsing an expression string costs ~0.2 ms (SymPy's tokenizer); simulate() is called with the
+# same strings over and over (a design's validation runs, a benchmark's repeats). The signals
+# are immutable, so one object per distinct text serves every call (with its compiled
+# evaluators and description); a text that does not parse raises and is not kept.
+@functools.lru_cache(maxsize=128)
+def _expression_reference(exprs: tuple[str, ...]) -> ExpressionReference:
+    return ExpressionReference(exprs)
+
+
+@functools.lru_cache(maxsize=128)
+def _expression_signal(exprs: tuple[str, ...], field: str) -> ExpressionSignal:
+    return ExpressionSignal(exprs, field)
 
 
 def make_reference(spec: Any, n: int | None = None, field: str = "reference") -> Reference:
@@ -275,11 +308,12 @@ def make_reference(spec: Any, n: int | None = None, field: str = "reference") ->
     if isinstance(spec, Reference):
         ref = spec
     elif isinstance(spec, str) and spec == "paper":
-        ref = PaperReference()
+        ref = _PAPER
     elif isinstance(spec, str):
         raise ValidationError(field, '"paper" or a list of expressions in t', spec)
     else:
-        ref = ExpressionReference(spec)
+        key = _text_key(spec)
+        ref = ExpressionReference(spec) if key is None else _expression_reference(key)
     if n is not None and ref.n != n:
         raise ValidationError(field, f"{n} joint trajectories (the model has {n} joints)",
                               f"{ref.n}")
@@ -290,7 +324,11 @@ def expression_signal(spec: Any, n: int, field: str = "disturbance") -> Signal:
     """A disturbance from None (zero), a list of expressions, or a Signal (passed through)."""
     if spec is None:
         return ZeroSignal(n)
-    sig = spec if isinstance(spec, Signal) else ExpressionSignal(spec, field)
+    if isinstance(spec, Signal):
+        sig = spec
+    else:
+        key = _text_key(spec)
+        sig = ExpressionSignal(spec, field) if key is None else _expression_signal(key, field)
     if sig.n != n:
         raise ValidationError(field, f"{n} expressions (one per joint)", f"{sig.n}")
     return sig

@@ -84,3 +84,29 @@ def test_unwritable_directory_names_out(runs, tmp_path):
 def test_no_runs():
     with pytest.raises(ValidationError, match=r"^runs: expected at least one simulation run"):
         paper_figure_objects({}, None)
+
+
+def test_envelope_keeps_every_peak_and_short_lines():
+    import numpy as np
+
+    from elgain_opt.outputs.plots import envelope
+
+    t = np.arange(32_003) * 1e-3
+    y = np.sin(7 * t) + 0.05 * np.random.default_rng(0).standard_normal(t.size)
+    y[12_345] = 9.0  # a one-sample spike must survive
+    y[20_000] = np.nan  # and a gap stay a gap
+    te, ye = envelope(t, y, buckets=1000)
+    assert te.size <= 2 * 1000 + 2 and np.all(np.diff(te) > 0)
+    assert te[0] == t[0] and te[-1] == t[-1]
+    assert np.nanmax(ye) == 9.0 and np.nanmin(ye) == np.nanmin(y) and np.isnan(ye).any()
+    # every bucket's extremes are drawn: the drawn line's envelope is the data's
+    m = -(-t.size // 1000)
+    for b in range(0, 1000, 7):
+        seg_t, seg_y = t[b * m:(b + 1) * m], y[b * m:(b + 1) * m]
+        if seg_t.size == 0 or np.isnan(seg_y).any():
+            continue
+        inside = (te >= seg_t[0]) & (te <= seg_t[-1])
+        assert ye[inside].max() == seg_y.max() and ye[inside].min() == seg_y.min()
+    short_t, short_y = envelope(t[:500], y[:500])
+    assert np.array_equal(short_t, t[:500])
+    assert np.array_equal(short_y, y[:500])
