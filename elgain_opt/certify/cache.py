@@ -11,7 +11,13 @@ second ``elgain design`` of the same specification need not redo them. This modu
   whose exact rational re-check passed when it was made (``exact_verified``) is stored or
   returned;
 * reference bounds: ``cache_dir() / "reference_bounds" / <key>.json``
-  (:meth:`ReferenceBounds.to_dict`).
+  (:meth:`ReferenceBounds.to_dict`);
+* SDP solver outputs: ``cache_dir() / "sdp" / <key>.json`` -- the margins of Theorems 1-2 and
+  the peak-bound search, keyed by the exact bytes of their coefficient matrices. They are
+  candidates only: every reported value is re-proved exactly from them on a hit as on a miss,
+  so a record spares cvxpy's import and the solve, never a proof. Only optimal margins are
+  recorded (a failed one is solved again); every outcome of the peak search is (a failed solve
+  contributes no candidate).
 
 The key is the SHA-256 of every input: the gains exactly (``float.hex``), the model's content
 (its fingerprint, its inertia floor and ceiling, joint kinds, name), the reference (the
@@ -268,3 +274,81 @@ def cached_closed_loop(g: PIDGains, model: EulerLagrangeModel, *, reference: Any
         if value is not None:
             _write("certificates", key, value)
     return res
+
+
+# ---- solver outputs -----------------------------------------------------------------------------
+# The SDPs of Theorems 1-2 and of the peak bounds (cvxpy + Clarabel, ~0.5 s to import and a few
+# tenths of a second to solve) are deterministic functions of their numbers. Their outputs are
+# only *candidates*: every value a certificate reports is re-proved exactly from them
+# (:func:`elgain_opt.certify.certificate.exact_step`, :func:`elgain_opt.certify.peak._sdp`), on
+# a hit as on a miss. A recorded output therefore cannot make a certificate claim more than it
+# proves; it only spares cvxpy and the solve.
+
+def _array_key(a: Any) -> list[Any]:
+    arr = np.ascontiguousarray(np.asarray(a, dtype=float))
+    return [list(arr.shape), hashlib.sha256(arr.tobytes()).hexdigest()]
+
+
+def _arr(v: Any) -> np.ndarray | None:
+    return None if v is None else np.asarray(v, dtype=float)
+
+
+def cached_margin(name: str, A: list[np.ndarray], B: list[np.ndarray] | None,
+                  compute: Callable[[], Any]) -> Any:
+    """``compute()`` (:func:`elgain_opt.certify.lmi.max_margin` of these blocks), from the disk
+    cache when the same blocks were solved by the same code. A hit's ``solve_time`` is 0 (no
+    solve in this run)."""
+    if not cache_enabled():
+        return compute()
+    key = _digest("max_margin", [name, [_array_key(a) for a in A],
+                                 None if B is None else [_array_key(b) for b in B]])
+    found = _read("sdp", key)
+    if found is not None:
+        try:
+            from .lmi import SDPResult  # no cvxpy: it loads where a problem is solved
+
+            return SDPResult(found["name"], found["value"], found["status"],
+                             bool(found["certificate"]),
+                             {"t": found["t"], "per_block": found["per_block"]},
+                             [np.asarray(z, dtype=float) for z in found["dual"]], 0.0,
+                             float(found["tolerance"]))
+        except Exception:  # a record that does not rebuild: solve again
+            pass
+    res = compute()
+    if not (res.certificate and res.status == "optimal"):
+        return res  # only an output that counts is recorded: a failed solve is tried again
+    try:
+        value = {"name": res.name, "value": res.value, "status": res.status,
+                 "certificate": res.certificate, "t": res.primal.get("t"),
+                 "per_block": list(res.primal.get("per_block", [])),
+                 "dual": [np.asarray(z, dtype=float).tolist() for z in res.dual],
+                 "tolerance": res.tolerance}
+        json.dumps(value)
+    except (TypeError, ValueError, AttributeError):
+        return res
+    _write("sdp", key, value)
+    return res
+
+
+def cached_peak_solve(F: np.ndarray, G: np.ndarray, weight: np.ndarray,
+                      compute: Callable[[], tuple]) -> tuple:
+    """``compute()`` (one :meth:`elgain_opt.certify.lmi.PeakProblem.solve` of these
+    coefficients: status, ok, v, g, seconds), from the disk cache when the same coefficients
+    were solved by the same code (a hit's seconds are 0)."""
+    if not cache_enabled():
+        return compute()
+    key = _digest("peak_sdp", [_array_key(F), _array_key(G), _array_key(weight)])
+    found = _read("sdp", key)
+    if found is not None:
+        try:
+            return (found["status"], bool(found["ok"]), _arr(found["v"]), _arr(found["g"]), 0.0)
+        except Exception:
+            pass
+    # every outcome is recorded, a failed one too: a solve that ends optimal_inaccurate
+    # gives no candidate (the search treats it as +inf), and the same numbers end the same
+    status, ok, v, g, _dt = out = compute()
+    value = {"status": status, "ok": bool(ok),
+             "v": None if v is None else np.asarray(v, dtype=float).tolist(),
+             "g": None if g is None else np.asarray(g, dtype=float).tolist()}
+    _write("sdp", key, value)
+    return out

@@ -31,7 +31,7 @@ import numpy as np
 from ..errors import CertificateFailed, ValidationError
 from ..gains import PIDGains, as_gains
 from ..model.euler_lagrange import EulerLagrangeModel
-from .cache import cached_closed_loop, cached_reference_bounds
+from .cache import cached_closed_loop, cached_margin, cached_reference_bounds
 from .closed_loop import ClosedLoopResult, NoiseBound, Status, closed_loop_certificate
 from .exact import (
     ExactBound,
@@ -432,12 +432,21 @@ def sdp_step(g: PIDGains, th: TheoremQuantities, lmis: InertiaLMIs | None,
                    for p, i in zip(g.kp, g.ki, strict=True))
     if not run:
         return SDPStep(None, None, None, diss_A)
-    from .lmi import max_margin  # cvxpy loads only when an SDP is asked for
+
+    def margin(name: str, A: list, B: list | None = None) -> Any:
+        # solver outputs recorded on disk (elgain_opt.certify.cache): exact_step re-proves
+        # every value either way; a hit spares importing cvxpy and the solve
+        def solve() -> Any:
+            from .lmi import max_margin  # cvxpy loads only when an SDP is solved
+
+            return max_margin(name, A, B)
+
+        return cached_margin(name, A, B, solve)
 
     diss_B = np.diag([g.alpha1] * 3 + [0.0])
-    a = max_margin("lambda_min(T)", list(th.blocks))
-    b = max_margin("dissipation rate rho of (4.24)", list(diss_A), [diss_B] * g.n)
-    c = max_margin("min lambda_min(P(M))", list(lmis.matrices)) if lmis is not None else None
+    a = margin("lambda_min(T)", list(th.blocks))
+    b = margin("dissipation rate rho of (4.24)", list(diss_A), [diss_B] * g.n)
+    c = margin("min lambda_min(P(M))", list(lmis.matrices)) if lmis is not None else None
     return SDPStep(a, b, c, diss_A)
 
 

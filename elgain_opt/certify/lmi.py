@@ -22,10 +22,16 @@ import time
 import warnings
 from collections.abc import Sequence
 from dataclasses import dataclass, field
-from typing import Any, ClassVar
+from typing import TYPE_CHECKING, Any, ClassVar
 
-import cvxpy as cp
 import numpy as np
+
+if TYPE_CHECKING:
+    import cvxpy as cp
+
+# cvxpy (with scipy.stats, ~0.5 s) is imported where a problem is built or solved, not here:
+# SDPResult, the status table and a certificate rebuilt from recorded solver outputs
+# (elgain_opt.certify.cache) need none of it.
 
 __all__ = [
     "CLARABEL_TIGHT",
@@ -64,15 +70,17 @@ CLARABEL_SEARCH: dict[str, float | int] = {
 }
 
 #: The one table mapping solver outcomes to (reported status, counts as a certificate).
+#: Keys: cvxpy's status strings (``cp.OPTIMAL`` is ``"optimal"``, ...; tests/certify/test_lmi.py
+#: checks them against cvxpy's constants).
 STATUS_TABLE: dict[str, tuple[str, bool]] = {
-    cp.OPTIMAL: ("optimal", True),
-    cp.OPTIMAL_INACCURATE: ("optimal_inaccurate", False),
-    cp.INFEASIBLE: ("infeasible", False),
-    cp.INFEASIBLE_INACCURATE: ("infeasible_inaccurate", False),
-    cp.UNBOUNDED: ("unbounded", False),
-    cp.UNBOUNDED_INACCURATE: ("unbounded_inaccurate", False),
-    cp.USER_LIMIT: ("user_limit", False),
-    cp.SOLVER_ERROR: ("solver_error", False),
+    "optimal": ("optimal", True),
+    "optimal_inaccurate": ("optimal_inaccurate", False),
+    "infeasible": ("infeasible", False),
+    "infeasible_inaccurate": ("infeasible_inaccurate", False),
+    "unbounded": ("unbounded", False),
+    "unbounded_inaccurate": ("unbounded_inaccurate", False),
+    "user_limit": ("user_limit", False),
+    "solver_error": ("solver_error", False),
 }
 
 
@@ -85,6 +93,8 @@ def map_status(raw: str | None) -> tuple[str, bool]:
 
 def _solve(problem: cp.Problem, settings: dict[str, Any]) -> tuple[str, str | None, float]:
     """Solve with Clarabel; returns (mapped status, raw status, wall time)."""
+    import cvxpy as cp
+
     t0 = time.perf_counter()
     try:
         with warnings.catch_warnings():
@@ -147,6 +157,8 @@ _MARGIN_CACHE: dict[int, tuple[cp.Problem, cp.Parameter, cp.Parameter, cp.Variab
 
 def _margin_problem(k: int):
     if k not in _MARGIN_CACHE:
+        import cvxpy as cp
+
         A = cp.Parameter((k, k), symmetric=True)
         B = cp.Parameter((k, k), symmetric=True)
         t = cp.Variable()
@@ -274,6 +286,8 @@ class PeakProblem:
     _cache: ClassVar[dict[int, PeakProblem]] = {}
 
     def __init__(self, count: int):
+        import cvxpy as cp
+
         self.count = count
         # One plain (non-symmetric) parameter per LMI keeps cvxpy's per-solve work small;
         # the coefficient matrices are symmetric by construction.

@@ -444,7 +444,8 @@ def _verify_candidate(kp: Fraction, ki: Fraction, alpha: Fraction, m_lo: Fractio
 
 
 def _sdp(gains: PIDGains, m_lo: float, m_hi: float, certified: bool) -> MethodBounds:
-    from .lmi import PeakProblem  # cvxpy loads only when an SDP is asked for
+    from .cache import cached_peak_solve  # recorded solver outputs: every one is re-proved
+    from .lmi import PeakProblem  # (cvxpy loads only when a problem is built)
 
     t0 = time.perf_counter()
     pairs, index = _unique_joints(gains)
@@ -457,7 +458,6 @@ def _sdp(gains: PIDGains, m_lo: float, m_hi: float, certified: bool) -> MethodBo
     bmax = np.array([beta_max(pairs[u][0], pairs[u][1], alpha, m_hi) for u, _ in blocks])
     c_b = np.array([c_u[u] for u, _ in blocks])
     weight = np.ones(count)  # the blocks are scaled so that every g~ is of order 1
-    problem = PeakProblem.get(count)
     lvec = [output_vectors(pairs[u][0], pairs[u][1])[k] for u, k in blocks]
 
     history: list[list[tuple[float, float, np.ndarray]]] = [[] for _ in range(count)]
@@ -471,7 +471,8 @@ def _sdp(gains: PIDGains, m_lo: float, m_hi: float, certified: bool) -> MethodBo
         for b, (u, _k) in enumerate(blocks):
             F[b], G[b], R[b], gref[b] = _coeffs(pairs[u][0], pairs[u][1], gains.alpha0, alpha,
                                                 float(betas[b]), m_lo, m_hi, lvec[b])
-        status, ok, v, g, _dt = problem.solve(F, G, weight)
+        status, ok, v, g, _dt = cached_peak_solve(
+            F, G, weight, lambda: PeakProblem.get(count).solve(F, G, weight))
         statuses.append(status)
         vals = np.full(count, math.inf)
         if ok and v is not None and g is not None:

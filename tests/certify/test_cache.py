@@ -179,3 +179,35 @@ def test_reference_bounds_hit_and_miss(paper):
         record.write_text("[1, 2")
     assert cache.cached_reference_bounds(paper, REF, 4.0, lambda: compute(4.0)) == a
     assert calls == [4.0, 5.0, 4.0]
+
+
+def test_recorded_sdp_outputs_give_the_same_certificate_without_cvxpy(tmp_path):
+    """Two processes: the second certifies from the recorded solver outputs (cvxpy is never
+    imported) and reports the same exactly re-proved margins and peak bounds."""
+    import os
+    import subprocess
+    import sys
+
+    code = (
+        "import json, sys\n"
+        "import elgain_opt as eo\n"
+        "def untimed(o):\n"
+        "    if isinstance(o, dict):\n"
+        "        return {k: untimed(v) for k, v in o.items()\n"
+        "                if k not in ('timings', 'time_s', 'solve_time')}\n"
+        "    return [untimed(v) for v in o] if isinstance(o, list) else o\n"
+        "c = eo.certify(eo.PIDGains([15, 9], [15, 20], 2, 12), inertia_bounds=(5.0, 11.3),"
+        " inertia_certified=True)\n"
+        "print(json.dumps({'cert': untimed(c.to_dict()), 'holds': c.exact_verified,"
+        " 'x': c.x_bound(1.0), 'cvxpy': 'cvxpy' in sys.modules}, default=str))\n"
+    )
+    env = {**os.environ, "ELGAIN_CACHE_DIR": str(tmp_path / "cache")}
+    env.pop("ELGAIN_CERT_CACHE", None)
+    runs = [json.loads(subprocess.run([sys.executable, "-c", code], env=env, check=True,
+                                      capture_output=True, text=True).stdout)
+            for _ in range(2)]
+    assert runs[0]["cvxpy"] and not runs[1]["cvxpy"]
+    assert runs[0]["holds"] and runs[1]["holds"]  # every margin re-proved exactly
+    assert runs[1]["cert"]["lmi"]["status"] == "optimal"
+    assert runs[0]["cert"] == runs[1]["cert"]
+    assert runs[0]["x"] == runs[1]["x"]

@@ -166,6 +166,7 @@ def test_inaccurate_solver_status_is_never_a_certificate(monkeypatch):
         return lmi.SDPResult(res.name, res.value, "optimal_inaccurate", False)
 
     monkeypatch.setattr(lmi, "max_margin", inaccurate)
+    monkeypatch.setenv("ELGAIN_CERT_CACHE", "0")  # the solver must run, not a recorded output
     c = certify(PIDGains([15, 15], [15, 15], 2, 32))
     assert not c.exact_verified and not c.holds
     assert any("optimal_inaccurate" in f for f in c.failures())

@@ -15,6 +15,10 @@ def test_only_optimal_is_a_certificate():
     assert map_status(cp.OPTIMAL_INACCURATE) == ("optimal_inaccurate", False)
     assert map_status(None) == ("solver_error", False)
     assert map_status("something new") == ("unknown:something new", False)
+    # the table is keyed by cvxpy's own status strings (lmi.py does not import cvxpy for it)
+    every = [cp.OPTIMAL, cp.OPTIMAL_INACCURATE, cp.INFEASIBLE, cp.INFEASIBLE_INACCURATE,
+             cp.UNBOUNDED, cp.UNBOUNDED_INACCURATE, cp.USER_LIMIT, cp.SOLVER_ERROR]
+    assert sorted(STATUS_TABLE) == sorted(every)
 
 
 def _random_symmetric(rng, count, k):
