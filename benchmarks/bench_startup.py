@@ -5,9 +5,15 @@ Each figure is a fresh interpreter (what a user waits for):
 * ``python -X importtime -c "import elgain_opt"`` and the same for ``elgain_opt.cli`` with its
   parser built: the cumulative import time (the facade loads every stage on first use);
 * ``elgain --help``: wall time of the process;
-* ``elgain design`` on the shipped example with a warm compile cache (one run first to fill
-  it): wall time, best of 3, and where its imports go (the top-level packages by their own
-  import time, from ``-X importtime``).
+* ``elgain design`` on the shipped example: the first run into an empty cache (it fills the
+  compile cache and the certificate cache, :mod:`elgain_opt.certify.cache`), then with both
+  warm: wall time, best of 3, with ``--json`` and with ``--out`` (plot and files), and where
+  its imports go (the top-level packages by their own import time, from ``-X importtime``).
+
+The children run with Python's bytecode cache on (``PYTHONPYCACHEPREFIX`` in the temporary
+directory, ``PYTHONDONTWRITEBYTECODE`` removed), as an installed package runs; one more row
+gives the warm design with ``PYTHONDONTWRITEBYTECODE=1`` (the package's ~130 modules then
+compile from source at every start).
 
 Target (issue 15): ``elgain design`` under 1.5 s including interpreter start-up and imports.
 """
@@ -53,30 +59,45 @@ def _wall(argv: list[str], env: dict, repeat: int = 3) -> float:
 def run() -> dict:
     rows: list[list] = []
     with tempfile.TemporaryDirectory() as tmp:
-        env = {**os.environ, "ELGAIN_CACHE_DIR": str(Path(tmp) / "cache")}
+        env = {k: v for k, v in os.environ.items() if k != "PYTHONDONTWRITEBYTECODE"}
+        env |= {"ELGAIN_CACHE_DIR": str(Path(tmp) / "cache"),
+                "PYTHONPYCACHEPREFIX": str(Path(tmp) / "pycache")}
+        env.pop("ELGAIN_CERT_CACHE", None)
+        subprocess.run([sys.executable, "-c", "import elgain_opt.cli"], env=env, check=True)
         t_pkg, _ = _import_time("import elgain_opt", env)
         t_cli, _ = _import_time("import elgain_opt.cli as c; c.build_parser()", env)
         t_help = _wall([sys.executable, "-m", "elgain_opt", "--help"], env)
         design = [sys.executable, "-m", "elgain_opt", "design", "--json"]
-        subprocess.run(design, env=env, capture_output=True, check=True)  # fill the cache
+        t_first = _wall(design, env, repeat=1)  # empty caches: this run fills them
         t_design = _wall(design, env)
+        out = str(Path(tmp) / "out")
+        t_out = _wall([*design[:-1], "--out", out], env)
+        t_nobc = _wall(design, {**env, "PYTHONDONTWRITEBYTECODE": "1"}, repeat=1)
         t_imp, per = _import_time("import elgain_opt.cli as c; c.main(['design', '--json'])",
                                   env)
     rows += [
         ["import elgain_opt", f"{t_pkg * 1e3:.0f} ms", "imports (-X importtime, cumulative)"],
         ["import elgain_opt.cli + build_parser()", f"{t_cli * 1e3:.0f} ms", "imports"],
         ["elgain --help", f"{t_help * 1e3:.0f} ms", "process wall time, best of 3"],
-        ["elgain design (shipped example, warm cache)", f"{t_design:.2f} s",
+        ["elgain design --json (shipped example, empty caches)", f"{t_first:.2f} s",
+         "process wall time, one run (compiles the horizon, proves the closed loop)"],
+        ["elgain design --json (shipped example, warm caches)", f"{t_design:.2f} s",
          f"process wall time, best of 3 (target 1.5 s: "
          f"{'met' if t_design <= 1.5 else 'NOT met'})"],
         ["  of which imports", f"{t_imp:.2f} s", "-X importtime of the same run"],
+        ["elgain design --out DIR (warm caches)", f"{t_out:.2f} s",
+         "process wall time, best of 3 (+ matplotlib, the validation plot, 4 files)"],
+        ["elgain design --json, PYTHONDONTWRITEBYTECODE=1", f"{t_nobc:.2f} s",
+         "one run: every module of the package compiled from source"],
     ]
     top = sorted(per.items(), key=lambda kv: -kv[1])[:8]
     notes = ["elgain design's imports by top-level package (own time): "
              + ", ".join(f"{k} {v * 1e3:.0f} ms" for k, v in top) + ".",
-             "scipy comes with cvxpy (cvxpy.atoms imports scipy.stats) and the torque model's "
-             "root finder (scipy.optimize.brentq); sympy is the model stage; the facade and "
-             "the CLI load a stage only when a name or command needs it."]
+             "Warm, the closed-loop certificate, the reference and disturbance bounds, the SDP "
+             "solver outputs (re-proved exactly) and the torque model's root searches come from "
+             "the disk cache, so neither cvxpy (with scipy.stats) nor scipy.optimize loads; "
+             "sympy is the model stage; the facade and the CLI load a stage only when a name or "
+             "command needs it."]
     return {"title": "Start-up: imports and elgain design", "columns": ["what", "time", "how"],
             "rows": rows, "notes": "\n".join(notes)}
 

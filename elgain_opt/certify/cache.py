@@ -43,15 +43,16 @@ import os
 import time
 from collections.abc import Callable
 from pathlib import Path
-from typing import Any
+from typing import TYPE_CHECKING, Any
 
 import numpy as np
 
-from ..gains import PIDGains
-from ..model.euler_lagrange import EulerLagrangeModel
-from .closed_loop import ClosedLoopBounds, ClosedLoopResult, Status
-from .reference import NoiseBound, ReferenceBounds
-from .regulation import RegulationTest, RegulationWitness
+if TYPE_CHECKING:  # loaded where used: the design's torque model imports this module
+    from ..gains import PIDGains
+    from ..model.euler_lagrange import EulerLagrangeModel
+    from .closed_loop import ClosedLoopResult
+    from .reference import NoiseBound, ReferenceBounds
+    from .regulation import RegulationTest, RegulationWitness
 
 __all__ = ["cache_enabled", "cached_closed_loop", "cached_reference_bounds", "code_version",
            "record_path"]
@@ -69,23 +70,38 @@ def cache_enabled() -> bool:
 
 @functools.lru_cache(maxsize=1)
 def code_version() -> str:
-    """SHA-256 of the package's sources and of the versions of the libraries a certificate
-    depends on: a record made by other code is never read. Once per process (a few ms)."""
-    from importlib import metadata
+    """SHA-256 of the package's sources and of the installed libraries a certificate depends
+    on: a record made by other code is never read. Once per process (a few ms).
+
+    A library is identified by its ``*.dist-info`` name (name and version) and the size and
+    modification time of its ``__init__`` (``importlib.metadata.version`` costs ~10 ms per
+    library, more than everything else here; this needs one directory listing)."""
+    import importlib.util
 
     h = hashlib.sha256(f"format {FORMAT}".encode())
+    listings: dict[str, list[str]] = {}
     for lib in _LIBRARIES:
-        version = "absent"
-        for name in (lib,) if isinstance(lib, str) else lib:
-            try:
-                version = metadata.version(name)
-                break
-            except metadata.PackageNotFoundError:
-                continue
-        h.update(f"{lib}={version}\0".encode())
-    root = Path(__file__).resolve().parents[1]
-    for path in sorted(root.rglob("*.py")):
-        h.update(str(path.relative_to(root)).encode() + b"\0" + path.read_bytes() + b"\0")
+        name = lib if isinstance(lib, str) else lib[0]
+        ident = "absent"
+        try:
+            spec = importlib.util.find_spec(name)
+            origin = spec.origin if spec is not None else None
+            if origin:
+                st = os.stat(origin)
+                site = str(Path(origin).resolve().parents[1])
+                if site not in listings:
+                    listings[site] = sorted(os.listdir(site))
+                prefixes = tuple(n.replace("-", "_") + "-" for n in
+                                 ((lib,) if isinstance(lib, str) else lib))
+                dists = [d for d in listings[site]
+                         if d.endswith(".dist-info") and d.startswith(prefixes)]
+                ident = f"{origin}:{st.st_size}:{st.st_mtime_ns}:{','.join(dists)}"
+        except (ImportError, OSError, ValueError):
+            pass
+        h.update(f"{name}={ident}\0".encode())
+    from ..numeric.cache import source_digest
+
+    h.update(source_digest().encode())
     return h.hexdigest()
 
 
@@ -112,6 +128,8 @@ def _reference_key(reference: Any, horizon: float | None) -> Any:
     """What the certificate reads of a reference: the exact pieces of q_d on the horizon
     (``sympy_pieces(horizon)``), the bounds themselves, or the regulation class."""
     import sympy as sp
+
+    from .reference import ReferenceBounds
 
     if reference is None or isinstance(reference, str):
         return ["name", reference]
@@ -163,6 +181,8 @@ def _tuple(v: Any) -> tuple:
 
 
 def _witness(d: dict[str, Any] | None) -> RegulationWitness | None:
+    from .regulation import RegulationWitness
+
     if d is None:
         return None
     re_, im = d["eigenvalue"]
@@ -171,6 +191,8 @@ def _witness(d: dict[str, Any] | None) -> RegulationWitness | None:
 
 
 def _regulation(d: dict[str, Any] | None) -> RegulationTest | None:
+    from .regulation import RegulationTest
+
     if d is None:
         return None
     return RegulationTest(bool(d["disproved"]), float(d["max_real"]), _tuple(d["worst_q"]),
@@ -180,6 +202,8 @@ def _regulation(d: dict[str, Any] | None) -> RegulationTest | None:
 def result_from_dict(d: dict[str, Any], timings: dict[str, float] | None = None
                      ) -> ClosedLoopResult:
     """The :class:`ClosedLoopResult` whose :meth:`~ClosedLoopResult.to_dict` is ``d``."""
+    from .closed_loop import ClosedLoopBounds, ClosedLoopResult, Status
+
     bounds = None
     if d["eps_bound"] is not None:
         bounds = ClosedLoopBounds(_tuple(d["eps_bound"]), _tuple(d["e_bound"]),
@@ -193,6 +217,8 @@ def result_from_dict(d: dict[str, Any], timings: dict[str, float] | None = None
 
 def bounds_from_dict(d: dict[str, Any]) -> ReferenceBounds:
     """The :class:`ReferenceBounds` whose :meth:`~ReferenceBounds.to_dict` is ``d``."""
+    from .reference import ReferenceBounds
+
     return ReferenceBounds(
         tuple((float(lo), float(hi)) for lo, hi in d["box"]), _tuple(d["qd_joint"]),
         float(d["Q1"]), float(d["Q2"]), float(d["Q3"]), _tuple(d["ID_joint"]), float(d["dID"]),
@@ -215,11 +241,16 @@ def _round_trips(value: dict[str, Any], rebuild: Callable[[dict], Any]) -> dict 
 # ---- the cached calls ---------------------------------------------------------------------------
 
 def cached_reference_bounds(model: EulerLagrangeModel, reference: Any, horizon: float | None,
-                            compute: Callable[[], ReferenceBounds]) -> ReferenceBounds:
+                            compute: Callable[[], ReferenceBounds],
+                            reference_key: list | None = None) -> ReferenceBounds:
     """``compute()`` (the reference's sound bounds for ``model``), from the disk cache when a
-    record of the same model, pieces and horizon made by the same code exists."""
-    ref_key = _reference_key(reference, horizon)
-    if not cache_enabled() or ref_key is None or ref_key[0] != "pieces":
+    record of the same model, pieces and horizon made by the same code exists.
+
+    ``reference_key``: the reference's key when its pieces are fixed by the package's code
+    (``["code", <function>]``, sound since the sources are in every key); else its pieces'
+    ``srepr``."""
+    ref_key = reference_key or _reference_key(reference, horizon)
+    if not cache_enabled() or ref_key is None or ref_key[0] not in ("pieces", "code"):
         return compute()
     key = _digest("reference_bounds", [_model_key(model), ref_key, _num(horizon)])
     found = _read("reference_bounds", key)
@@ -237,18 +268,21 @@ def cached_reference_bounds(model: EulerLagrangeModel, reference: Any, horizon: 
 
 def cached_closed_loop(g: PIDGains, model: EulerLagrangeModel, *, reference: Any,
                        disturbance_bound: float, dt: float | None, noise: NoiseBound | None,
-                       horizon: float | None, compute: Callable[[], ClosedLoopResult]
-                       ) -> ClosedLoopResult:
+                       horizon: float | None, compute: Callable[[], ClosedLoopResult],
+                       reference_key: list | None = None) -> ClosedLoopResult:
     """``compute()`` (the closed-loop certificate of these inputs), from the disk cache when an
-    exactly verified record of the same inputs made by the same code exists.
+    exactly verified record of the same inputs made by the same code exists
+    (``reference_key`` as for :func:`cached_reference_bounds`).
 
     A hit's ``timings`` are ``{"cache_load": seconds}``; everything else is the record's.
     """
+    from .reference import NoiseBound
+
     if not cache_enabled():
         return compute()
     t0 = time.perf_counter()
     try:
-        ref_key = _reference_key(reference, horizon)
+        ref_key = reference_key or _reference_key(reference, horizon)
         D = float(disturbance_bound)
         parts = [
             [g.n, [_num(v) for v in np.asarray(g.kp, float)],
@@ -352,3 +386,30 @@ def cached_peak_solve(F: np.ndarray, G: np.ndarray, weight: np.ndarray,
              "g": None if g is None else np.asarray(g, dtype=float).tolist()}
     _write("sdp", key, value)
     return out
+
+
+# ---- deterministic numbers of later stages ------------------------------------------------------
+
+_NUMBERS: dict[str, float] = {}
+
+
+def cached_number(kind: str, arrays: list[Any], numbers: list[float],
+                  compute: Callable[[], float], texts: tuple[str, ...] = ()) -> float:
+    """``compute()``, a deterministic float of ``arrays`` (by their exact bytes), ``numbers``
+    (exactly) and ``texts``, kept in memory and on disk (``cache_dir() / "numbers"``) per code
+    version -- for the design's torque-model root searches and the disturbance bound, whose
+    inputs repeat from run to run."""
+    if not cache_enabled():
+        return compute()
+    key = _digest(kind, [[_array_key(a) for a in arrays], [_num(x) for x in numbers],
+                         list(texts)])
+    if key in _NUMBERS:
+        return _NUMBERS[key]
+    found = _read("numbers", key)
+    if isinstance(found, dict) and isinstance(found.get("value"), float):
+        _NUMBERS[key] = found["value"]
+        return found["value"]
+    value = float(compute())
+    _NUMBERS[key] = value
+    _write("numbers", key, {"value": value})
+    return value

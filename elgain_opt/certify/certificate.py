@@ -606,7 +606,8 @@ def closed_loop_step(g: PIDGains, model: EulerLagrangeModel | None, reference: A
            horizon)
     return memoized(key, lambda: cached_closed_loop(
         g, model, reference=ref, disturbance_bound=disturbance_bound, dt=dt, noise=noise,
-        horizon=horizon, compute=lambda: closed_loop_certificate(
+        horizon=horizon, reference_key=_code_reference_key(ref),
+        compute=lambda: closed_loop_certificate(
             g, model, reference=_reference_bounds(model, ref, horizon),
             disturbance_bound=disturbance_bound, dt=dt, noise=noise, horizon=horizon)))
 
@@ -625,7 +626,16 @@ def _reference_bounds(model: EulerLagrangeModel, ref: Any, horizon: float | None
         return reference_bounds(model, ref, horizon=horizon, constants=lc)
 
     return memoized(("closed_loop_reference", model.fingerprint, ref, horizon),
-                    lambda: cached_reference_bounds(model, ref, horizon, compute))
+                    lambda: cached_reference_bounds(model, ref, horizon, compute,
+                                                    _code_reference_key(ref)))
+
+
+def _code_reference_key(ref: Any) -> list | None:
+    """The certificate cache's key of the paper's reference: its pieces are
+    :func:`elgain_opt.model.robots.paper_reference_pieces`, fixed by the package's sources
+    (in every key), so building them with SymPy to key them (~50 ms) is not needed."""
+    return ["code", "elgain_opt.model.robots.paper_reference_pieces"] \
+        if ref is PAPER_REFERENCE else None
 
 
 def certify(gains: PIDGains | Mapping[str, Any], model: EulerLagrangeModel | str | None = None,

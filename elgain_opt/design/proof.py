@@ -61,12 +61,22 @@ class ProofScenario:
 
 def _disturbance_bound(p: DesignProblem) -> float:
     """D >= sup_t |d(t)|_2 on [0, T_v], sound."""
-    from ..model.bounds import interval_sup
-    from ..simulate.signals import T_SYMBOL
-
     s = p.spec
     if s.disturbance is None:
         return float(s.disturbance_bound or 0.0)
+    import sympy as sp
+
+    from ..certify.cache import cached_number
+
+    # a branch and bound on the expressions (~0.1 s): the same for the same d(t) and horizon
+    return cached_number("disturbance_bound", [], [p.horizon], lambda: _sup_norm(p),
+                         texts=(sp.srepr(tuple(p.disturbance.exprs)),))
+
+
+def _sup_norm(p: DesignProblem) -> float:
+    from ..model.bounds import interval_sup
+    from ..simulate.signals import T_SYMBOL
+
     exprs = list(p.disturbance.exprs)
     t = np.linspace(0.0, p.horizon, 2001)
     est = float(np.linalg.norm(p.disturbance.evaluate(t), axis=1).max())

@@ -69,6 +69,7 @@ from typing import Any
 
 import numpy as np
 
+from ..certify.cache import cached_number
 from ..model.euler_lagrange import EulerLagrangeModel
 from ..simulate.signals import Reference, Signal
 
@@ -261,6 +262,12 @@ def max_noise_std(a: np.ndarray, limit: float, beta: float) -> float:
     peak = float(np.abs(a).max()) if a.size else 0.0
     if peak >= limit:
         return 0.0
+    # a root search over N samples (~0.1 s, and scipy's import): the same every run of a spec
+    return cached_number("max_noise_std", [a], [limit, beta],
+                         lambda: _max_noise_std(a, peak, limit, beta))
+
+
+def _max_noise_std(a: np.ndarray, peak: float, limit: float, beta: float) -> float:
     target = math.log1p(-beta)
 
     def f(s: float) -> float:
@@ -281,6 +288,10 @@ def peak_quantile(a: np.ndarray, s: float, q: float) -> float:
     peak = float(np.abs(a).max()) if a.size else 0.0
     if s <= 0:
         return peak
+    return cached_number("peak_quantile", [a], [s, q], lambda: _peak_quantile(a, peak, s, q))
+
+
+def _peak_quantile(a: np.ndarray, peak: float, s: float, q: float) -> float:
     target = math.log(q)
 
     def f(x: float) -> float:

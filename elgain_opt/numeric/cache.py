@@ -45,6 +45,7 @@ __all__ = [
     "compiled_library",
     "find_compiler",
     "memoized",
+    "source_digest",
 ]
 
 T = TypeVar("T")
@@ -79,6 +80,19 @@ def memoized(key: Any, build: Callable[[], T]) -> T:
     value = build()  # built outside the lock: a derivation can take a while
     with _LOCK:
         return _MEMORY.setdefault(key, value)
+
+
+@functools.lru_cache(maxsize=1)
+def source_digest() -> str:
+    """SHA-256 of the package's own sources (every ``.py`` under ``elgain_opt/``, by path and
+    content): the part of a disk-cache key that makes a code change a miss. Once per process
+    (reading ~130 files takes a few tens of milliseconds; the compiled-horizon records and the
+    certificate cache share it)."""
+    h = hashlib.sha256()
+    root = Path(__file__).resolve().parents[1]
+    for path in sorted(root.rglob("*.py")):
+        h.update(str(path.relative_to(root)).encode() + b"\0" + path.read_bytes() + b"\0")
+    return h.hexdigest()
 
 
 def find_compiler() -> str | None:

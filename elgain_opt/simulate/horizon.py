@@ -83,6 +83,7 @@ from ..numeric.cache import (
     compiled_library,
     find_compiler,
     memoized,
+    source_digest,
 )
 from ..numeric.csource import static_helpers
 from ..numeric.functions import numeric_model
@@ -961,9 +962,7 @@ def _code_version() -> str:
     (the model enters the memo key by its content fingerprint). Read once per process, a few
     milliseconds."""
     h = hashlib.sha256(ca.__version__.encode())
-    root = Path(__file__).resolve().parents[1]
-    for path in sorted(root.rglob("*.py")):
-        h.update(str(path.relative_to(root)).encode() + b"\0" + path.read_bytes())
+    h.update(source_digest().encode())
     return h.hexdigest()
 
 

@@ -211,3 +211,31 @@ def test_recorded_sdp_outputs_give_the_same_certificate_without_cvxpy(tmp_path):
     assert runs[1]["cert"]["lmi"]["status"] == "optimal"
     assert runs[0]["cert"] == runs[1]["cert"]
     assert runs[0]["x"] == runs[1]["x"]
+
+
+def test_cached_numbers_hit_miss_and_the_torque_model_unchanged():
+    import numpy as np
+
+    from elgain_opt.certify import cache as c
+    from elgain_opt.design import torque_model as tm
+
+    a = np.sin(np.linspace(0, 20, 4000)) * 30
+    calls = []
+
+    def compute():
+        calls.append(1)
+        return tm._max_noise_std(a, float(np.abs(a).max()), 40.0, 1e-3)
+
+    first = c.cached_number("t", [a], [40.0, 1e-3], compute)
+    c._NUMBERS.clear()  # a new process: the disk record answers
+    assert c.cached_number("t", [a], [40.0, 1e-3], compute) == first and len(calls) == 1
+    b = a.copy()
+    b[17] = np.nextafter(b[17], np.inf)  # one ulp of one sample is another input
+    c.cached_number("t", [b], [40.0, 1e-3], compute)
+    c.cached_number("t", [a], [40.0, 1.0000000001e-3], compute)
+    c.cached_number("t", [a], [40.0, 1e-3], compute, texts=("other",))
+    assert len(calls) == 4
+    # the public functions return exactly what the search computes
+    assert tm.max_noise_std(a, 40.0, 1e-3) == first
+    assert tm.peak_quantile(a, 0.5, 0.99) == tm._peak_quantile(a, float(np.abs(a).max()),
+                                                                 0.5, 0.99)
