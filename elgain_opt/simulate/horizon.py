@@ -455,6 +455,8 @@ class Horizon:
     series_names: tuple[str, ...] = ()
 
     _signal_cache: dict = field(default_factory=dict, repr=False, compare=False)
+    # q_d and qd_d at the samples, contiguous, per read-only ``r`` (see _reference_columns)
+    _columns: dict = field(default_factory=dict, repr=False, compare=False)
     _local: threading.local = field(default_factory=threading.local, repr=False, compare=False)
     # a library still compiling (compiled="background"): evaluate() runs the graph until then
     _pending: BuildJob | None = field(default=None, repr=False, compare=False)
@@ -495,6 +497,23 @@ class Horizon:
         if np.isfinite(out).all():  # checked once: evaluate() need not scan it again
             self._signal_cache[("finite", key)] = out
         return out
+
+    def _reference_columns(self, r: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+        """q_d(t_k) and qd_d(t_k) (the first 2n columns of ``r``), contiguous. Kept for a
+        read-only ``r`` (from :meth:`signal_samples`, immutable): gathering them from the
+        strided ``r`` reads its whole 3 MB again on every simulate() of the paper scenario."""
+        n = self.n
+        hit = self._columns.get(id(r))
+        if hit is not None and hit[0] is r:
+            return hit[1], hit[2]
+        q_d, qd_d = np.ascontiguousarray(r[:, :n]), np.ascontiguousarray(r[:, n:2 * n])
+        if not r.flags.writeable:
+            q_d.setflags(write=False)
+            qd_d.setflags(write=False)
+            if len(self._columns) >= 8:
+                self._columns.pop(next(iter(self._columns)))
+            self._columns[id(r)] = (r, q_d, qd_d)  # r kept alive: its id stays its own
+        return q_d, qd_d
 
     def start_state(self, r: np.ndarray) -> np.ndarray:
         """The default ``x0``: at rest on the reference, q = q_d(0), qd = qd_d(0), eps = 0.
@@ -1150,7 +1169,9 @@ def _divergence(t: np.ndarray, *series: np.ndarray) -> float | None:
     ``series`` side by side, each (N, k))."""
     # the common case first: a NaN makes max() NaN and the comparison False, so only a run
     # with a non-finite or too large entry takes the row-by-row scan below
-    if all(np.max(np.abs(a), initial=0.0) <= DIVERGENCE_THRESHOLD for a in series):
+    # (max and -min, not max(abs): no temporary array of the series' size)
+    if all(a.size == 0 or (a.max() <= DIVERGENCE_THRESHOLD and -a.min() <= DIVERGENCE_THRESHOLD)
+           for a in series):
         return None
     X = np.hstack(series)
     bad = ~np.isfinite(X).all(axis=1) | (np.abs(np.nan_to_num(X, nan=np.inf)).max(axis=1)
@@ -1518,19 +1539,18 @@ def _ranges(model: EulerLagrangeModel) -> np.ndarray:
 
 def _result(hz: Horizon, out: Mapping[str, np.ndarray], r: np.ndarray, run: _RunInputs,
             noise_text: str, bounds: bool) -> SimulationResult:
-    n = hz.n
     ctrl, model = run.controller, run.model
     peaks = hz.peaks_of(out["peaks"])
     metrics, per = peaks.metrics(), peaks.per_joint()
     t = hz.times()
+    q_d, qd_d = hz._reference_columns(r)
     diverged_at = _divergence(t, out["eps"], out["e"], out["edot"])
     rng = _ranges(model)
     qs = np.asarray(out["q"], dtype=float)
-    # per joint min and max: a NaN or inf anywhere makes them non-finite (two passes, no
-    # temporaries, instead of isfinite and two comparisons over the whole series)
-    q_lo, q_hi = qs.min(axis=0), qs.max(axis=0)
-    q_in = bool(np.all(np.isfinite(q_lo)) and np.all(np.isfinite(q_hi))
-                and np.all(q_lo >= rng[:, 0]) and np.all(q_hi <= rng[:, 1]))
+    # a NaN fails both comparisons and an inf fails a finite range, so the finiteness scan is
+    # needed only when a range is infinite
+    q_in = bool(np.all(qs >= rng[:, 0]) and np.all(qs <= rng[:, 1])
+                and (np.all(np.isfinite(rng)) or np.all(np.isfinite(qs))))
     x_bound: list[dict[str, Any]] = []
     paper_bound = None
     if bounds and isinstance(ctrl, ModelFreePID) and diverged_at is None:
@@ -1555,8 +1575,8 @@ def _result(hz: Horizon, out: Mapping[str, np.ndarray], r: np.ndarray, run: _Run
         "effects": run.effects.to_dict(), "effects_description": run.effects.describe(),
     }
     return SimulationResult(
-        t=t, q=out["q"], qd=out["qd"], q_d=r[:, :n].copy(),
-        qd_d=r[:, n:2 * n].copy(), eps=out["eps"], e=out["e"], edot=out["edot"],
+        t=t, q=out["q"], qd=out["qd"], q_d=q_d.copy(), qd_d=qd_d.copy(), eps=out["eps"],
+        e=out["e"], edot=out["edot"],
         tau=out["tau"], w=out["w"] if hz.with_w else None,
         w_eff=out["w_eff"] if hz.with_w else None, metrics=metrics, per_joint=per,
         x_bound=x_bound, settings=settings, controller=ctrl, paper_bound=paper_bound,
