@@ -1537,6 +1537,20 @@ def _ranges(model: EulerLagrangeModel) -> np.ndarray:
     return memoized(("ranges_float", model.fingerprint), build)
 
 
+def _q_in_ranges(qs: np.ndarray, rng: np.ndarray) -> bool:
+    """Every q_k finite and inside its joint's range (``qs`` (N, n), ``rng`` (n, 2))."""
+    # first the whole series against the narrowest common range (two reductions, no
+    # temporaries): that holding proves every joint inside its own finite range; otherwise
+    # (a NaN makes min/max NaN and fails it) the exact per-joint check, where a NaN fails both
+    # comparisons and an inf fails a finite range -- finiteness is scanned only for an
+    # infinite range
+    finite_rng = bool(np.all(np.isfinite(rng)))
+    if qs.size and finite_rng and qs.min() >= rng[:, 0].max() and qs.max() <= rng[:, 1].min():
+        return True
+    return bool(np.all(qs >= rng[:, 0]) and np.all(qs <= rng[:, 1])
+                and (finite_rng or np.all(np.isfinite(qs))))
+
+
 def _result(hz: Horizon, out: Mapping[str, np.ndarray], r: np.ndarray, run: _RunInputs,
             noise_text: str, bounds: bool) -> SimulationResult:
     ctrl, model = run.controller, run.model
@@ -1547,10 +1561,7 @@ def _result(hz: Horizon, out: Mapping[str, np.ndarray], r: np.ndarray, run: _Run
     diverged_at = _divergence(t, out["eps"], out["e"], out["edot"])
     rng = _ranges(model)
     qs = np.asarray(out["q"], dtype=float)
-    # a NaN fails both comparisons and an inf fails a finite range, so the finiteness scan is
-    # needed only when a range is infinite
-    q_in = bool(np.all(qs >= rng[:, 0]) and np.all(qs <= rng[:, 1])
-                and (np.all(np.isfinite(rng)) or np.all(np.isfinite(qs))))
+    q_in = _q_in_ranges(qs, rng)
     x_bound: list[dict[str, Any]] = []
     paper_bound = None
     if bounds and isinstance(ctrl, ModelFreePID) and diverged_at is None:
