@@ -54,7 +54,8 @@ if TYPE_CHECKING:  # loaded where used: the design's torque model imports this m
     from .reference import NoiseBound, ReferenceBounds
     from .regulation import RegulationTest, RegulationWitness
 
-__all__ = ["cache_enabled", "cached_closed_loop", "cached_reference_bounds", "code_version",
+__all__ = ["array_key", "cache_enabled", "cached_closed_loop", "cached_margin", "cached_number",
+           "cached_peak_solve", "cached_reference_bounds", "cached_vector", "code_version",
            "record_path"]
 
 #: The record format; a change of it (or of anything in :func:`code_version`) is a miss.
@@ -413,3 +414,26 @@ def cached_number(kind: str, arrays: list[Any], numbers: list[float],
     _NUMBERS[key] = value
     _write("numbers", key, {"value": value})
     return value
+
+
+def cached_vector(kind: str, parts: list[Any], compute: Callable[[], Any]) -> np.ndarray:
+    """``compute()``, a deterministic float vector of ``parts`` (JSON-able; arrays given as
+    :func:`array_key`), kept on disk (``cache_dir() / "numbers"``) per code version -- for the
+    peaks of the design's validation runs (a compiled function of exactly these inputs)."""
+    if not cache_enabled():
+        return np.asarray(compute(), dtype=float)
+    key = _digest(kind, parts)
+    found = _read("numbers", key)
+    if isinstance(found, dict) and isinstance(found.get("vector"), list):
+        try:
+            return np.array(found["vector"], dtype=float).reshape(found["shape"])
+        except (TypeError, ValueError):
+            pass
+    value = np.asarray(compute(), dtype=float)
+    _write("numbers", key, {"vector": value.reshape(-1).tolist(), "shape": list(value.shape)})
+    return value
+
+
+def array_key(a: Any) -> list[Any]:
+    """A key part for an array: its shape and the SHA-256 of its float64 bytes."""
+    return _array_key(a)

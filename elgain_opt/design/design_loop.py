@@ -14,6 +14,7 @@ from __future__ import annotations
 
 from collections.abc import Sequence
 from dataclasses import dataclass
+from functools import cached_property
 from typing import Any
 
 import numpy as np
@@ -78,7 +79,35 @@ class DesignLoop:
 
     def peaks(self, gains: PIDGains, scenario: Scenario, velocity_std: float,
               position_std: float) -> Peaks:
-        """The peaks of one scenario of the set (its plant, its noise seed)."""
-        noise = self.noise(velocity_std, position_std, scenario.noise_seed)
-        out = self.run(gains, noise, scenario.parameters if self.nominal is not None else None)
-        return self.horizon.peaks_of(out["peaks"])
+        """The peaks of one scenario of the set (its plant, its noise seed).
+
+        Kept on disk (:func:`elgain_opt.certify.cache.cached_vector`): the run is a
+        deterministic function of the horizon (its content tag, CasADi's version and the
+        package's sources) and of exactly these inputs, and a warm ``elgain design`` repeats
+        its twenty-odd validation runs (~10 ms each) with the same ones."""
+        from ..certify.cache import array_key, cached_vector
+
+        params = scenario.parameters if self.nominal is not None else None
+
+        def compute() -> np.ndarray:
+            noise = self.noise(velocity_std, position_std, scenario.noise_seed)
+            return self.run(gains, noise, params)["peaks"]
+
+        parts = [*self._identity, [array_key(gains.kp), array_key(gains.ki),
+                                   float(gains.alpha).hex()],
+                 [float(velocity_std).hex(), float(position_std).hex(), int(scenario.noise_seed)],
+                 None if params is None else array_key(np.asarray(params, dtype=float))]
+        return self.horizon.peaks_of(cached_vector("design_peaks", parts, compute))
+
+    @cached_property
+    def _identity(self) -> list[Any]:
+        """What fixes the horizon's function and its other inputs (hashed once per loop)."""
+        import casadi as ca
+
+        from ..certify.cache import array_key
+
+        hz = self.horizon
+        return [hz.function.name(), ca.__version__, hz.steps, float(hz.dt).hex(), hz.n,
+                array_key(self.r),
+                sorted((k, array_key(v)) for k, v in self.fixed.items()),
+                None if self.nominal is None else array_key(self.nominal)]
