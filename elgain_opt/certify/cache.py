@@ -1,4 +1,4 @@
-"""A disk cache of closed-loop certificates and of reference bounds, keyed by every input.
+"""A disk cache of certificates and of the deterministic work around them, keyed by every input.
 
 The closed-loop certificate (:func:`elgain_opt.certify.closed_loop.closed_loop_certificate`) of
 the paper's design takes seconds to tens of seconds: sound interval bounds of the reference
@@ -17,14 +17,19 @@ second ``elgain design`` of the same specification need not redo them. This modu
   candidates only: every reported value is re-proved exactly from them on a hit as on a miss,
   so a record spares cvxpy's import and the solve, never a proof. Only optimal margins are
   recorded (a failed one is solved again); every outcome of the peak search is (a failed solve
-  contributes no candidate).
+  contributes no candidate);
+* deterministic numbers of the design stage: ``cache_dir() / "numbers" / <key>.json`` (the
+  torque model's root searches, the disturbance bound, the validation runs' peaks), keyed by
+  exactly their inputs.
 
 The key is the SHA-256 of every input: the gains exactly (``float.hex``), the model's content
 (its fingerprint, its inertia floor and ceiling, joint kinds, name), the reference (the
-SymPy ``srepr`` of the exact pieces the certificate reads, or the bounds themselves), the
+SymPy ``srepr`` of the exact pieces the certificate reads, the bounds themselves, or -- for
+the paper's reference, whose pieces are a function of the package's code -- its name), the
 disturbance bound, the controller period, the noise bound, the horizon -- and the version of
-the code that made the record: the package's own sources and the versions of SymPy, NumPy,
-mpmath, cvxpy, Clarabel and SciPy. Any change of these is a miss, and a miss recomputes.
+the code that made the record (:func:`code_version`): the package's own sources and the
+installed SymPy, NumPy, mpmath, cvxpy, Clarabel and SciPy. Any change of these is a miss, and
+a miss recomputes.
 
 A record that cannot be read, does not parse, names another key or does not rebuild is
 ignored (recomputed and overwritten), never an error; a record that cannot be written only
