@@ -61,7 +61,7 @@ if TYPE_CHECKING:  # loaded where used: the design's torque model imports this m
 
 __all__ = ["array_key", "cache_enabled", "cached_closed_loop", "cached_margin", "cached_number",
            "cached_peak_solve", "cached_reference_bounds", "cached_vector", "code_version",
-           "record_path"]
+           "library_identity", "record_path"]
 
 #: The record format; a change of it (or of anything in :func:`code_version`) is a miss.
 FORMAT = 1
@@ -82,33 +82,36 @@ def code_version() -> str:
     A library is identified by its ``*.dist-info`` name (name and version) and the size and
     modification time of its ``__init__`` (``importlib.metadata.version`` costs ~10 ms per
     library, more than everything else here; this needs one directory listing)."""
-    import importlib.util
-
     h = hashlib.sha256(f"format {FORMAT}".encode())
-    listings: dict[str, list[str]] = {}
     for lib in _LIBRARIES:
-        name = lib if isinstance(lib, str) else lib[0]
-        ident = "absent"
-        try:
-            spec = importlib.util.find_spec(name)
-            origin = spec.origin if spec is not None else None
-            if origin:
-                st = os.stat(origin)
-                site = str(Path(origin).resolve().parents[1])
-                if site not in listings:
-                    listings[site] = sorted(os.listdir(site))
-                prefixes = tuple(n.replace("-", "_") + "-" for n in
-                                 ((lib,) if isinstance(lib, str) else lib))
-                dists = [d for d in listings[site]
-                         if d.endswith(".dist-info") and d.startswith(prefixes)]
-                ident = f"{origin}:{st.st_size}:{st.st_mtime_ns}:{','.join(dists)}"
-        except (ImportError, OSError, ValueError):
-            pass
-        h.update(f"{name}={ident}\0".encode())
+        h.update(f"{lib}={library_identity(lib)}\0".encode())
     from ..numeric.cache import source_digest
 
     h.update(source_digest().encode())
     return h.hexdigest()
+
+
+@functools.lru_cache(maxsize=16)
+def library_identity(lib: str | tuple[str, ...]) -> str:
+    """An installed library's identity without importing it: its ``__init__``'s path, size
+    and modification time and its ``*.dist-info`` name(s) (name and version); ``lib`` is the
+    import name, or (import name, distribution names...)."""
+    import importlib.util
+
+    names = (lib,) if isinstance(lib, str) else lib
+    try:
+        spec = importlib.util.find_spec(names[0])
+        origin = spec.origin if spec is not None else None
+        if not origin:
+            return "absent"
+        st = os.stat(origin)
+        site = Path(origin).resolve().parents[1]
+        prefixes = tuple(n.replace("-", "_") + "-" for n in names)
+        dists = sorted(d for d in os.listdir(site)
+                       if d.endswith(".dist-info") and d.startswith(prefixes))
+        return f"{origin}:{st.st_size}:{st.st_mtime_ns}:{','.join(dists)}"
+    except (ImportError, OSError, ValueError):
+        return "absent"
 
 
 # ---- keys ---------------------------------------------------------------------------------------

@@ -11,15 +11,21 @@ global state or display is involved and they can be drawn from worker threads.
 
 from __future__ import annotations
 
+import math
+import os
 from collections.abc import Mapping
 from pathlib import Path
-from typing import Any
+from typing import TYPE_CHECKING, Any
 
 import numpy as np
-from matplotlib.backends.backend_agg import FigureCanvasAgg
-from matplotlib.figure import Figure
 
 from ..errors import ValidationError
+
+if TYPE_CHECKING:
+    from matplotlib.figure import Figure
+
+# matplotlib (~0.5 s to import) loads where a figure is built: a run figure already in the
+# figure cache (run_figure) is copied without it.
 
 __all__ = ["paper_figure_objects", "paper_figures", "robustness_figures", "run_figure",
            "run_figure_object", "save"]
@@ -67,6 +73,9 @@ def _plot(ax: Any, t: np.ndarray, y: np.ndarray, **kw: Any) -> None:
 
 
 def _figure(rows: int, cols: int, height: float = 2.6) -> Figure:
+    from matplotlib.backends.backend_agg import FigureCanvasAgg
+    from matplotlib.figure import Figure
+
     fig = Figure(figsize=(5.2 * cols, height * rows), layout="constrained")
     FigureCanvasAgg(fig)
     return fig
@@ -175,8 +184,66 @@ def paper_figure_objects(runs: Mapping[float, Any], conventional: Any | None,
 
 
 def run_figure(res: Any, path: str | Path, title: str | None = None) -> Path:
-    """Write :func:`run_figure_object` of ``res`` to ``path`` (PNG)."""
-    return save(run_figure_object(res, title), path)
+    """Write :func:`run_figure_object` of ``res`` to ``path`` (PNG).
+
+    The PNG is kept in the disk cache (``cache_dir() / "figures"``) under a key of everything
+    it is drawn from -- every plotted series by its bytes, W, the title, the settings shown,
+    the package's sources and the installed matplotlib and Pillow -- so the same run (a warm
+    ``elgain design --out``) is copied instead of drawn (Agg's output is deterministic).
+    ``ELGAIN_CERT_CACHE=0`` draws it."""
+    from ..certify.cache import cache_enabled
+
+    key = _figure_key(res, title) if cache_enabled() else None
+    kept = None if key is None else _figure_record(key)
+    p = Path(path)
+    if kept is not None and kept.is_file():
+        try:
+            p.parent.mkdir(parents=True, exist_ok=True)
+            p.write_bytes(kept.read_bytes())
+            return p
+        except OSError:
+            pass  # drawn (and any error reported) below
+    out = save(run_figure_object(res, title), path)
+    if kept is not None:
+        try:
+            kept.parent.mkdir(parents=True, exist_ok=True)
+            tmp = kept.with_suffix(f".{os.getpid()}.tmp")
+            tmp.write_bytes(out.read_bytes())
+            tmp.replace(kept)
+        except OSError:
+            pass
+    return out
+
+
+def _figure_key(res: Any, title: str | None) -> str | None:
+    """SHA-256 of what :func:`run_figure_object` draws (None: not a run it knows)."""
+    import hashlib
+    import json
+
+    from ..certify.cache import code_version, library_identity
+
+    try:
+        h = hashlib.sha256(b"run_figure 1\0")
+        for lib in ("matplotlib", ("PIL", "pillow")):
+            h.update(library_identity(lib).encode() + b"\0")
+        h.update(code_version().encode())
+        for name in ("t", "q", "q_d", "eps", "e", "edot", "tau", "w", "w_eff"):
+            v = getattr(res, name, None)
+            arr = None if v is None else np.ascontiguousarray(np.asarray(v, dtype=float))
+            h.update(name.encode() + (b"-" if arr is None else
+                                      repr(arr.shape).encode() + arr.tobytes()))
+        s = res.settings
+        h.update(json.dumps([title, s["model"], s["controller"],
+                             float(res.metrics.get("w_eff_sup2") or math.nan).hex()]).encode())
+        return h.hexdigest()
+    except (AttributeError, KeyError, TypeError, ValueError):
+        return None
+
+
+def _figure_record(key: str) -> Path:
+    from ..numeric.cache import cache_dir
+
+    return cache_dir() / "figures" / f"{key[:40]}.png"
 
 
 def run_figure_object(res: Any, title: str | None = None) -> Figure:
@@ -241,6 +308,9 @@ def robustness_figures(result: Any, out_dir: str | Path) -> list[Path]:
         n = values.shape[1]
         cols = min(n, 4)
         rows = (n + cols - 1) // cols
+        from matplotlib.backends.backend_agg import FigureCanvasAgg
+        from matplotlib.figure import Figure
+
         fig = Figure(figsize=(3.4 * cols, 2.6 * rows), layout="constrained")
         FigureCanvasAgg(fig)
         for j in range(n):

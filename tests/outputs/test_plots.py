@@ -110,3 +110,23 @@ def test_envelope_keeps_every_peak_and_short_lines():
     short_t, short_y = envelope(t[:500], y[:500])
     assert np.array_equal(short_t, t[:500])
     assert np.array_equal(short_y, y[:500])
+
+
+def test_run_figure_is_kept_and_copied_byte_for_byte(runs, tmp_path, monkeypatch):
+    import elgain_opt.outputs.plots as plots
+
+    monkeypatch.setenv("ELGAIN_CACHE_DIR", str(tmp_path / "cache"))
+    res = runs[0][32]
+    drawn = []
+    real = plots.run_figure_object
+    monkeypatch.setattr(plots, "run_figure_object",
+                        lambda *a, **k: drawn.append(1) or real(*a, **k))
+    first = plots.run_figure(res, tmp_path / "a.png", "t").read_bytes()
+    again = plots.run_figure(res, tmp_path / "b.png", "t").read_bytes()
+    assert len(drawn) == 1 and again == first
+    monkeypatch.setenv("ELGAIN_CERT_CACHE", "0")  # drawn afresh: the same bytes
+    assert plots.run_figure(res, tmp_path / "c.png", "t").read_bytes() == first
+    monkeypatch.delenv("ELGAIN_CERT_CACHE")
+    plots.run_figure(res, tmp_path / "d.png", "another title")
+    plots.run_figure(runs[0][16], tmp_path / "e.png", "t")
+    assert len(drawn) == 4
