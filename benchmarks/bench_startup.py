@@ -86,7 +86,8 @@ def run() -> dict:
          f"{'met' if t_design <= 1.5 else 'NOT met'})"],
         ["  of which imports", f"{t_imp:.2f} s", "-X importtime of the same run"],
         ["elgain design --out DIR (warm caches)", f"{t_out:.2f} s",
-         "process wall time, best of 3 (+ matplotlib, the validation plot, 4 files)"],
+         "process wall time, best of 3 (+ 4 files; the validation plot drawn by the first "
+         "run, copied from the figure cache by the others)"],
         ["elgain design --json, PYTHONDONTWRITEBYTECODE=1", f"{t_nobc:.2f} s",
          "one run: every module of the package compiled from source"],
     ]
@@ -94,10 +95,12 @@ def run() -> dict:
     notes = ["elgain design's imports by top-level package (own time): "
              + ", ".join(f"{k} {v * 1e3:.0f} ms" for k, v in top) + ".",
              "Warm, the closed-loop certificate, the reference and disturbance bounds, the SDP "
-             "solver outputs (re-proved exactly) and the torque model's root searches come from "
-             "the disk cache, so neither cvxpy (with scipy.stats) nor scipy.optimize loads; "
-             "sympy is the model stage; the facade and the CLI load a stage only when a name or "
-             "command needs it."]
+             "solver outputs (re-proved exactly), the torque model's root searches, the "
+             "validation runs' peaks and the validation figure come from the disk cache "
+             "(elgain_opt.certify.cache), so neither cvxpy (with scipy.stats), scipy.optimize "
+             "nor matplotlib loads; sympy is the model stage; the facade and the CLI load a "
+             "stage only when a name or command needs it. Wall times on a shared machine vary "
+             "with its load."]
     return {"title": "Start-up: imports and elgain design", "columns": ["what", "time", "how"],
             "rows": rows, "notes": "\n".join(notes)}
 
