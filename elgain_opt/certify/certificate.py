@@ -44,7 +44,7 @@ from .exact import (
 )
 from .joint_blocks import d_block, dissipation_block, p_block, p_dense, stack, t_block
 from .peak import PeakBounds, peak_bounds
-from .reference import ReferenceBounds, reference_bounds
+from .reference import ReferenceBounds
 
 __all__ = ["Certificate", "InertiaData", "certify", "lambda_min_T", "paper_measure"]
 
@@ -613,19 +613,21 @@ def closed_loop_step(g: PIDGains, model: EulerLagrangeModel | None, reference: A
 
 
 def _reference_bounds(model: EulerLagrangeModel, ref: Any, horizon: float | None) -> Any:
-    """The sound bounds of a reference with exact pieces (memoized, and on disk:
-    :func:`elgain_opt.certify.cache.cached_reference_bounds`), computed exactly as the
-    certificate would (with its loop constants over the ranges); other references as given."""
+    """The sound bounds of a reference with exact pieces, on disk
+    (:func:`elgain_opt.certify.cache.cached_reference_bounds`) and computed by the
+    certificate's own step (``closed_loop._ref_bounds``: its loop constants, its memo), so the
+    certificate given them proves exactly what it would have from the pieces; other
+    references as given."""
     if not hasattr(ref, "sympy_pieces") or isinstance(ref, (str, ReferenceBounds)):
         return ref
     from ..numeric.cache import memoized
-    from .closed_loop import _loop_model
+    from .closed_loop import _loop_model, _ref_bounds
 
     def compute() -> ReferenceBounds:
-        lc = _loop_model(model).constants(model.ranges_float)
-        return reference_bounds(model, ref, horizon=horizon, constants=lc)
+        return _ref_bounds(model, ref, _loop_model(model), horizon)
 
-    return memoized(("closed_loop_reference", model.fingerprint, ref, horizon),
+    # a key of its own: closed_loop's memo (inside compute) keeps the computed bounds
+    return memoized(("closed_loop_reference_cached", model.fingerprint, ref, horizon),
                     lambda: cached_reference_bounds(model, ref, horizon, compute,
                                                     _code_reference_key(ref)))
 

@@ -239,3 +239,17 @@ def test_cached_numbers_hit_miss_and_the_torque_model_unchanged():
     assert tm.max_noise_std(a, 40.0, 1e-3) == first
     assert tm.peak_quantile(a, 0.5, 0.99) == tm._peak_quantile(a, float(np.abs(a).max()),
                                                                  0.5, 0.99)
+
+
+def test_bounds_handed_to_the_certificate_are_its_own(paper):
+    """closed_loop_step computes the reference's bounds through the certificate's own step
+    (its loop constants), on disk; a disk hit equals what the certificate computes itself."""
+    from elgain_opt.certify.closed_loop import _loop_model, _ref_bounds
+
+    for ref, horizon in ((certificate.PAPER_REFERENCE, None), (REF, 8.0)):
+        made = certificate._reference_bounds(paper, ref, horizon)
+        clear_cache(disk=False)
+        read = certificate._reference_bounds(paper, ref, horizon)
+        clear_cache(disk=False)
+        own = _ref_bounds(paper, ref, _loop_model(paper), horizon)
+        assert made == own and read == own
