@@ -31,6 +31,7 @@ import numpy as np
 from ..errors import CertificateFailed, ValidationError
 from ..gains import PIDGains, as_gains
 from ..model.euler_lagrange import EulerLagrangeModel
+from .cache import cached_closed_loop, cached_margin, cached_reference_bounds
 from .closed_loop import ClosedLoopResult, NoiseBound, Status, closed_loop_certificate
 from .exact import (
     ExactBound,
@@ -43,6 +44,7 @@ from .exact import (
 )
 from .joint_blocks import d_block, dissipation_block, p_block, p_dense, stack, t_block
 from .peak import PeakBounds, peak_bounds
+from .reference import ReferenceBounds
 
 __all__ = ["Certificate", "InertiaData", "certify", "lambda_min_T", "paper_measure"]
 
@@ -430,12 +432,21 @@ def sdp_step(g: PIDGains, th: TheoremQuantities, lmis: InertiaLMIs | None,
                    for p, i in zip(g.kp, g.ki, strict=True))
     if not run:
         return SDPStep(None, None, None, diss_A)
-    from .lmi import max_margin  # cvxpy loads only when an SDP is asked for
+
+    def margin(name: str, A: list, B: list | None = None) -> Any:
+        # solver outputs recorded on disk (elgain_opt.certify.cache): exact_step re-proves
+        # every value either way; a hit spares importing cvxpy and the solve
+        def solve() -> Any:
+            from .lmi import max_margin  # cvxpy loads only when an SDP is solved
+
+            return max_margin(name, A, B)
+
+        return cached_margin(name, A, B, solve)
 
     diss_B = np.diag([g.alpha1] * 3 + [0.0])
-    a = max_margin("lambda_min(T)", list(th.blocks))
-    b = max_margin("dissipation rate rho of (4.24)", list(diss_A), [diss_B] * g.n)
-    c = max_margin("min lambda_min(P(M))", list(lmis.matrices)) if lmis is not None else None
+    a = margin("lambda_min(T)", list(th.blocks))
+    b = margin("dissipation rate rho of (4.24)", list(diss_A), [diss_B] * g.n)
+    c = margin("min lambda_min(P(M))", list(lmis.matrices)) if lmis is not None else None
     return SDPStep(a, b, c, diss_A)
 
 
@@ -581,7 +592,8 @@ PAPER_REFERENCE = _PaperPieces()
 def closed_loop_step(g: PIDGains, model: EulerLagrangeModel | None, reference: Any,
                      disturbance_bound: float, dt: float | None, noise: NoiseBound | None,
                      horizon: float | None) -> ClosedLoopResult | None:
-    """The closed-loop certificate (memoized per gains, model and scenario)."""
+    """The closed-loop certificate (memoized per gains, model and scenario in the process, and
+    on disk across processes: :mod:`elgain_opt.certify.cache`)."""
     if model is None:
         return None
     from ..numeric.cache import memoized
@@ -592,9 +604,40 @@ def closed_loop_step(g: PIDGains, model: EulerLagrangeModel | None, reference: A
         ref = PAPER_REFERENCE  # the same trajectories: share the cached bounds
     key = ("closed_loop", g, model.fingerprint, ref, float(disturbance_bound), dt, noise,
            horizon)
-    return memoized(key, lambda: closed_loop_certificate(
+    return memoized(key, lambda: cached_closed_loop(
         g, model, reference=ref, disturbance_bound=disturbance_bound, dt=dt, noise=noise,
-        horizon=horizon))
+        horizon=horizon, reference_key=_code_reference_key(ref),
+        compute=lambda: closed_loop_certificate(
+            g, model, reference=_reference_bounds(model, ref, horizon),
+            disturbance_bound=disturbance_bound, dt=dt, noise=noise, horizon=horizon)))
+
+
+def _reference_bounds(model: EulerLagrangeModel, ref: Any, horizon: float | None) -> Any:
+    """The sound bounds of a reference with exact pieces, on disk
+    (:func:`elgain_opt.certify.cache.cached_reference_bounds`) and computed by the
+    certificate's own step (``closed_loop._ref_bounds``: its loop constants, its memo), so the
+    certificate given them proves exactly what it would have from the pieces; other
+    references as given."""
+    if not hasattr(ref, "sympy_pieces") or isinstance(ref, (str, ReferenceBounds)):
+        return ref
+    from ..numeric.cache import memoized
+    from .closed_loop import _loop_model, _ref_bounds
+
+    def compute() -> ReferenceBounds:
+        return _ref_bounds(model, ref, _loop_model(model), horizon)
+
+    # a key of its own: closed_loop's memo (inside compute) keeps the computed bounds
+    return memoized(("closed_loop_reference_cached", model.fingerprint, ref, horizon),
+                    lambda: cached_reference_bounds(model, ref, horizon, compute,
+                                                    _code_reference_key(ref)))
+
+
+def _code_reference_key(ref: Any) -> list | None:
+    """The certificate cache's key of the paper's reference: its pieces are
+    :func:`elgain_opt.model.robots.paper_reference_pieces`, fixed by the package's sources
+    (in every key), so building them with SymPy to key them (~50 ms) is not needed."""
+    return ["code", "elgain_opt.model.robots.paper_reference_pieces"] \
+        if ref is PAPER_REFERENCE else None
 
 
 def certify(gains: PIDGains | Mapping[str, Any], model: EulerLagrangeModel | str | None = None,

@@ -11,15 +11,21 @@ global state or display is involved and they can be drawn from worker threads.
 
 from __future__ import annotations
 
+import math
+import os
 from collections.abc import Mapping
 from pathlib import Path
-from typing import Any
+from typing import TYPE_CHECKING, Any
 
 import numpy as np
-from matplotlib.backends.backend_agg import FigureCanvasAgg
-from matplotlib.figure import Figure
 
 from ..errors import ValidationError
+
+if TYPE_CHECKING:
+    from matplotlib.figure import Figure
+
+# matplotlib (~0.5 s to import) loads where a figure is built: a run figure already in the
+# figure cache (run_figure) is copied without it.
 
 __all__ = ["paper_figure_objects", "paper_figures", "robustness_figures", "run_figure",
            "run_figure_object", "save"]
@@ -37,7 +43,39 @@ QUANTITIES: dict[str, tuple[str, str, str]] = {
 }
 
 
+#: Lines longer than twice this are drawn through the min and max of each of this many
+#: buckets of samples: a panel is ~500 pixels wide, so the figure shows the same envelope
+#: (every peak is kept) while matplotlib handles ~2000 points instead of 32 000 (drawing,
+#: clipping and the legend's "best" placement scale with the points: seconds per figure).
+PLOT_BUCKETS = 1000
+
+
+def envelope(t: np.ndarray, y: np.ndarray, buckets: int = PLOT_BUCKETS
+             ) -> tuple[np.ndarray, np.ndarray]:
+    """(t, y) reduced to the first and last sample and the minimum and maximum of each of
+    ``buckets`` consecutive groups, in time order (min/max decimation for drawing)."""
+    t, y = np.asarray(t), np.asarray(y)
+    n = y.shape[0]
+    if n <= 2 * buckets:
+        return t, y
+    m = -(-n // buckets)  # samples per bucket (the last bucket is padded with its end)
+    padded = np.concatenate([y, np.full(m * buckets - n, y[-1])]).reshape(buckets, m)
+    base = np.arange(buckets) * m
+    # argmin/argmax return the first NaN where there is one: a gap stays a gap
+    picks = np.concatenate([[0, n - 1], base + padded.argmin(axis=1),
+                            base + padded.argmax(axis=1)])
+    idx = np.unique(np.minimum(picks, n - 1))
+    return t[idx], y[idx]
+
+
+def _plot(ax: Any, t: np.ndarray, y: np.ndarray, **kw: Any) -> None:
+    ax.plot(*envelope(t, y), **kw)
+
+
 def _figure(rows: int, cols: int, height: float = 2.6) -> Figure:
+    from matplotlib.backends.backend_agg import FigureCanvasAgg
+    from matplotlib.figure import Figure
+
     fig = Figure(figsize=(5.2 * cols, height * rows), layout="constrained")
     FigureCanvasAgg(fig)
     return fig
@@ -58,8 +96,8 @@ def save(fig: Figure, path: str | Path, dpi: int = 110) -> Path:
 def _positions(ax: Any, res: Any, title: str) -> None:
     for i in range(res.q.shape[1]):
         c = _JOINT_COLORS[i % len(_JOINT_COLORS)]
-        ax.plot(res.t, res.q_d[:, i], color=c, lw=1.0, ls="--", label=f"$q_{{d{i + 1}}}$")
-        ax.plot(res.t, res.q[:, i], color=c, lw=1.0, label=f"$q_{i + 1}$")
+        _plot(ax, res.t, res.q_d[:, i], color=c, lw=1.0, ls="--", label=f"$q_{{d{i + 1}}}$")
+        _plot(ax, res.t, res.q[:, i], color=c, lw=1.0, label=f"$q_{i + 1}$")
     ax.set_title(title, fontsize=9)
     ax.set_xlabel("t [s]")
     ax.set_ylabel("position [rad]")
@@ -71,7 +109,7 @@ def _quantity(ax: Any, res: Any, key: str, title: str) -> None:
     attr, sym, unit = QUANTITIES[key]
     data = getattr(res, attr)
     for i in range(data.shape[1]):
-        ax.plot(res.t, data[:, i], color=_JOINT_COLORS[i % len(_JOINT_COLORS)], lw=0.8,
+        _plot(ax, res.t, data[:, i], color=_JOINT_COLORS[i % len(_JOINT_COLORS)], lw=0.8,
                 label=sym.replace("_i", f"_{i + 1}"))
     ax.set_title(title, fontsize=9)
     ax.set_xlabel("t [s]")
@@ -146,8 +184,66 @@ def paper_figure_objects(runs: Mapping[float, Any], conventional: Any | None,
 
 
 def run_figure(res: Any, path: str | Path, title: str | None = None) -> Path:
-    """Write :func:`run_figure_object` of ``res`` to ``path`` (PNG)."""
-    return save(run_figure_object(res, title), path)
+    """Write :func:`run_figure_object` of ``res`` to ``path`` (PNG).
+
+    The PNG is kept in the disk cache (``cache_dir() / "figures"``) under a key of everything
+    it is drawn from -- every plotted series by its bytes, W, the title, the settings shown,
+    the package's sources and the installed matplotlib and Pillow -- so the same run (a warm
+    ``elgain design --out``) is copied instead of drawn (Agg's output is deterministic).
+    ``ELGAIN_CERT_CACHE=0`` draws it."""
+    from ..certify.cache import cache_enabled
+
+    key = _figure_key(res, title) if cache_enabled() else None
+    kept = None if key is None else _figure_record(key)
+    p = Path(path)
+    if kept is not None and kept.is_file():
+        try:
+            p.parent.mkdir(parents=True, exist_ok=True)
+            p.write_bytes(kept.read_bytes())
+            return p
+        except OSError:
+            pass  # drawn (and any error reported) below
+    out = save(run_figure_object(res, title), path)
+    if kept is not None:
+        try:
+            kept.parent.mkdir(parents=True, exist_ok=True)
+            tmp = kept.with_suffix(f".{os.getpid()}.tmp")
+            tmp.write_bytes(out.read_bytes())
+            tmp.replace(kept)
+        except OSError:
+            pass
+    return out
+
+
+def _figure_key(res: Any, title: str | None) -> str | None:
+    """SHA-256 of what :func:`run_figure_object` draws (None: not a run it knows)."""
+    import hashlib
+    import json
+
+    from ..certify.cache import code_version, library_identity
+
+    try:
+        h = hashlib.sha256(b"run_figure 1\0")
+        for lib in ("matplotlib", ("PIL", "pillow")):
+            h.update(library_identity(lib).encode() + b"\0")
+        h.update(code_version().encode())
+        for name in ("t", "q", "q_d", "eps", "e", "edot", "tau", "w", "w_eff"):
+            v = getattr(res, name, None)
+            arr = None if v is None else np.ascontiguousarray(np.asarray(v, dtype=float))
+            h.update(name.encode() + (b"-" if arr is None else
+                                      repr(arr.shape).encode() + arr.tobytes()))
+        s = res.settings
+        h.update(json.dumps([title, s["model"], s["controller"],
+                             float(res.metrics.get("w_eff_sup2") or math.nan).hex()]).encode())
+        return h.hexdigest()
+    except (AttributeError, KeyError, TypeError, ValueError):
+        return None
+
+
+def _figure_record(key: str) -> Path:
+    from ..numeric.cache import cache_dir
+
+    return cache_dir() / "figures" / f"{key[:40]}.png"
 
 
 def run_figure_object(res: Any, title: str | None = None) -> Figure:
@@ -162,9 +258,9 @@ def run_figure_object(res: Any, title: str | None = None) -> Figure:
                                  "edot": "velocity error", "tau": "applied torque"}[key])
     if has_w:
         ax = axes[5]
-        ax.plot(res.t, np.linalg.norm(res.w_eff, axis=1), lw=0.6, alpha=0.7,
+        _plot(ax, res.t, np.linalg.norm(res.w_eff, axis=1), lw=0.6, alpha=0.7,
                 color="tab:orange", label=r"$|w_{eff}(t)|_2$")
-        ax.plot(res.t, np.linalg.norm(res.w, axis=1), lw=0.9, color="tab:blue",
+        _plot(ax, res.t, np.linalg.norm(res.w, axis=1), lw=0.9, color="tab:blue",
                 label=r"$|w(t)|_2$ (4.3)")
         W = res.metrics.get("w_eff_sup2")
         if W is not None:
@@ -212,6 +308,9 @@ def robustness_figures(result: Any, out_dir: str | Path) -> list[Path]:
         n = values.shape[1]
         cols = min(n, 4)
         rows = (n + cols - 1) // cols
+        from matplotlib.backends.backend_agg import FigureCanvasAgg
+        from matplotlib.figure import Figure
+
         fig = Figure(figsize=(3.4 * cols, 2.6 * rows), layout="constrained")
         FigureCanvasAgg(fig)
         for j in range(n):

@@ -83,6 +83,7 @@ from ..numeric.cache import (
     compiled_library,
     find_compiler,
     memoized,
+    source_digest,
 )
 from ..numeric.csource import static_helpers
 from ..numeric.functions import numeric_model
@@ -454,6 +455,8 @@ class Horizon:
     series_names: tuple[str, ...] = ()
 
     _signal_cache: dict = field(default_factory=dict, repr=False, compare=False)
+    # q_d and qd_d at the samples, contiguous, per read-only ``r`` (see _reference_columns)
+    _columns: dict = field(default_factory=dict, repr=False, compare=False)
     _local: threading.local = field(default_factory=threading.local, repr=False, compare=False)
     # a library still compiling (compiled="background"): evaluate() runs the graph until then
     _pending: BuildJob | None = field(default=None, repr=False, compare=False)
@@ -494,6 +497,23 @@ class Horizon:
         if np.isfinite(out).all():  # checked once: evaluate() need not scan it again
             self._signal_cache[("finite", key)] = out
         return out
+
+    def _reference_columns(self, r: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+        """q_d(t_k) and qd_d(t_k) (the first 2n columns of ``r``), contiguous. Kept for a
+        read-only ``r`` (from :meth:`signal_samples`, immutable): gathering them from the
+        strided ``r`` reads its whole 3 MB again on every simulate() of the paper scenario."""
+        n = self.n
+        hit = self._columns.get(id(r))
+        if hit is not None and hit[0] is r:
+            return hit[1], hit[2]
+        q_d, qd_d = np.ascontiguousarray(r[:, :n]), np.ascontiguousarray(r[:, n:2 * n])
+        if not r.flags.writeable:
+            q_d.setflags(write=False)
+            qd_d.setflags(write=False)
+            if len(self._columns) >= 8:
+                self._columns.pop(next(iter(self._columns)))
+            self._columns[id(r)] = (r, q_d, qd_d)  # r kept alive: its id stays its own
+        return q_d, qd_d
 
     def start_state(self, r: np.ndarray) -> np.ndarray:
         """The default ``x0``: at rest on the reference, q = q_d(0), qd = qd_d(0), eps = 0.
@@ -961,9 +981,7 @@ def _code_version() -> str:
     (the model enters the memo key by its content fingerprint). Read once per process, a few
     milliseconds."""
     h = hashlib.sha256(ca.__version__.encode())
-    root = Path(__file__).resolve().parents[1]
-    for path in sorted(root.rglob("*.py")):
-        h.update(str(path.relative_to(root)).encode() + b"\0" + path.read_bytes())
+    h.update(source_digest().encode())
     return h.hexdigest()
 
 
@@ -1146,8 +1164,16 @@ def _held_word(held: bool | None) -> str:
     return "held" if held else "VIOLATED"
 
 
-def _divergence(t: np.ndarray, X: np.ndarray) -> float | None:
-    """First t_k with a non-finite state or |x|_inf above DIVERGENCE_THRESHOLD."""
+def _divergence(t: np.ndarray, *series: np.ndarray) -> float | None:
+    """First t_k with a non-finite state or |x|_inf above DIVERGENCE_THRESHOLD (the state's
+    ``series`` side by side, each (N, k))."""
+    # the common case first: a NaN makes max() NaN and the comparison False, so only a run
+    # with a non-finite or too large entry takes the row-by-row scan below
+    # (max and -min, not max(abs): no temporary array of the series' size)
+    if all(a.size == 0 or (a.max() <= DIVERGENCE_THRESHOLD and -a.min() <= DIVERGENCE_THRESHOLD)
+           for a in series):
+        return None
+    X = np.hstack(series)
     bad = ~np.isfinite(X).all(axis=1) | (np.abs(np.nan_to_num(X, nan=np.inf)).max(axis=1)
                                          > DIVERGENCE_THRESHOLD)
     k = np.flatnonzero(bad)
@@ -1365,7 +1391,7 @@ def _parameters(model: EulerLagrangeModel, plant: Any, p: Any) -> tuple[np.ndarr
 def _noise_input(hz: Horizon, run: _RunInputs, noise: Any) -> tuple[np.ndarray, str]:
     """The noise input (drawn from the seed, or given) and its description."""
     if noise is None:
-        return (hz.noise_samples(run.velocity_std, run.position_std, run.seed),
+        return (_seeded_noise(hz, run.velocity_std, run.position_std, run.seed),
                 noise_description(run.velocity_std, run.position_std, run.seed))
     arr = np.asarray(noise, dtype=float)
     if arr.shape != (hz.steps, 2 * hz.n) or not np.all(np.isfinite(arr)):
@@ -1373,6 +1399,33 @@ def _noise_input(hz: Horizon, run: _RunInputs, noise: Any) -> tuple[np.ndarray, 
                               "period: position noise, then velocity noise)",
                               f"shape {arr.shape}")
     return arr, "given sequence"
+
+
+#: Seeded noise kept for repeated runs (simulate() with the same seed and levels), read-only:
+#: drawing 16 000 x 2 normals costs more than the rest of a call outside the horizon.
+_NOISE: dict[tuple, np.ndarray] = {}
+_NOISE_LOCK = threading.Lock()
+_NOISE_MAX_BYTES = 8 << 20  # per entry; larger draws are not kept
+_NOISE_ENTRIES = 8
+
+
+def _seeded_noise(hz: Horizon, velocity_std: float, position_std: float, seed: int
+                  ) -> np.ndarray:
+    """:meth:`Horizon.noise_samples` (the same numbers), read-only and kept per
+    (steps, n, levels, seed) for the next call."""
+    key = (hz.steps, hz.n, float(velocity_std), float(position_std), int(seed))
+    with _NOISE_LOCK:
+        hit = _NOISE.get(key)
+    if hit is not None:
+        return hit
+    arr = hz.noise_samples(velocity_std, position_std, seed)
+    arr.setflags(write=False)
+    if arr.nbytes <= _NOISE_MAX_BYTES:
+        with _NOISE_LOCK:
+            while len(_NOISE) >= _NOISE_ENTRIES:
+                _NOISE.pop(next(iter(_NOISE)))
+            _NOISE[key] = arr
+    return arr
 
 
 def _horizon_args(hz: Horizon, run: _RunInputs, r: np.ndarray, noise: np.ndarray
@@ -1474,16 +1527,41 @@ def check_bounds(certificate: Any, W: float, per_joint: Mapping[str, Sequence[fl
     return out
 
 
+def _ranges(model: EulerLagrangeModel) -> np.ndarray:
+    """``model.ranges_float`` once per model content (it evaluates SymPy numbers: ~0.1 ms)."""
+    def build() -> np.ndarray:
+        arr = model.ranges_float
+        arr.setflags(write=False)
+        return arr
+
+    return memoized(("ranges_float", model.fingerprint), build)
+
+
+def _q_in_ranges(qs: np.ndarray, rng: np.ndarray) -> bool:
+    """Every q_k finite and inside its joint's range (``qs`` (N, n), ``rng`` (n, 2))."""
+    # first the whole series against the narrowest common range (two reductions, no
+    # temporaries): that holding proves every joint inside its own finite range; otherwise
+    # (a NaN makes min/max NaN and fails it) the exact per-joint check, where a NaN fails both
+    # comparisons and an inf fails a finite range -- finiteness is scanned only for an
+    # infinite range
+    finite_rng = bool(np.all(np.isfinite(rng)))
+    if qs.size and finite_rng and qs.min() >= rng[:, 0].max() and qs.max() <= rng[:, 1].min():
+        return True
+    return bool(np.all(qs >= rng[:, 0]) and np.all(qs <= rng[:, 1])
+                and (finite_rng or np.all(np.isfinite(qs))))
+
+
 def _result(hz: Horizon, out: Mapping[str, np.ndarray], r: np.ndarray, run: _RunInputs,
             noise_text: str, bounds: bool) -> SimulationResult:
-    n = hz.n
     ctrl, model = run.controller, run.model
     peaks = hz.peaks_of(out["peaks"])
     metrics, per = peaks.metrics(), peaks.per_joint()
-    diverged_at = _divergence(hz.times(), np.hstack([out["eps"], out["e"], out["edot"]]))
-    rng = model.ranges_float
+    t = hz.times()
+    q_d, qd_d = hz._reference_columns(r)
+    diverged_at = _divergence(t, out["eps"], out["e"], out["edot"])
+    rng = _ranges(model)
     qs = np.asarray(out["q"], dtype=float)
-    q_in = bool(np.all(np.isfinite(qs)) and np.all(qs >= rng[:, 0]) and np.all(qs <= rng[:, 1]))
+    q_in = _q_in_ranges(qs, rng)
     x_bound: list[dict[str, Any]] = []
     paper_bound = None
     if bounds and isinstance(ctrl, ModelFreePID) and diverged_at is None:
@@ -1508,8 +1586,8 @@ def _result(hz: Horizon, out: Mapping[str, np.ndarray], r: np.ndarray, run: _Run
         "effects": run.effects.to_dict(), "effects_description": run.effects.describe(),
     }
     return SimulationResult(
-        t=hz.times(), q=out["q"], qd=out["qd"], q_d=r[:, :n].copy(),
-        qd_d=r[:, n:2 * n].copy(), eps=out["eps"], e=out["e"], edot=out["edot"],
+        t=t, q=out["q"], qd=out["qd"], q_d=q_d.copy(), qd_d=qd_d.copy(), eps=out["eps"],
+        e=out["e"], edot=out["edot"],
         tau=out["tau"], w=out["w"] if hz.with_w else None,
         w_eff=out["w_eff"] if hz.with_w else None, metrics=metrics, per_joint=per,
         x_bound=x_bound, settings=settings, controller=ctrl, paper_bound=paper_bound,
