@@ -643,6 +643,22 @@ def _kinematics(data: list[dict[str, Any]], motion: Sequence[Any], zero: Any, on
     return axes, origins, coms, rotations
 
 
+def add_body_inertia(M: list, mass: Any, Jv: list, Jw: list, IJw: list,
+                     dot: Callable[[Any, Any], Any]) -> None:
+    """Add one body's m Jv^T Jv + Jw^T I Jw to the upper triangle of M, in place.
+
+    ``Jw[j]`` is None for a prismatic joint; ``IJw[k]`` = I Jw[k] in world axes. The arithmetic
+    is whatever ``dot`` and the entries support (SymPy here, Taylor models in
+    :mod:`elgain_opt.model.chain_bounds`), so both build M by the same Jacobian formula.
+    """
+    for j in range(len(Jv)):
+        for k in range(j, len(Jv)):
+            e = mass * dot(Jv[j], Jv[k])
+            if Jw[j] is not None and Jw[k] is not None:
+                e = e + dot(Jw[j], IJw[k])
+            M[j][k] = M[j][k] + e
+
+
 def _body_jacobians(data: list[dict[str, Any]], kin: tuple, i: int
                     ) -> tuple[list[Vec], list[Vec | None]]:
     """Columns j <= i of body i's linear (at its centre of mass) and angular Jacobians."""
@@ -671,12 +687,7 @@ def _jacobian_formula(data: list[dict[str, Any]], motion: Sequence[Any], g0: Any
     for i, d in enumerate(data):
         Jv, Jw = _body_jacobians(data, kin, i)
         IJw = [None if w is None else mv(inertias[i], w) for w in Jw]
-        for j in range(i + 1):
-            for k in range(j, i + 1):
-                e = d["mass"] * dot(Jv[j], Jv[k])
-                if Jw[j] is not None and Jw[k] is not None:
-                    e = e + dot(Jw[j], IJw[k])
-                M[j][k] = M[j][k] + e
+        add_body_inertia(M, d["mass"], Jv, Jw, IJw, dot)
         V = V + g0 * d["mass"] * coms[i][2]
     for j in range(n):
         for k in range(j):

@@ -50,6 +50,7 @@ from typing import Any
 
 import numpy as np
 
+from .chain import add_body_inertia
 from .vec3 import add, cross, dot, mm, mv, rotation, scale, transpose
 
 __all__ = ["ChainBoxBounds", "box_loop_constants", "chain_box_bounds", "sub_boxes"]
@@ -402,12 +403,7 @@ def _relative_formula(data: list[dict[str, Any]], motion: list[Any], g0: Any, ze
         Jv = [cross(axes[j], r[j][b]) if data[j]["revolute"] else axes[j] for j in range(b + 1)]
         Jw = [axes[j] if data[j]["revolute"] else None for j in range(b + 1)]
         IJw = [None if w is None else mv(inertia, w) for w in Jw]
-        for j in range(b + 1):
-            for k in range(j, b + 1):
-                e = d["mass"] * dot(Jv[j], Jv[k])
-                if Jw[j] is not None and Jw[k] is not None:
-                    e = e + dot(Jw[j], IJw[k])
-                M[j][k] = M[j][k] + e
+        add_body_inertia(M, d["mass"], Jv, Jw, IJw, dot)
         V = V + g0 * d["mass"] * add(origins[b], tails[b])[2]
     for j in range(n):
         for k in range(j):
