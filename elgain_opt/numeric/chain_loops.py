@@ -8,14 +8,15 @@ allocation of a few huge functions.
 
 Here every step of the recursions (one joint's transform, one composite-inertia update, one
 step of an M column, one Newton-Euler step out and in) is an SX Function of the joint's data
-(:func:`_joint_vector`, 59 numbers) and of the state handed from joint to joint, built from the
+(:func:`_joint_vector`, 29 numbers) and of the state handed from joint to joint, built from the
 same per-joint functions of :mod:`elgain_opt.numeric.recursions`. The dynamics are MX Functions
 that call those steps once per joint with that joint's numbers as constants: the generated C is
 a handful of small functions and a sequence of calls, its size and compile time are nearly
 independent of n, and its calls run as fast as the unrolled code for long chains (which
 outgrows the instruction cache). M is assembled column by column (n (n - 1) / 2 steps), forward
-dynamics is the articulated-body algorithm in world coordinates (4 n steps,
-:meth:`ChainDynamics.forward_dynamics`),
+dynamics is the articulated-body algorithm in frames whose z axes are the joint axes (3 n
+steps, :func:`axis_frames`; the same quantity as :meth:`ChainDynamics.forward_dynamics`, which
+works in world axes),
 C is 1/2 d(C qd)/d qd (:meth:`ChainDynamics.coriolis`) column by column, with one SX tangent
 step of the outward Newton-Euler pass.
 
@@ -26,15 +27,15 @@ chain's independent 40-digit reference (:func:`elgain_opt.model.chain.reference_
 
 from __future__ import annotations
 
+import math
 from typing import Any
 
 import casadi as ca
+import numpy as np
 
 from ..model.chain import SerialChain
+from ..model.vec3 import add, cross, dot, mm, mtv, mv, scale
 from .recursions import (
-    aba_acc,
-    aba_in,
-    aba_out,
     column_start,
     column_step,
     composite,
@@ -42,9 +43,6 @@ from .recursions import (
     joint_transform,
     newton_euler_in,
     newton_euler_out,
-    rotation_terms,
-    world_inertia,
-    world_joint,
 )
 
 __all__ = ["LOOP_MIN_JOINTS", "ChainLoops"]
@@ -52,17 +50,14 @@ __all__ = ["LOOP_MIN_JOINTS", "ChainLoops"]
 #: Chains with at least this many joints are code-generated as loops of joint steps: below,
 #: the unrolled graphs are small and faster (7 joints: 250 ns per forward dynamics).
 LOOP_MIN_JOINTS = 10
-#: One joint's numbers: axis 3, rot 9, trans 3, mass 1, com 3, inertia 9, armature 1, and the
-#: rotation terms P, Q, W (9 each) and ra (3) of recursions.rotation_terms.
-_DATA = 59
+#: One joint's numbers: axis 3, rot 9, trans 3, mass 1, com 3, inertia 9, armature 1.
+_DATA = 29
 
 
 def _joint_vector(d: dict) -> list[float]:
     """One joint's numbers in the layout of :func:`_symbolic_joint` (matrices row-major)."""
-    d = rotation_terms(d)
-    flat = [v for key in ("rot", "inertia", "P", "Q", "W") for row in d[key] for v in row]
-    return [*d["axis"], *flat[:9], *d["trans"], d["mass"], *d["com"], *flat[9:18],
-            d["armature"], *flat[18:], *d["ra"]]
+    flat = [v for key in ("rot", "inertia") for row in d[key] for v in row]
+    return [*d["axis"], *flat[:9], *d["trans"], d["mass"], *d["com"], *flat[9:], d["armature"]]
 
 
 def _symbolic_joint(v: ca.SX, revolute: bool) -> dict:
@@ -71,8 +66,7 @@ def _symbolic_joint(v: ca.SX, revolute: bool) -> dict:
 
     return {"revolute": revolute, "axis": [v[0], v[1], v[2]], "rot": mat(3),
             "trans": [v[12], v[13], v[14]], "mass": v[15], "com": [v[16], v[17], v[18]],
-            "inertia": mat(19), "armature": v[28], "P": mat(29), "Q": mat(38), "W": mat(47),
-            "ra": [v[56], v[57], v[58]]}
+            "inertia": mat(19), "armature": v[28]}
 
 
 def _pack_T(R: list, p: list) -> ca.SX:
@@ -103,6 +97,19 @@ def _unpack_inertia(x: Any) -> tuple:
         return [[e[min(r, c), max(r, c)] for c in range(3)] for r in range(3)]
 
     return sym(0), [[x[6 + 3 * r + c] for c in range(3)] for r in range(3)], sym(15)
+
+
+_SYM6 = tuple((r, c) for r in range(6) for c in range(r, 6))
+
+
+def _pack21(M: list) -> Any:
+    """A symmetric 6x6 as its upper triangle, row by row."""
+    return ca.vertcat(*[M[r][c] for r, c in _SYM6])
+
+
+def _unpack21(x: Any) -> list:
+    e = {rc: x[i] for i, rc in enumerate(_SYM6)}
+    return [[e[min(r, c), max(r, c)] for c in range(6)] for r in range(6)]
 
 
 def _pair(x: Any) -> tuple[list, list]:
@@ -139,14 +146,17 @@ class ChainLoops:
         self._data = chain._numbers(float)
         self._g0 = float(chain.gravity)
         self._tables = [ca.DM(_joint_vector(d)) for d in self._data]
-        self._steps: dict[tuple[str, bool], ca.Function] = {}
+        self._steps: dict[tuple, ca.Function] = {}
+        axis, self._axis_gravity = axis_frames(self._data, self._g0)
+        self._axis_dh = [bool(dh) for dh, _ in axis]
+        self._axis_tables = [ca.DM(t) for _, t in axis]
 
     # ---- the step Functions (one per kind of step and kind of joint) ----------------------
     def _step(self, name: str, revolute: bool) -> ca.Function:
         key = (name, revolute)
         if key in self._steps:
             return self._steps[key]
-        v = v_data = ca.SX.sym("joint", _DATA)
+        v = ca.SX.sym("joint", _DATA)
         d = _symbolic_joint(v, revolute)
         kind = "rev" if revolute else "pri"
         if name == "transform":
@@ -179,37 +189,6 @@ class ChainLoops:
             res = ca.vertcat(*w, *wd, *a, *F, *N)
             tan = ca.jtimes(res, ca.vertcat(state, qd), ca.vertcat(sdot, qddot))
             ins, outs = [v, T, state, qd, sdot, qddot], [tan[:9], tan[9:]]
-        elif name == "world_joint":
-            R, o, q = ca.SX.sym("R", 9), ca.SX.sym("o", 3), ca.SX.sym("q")
-            Rw, ow, z = world_joint(d, _mat(R), _vec(o, 0), q)
-            ins = [v_data, R, o, q]
-            outs = [_flat(Rw), ca.vertcat(*ow), ca.vertcat(*z, *[a - b for a, b in
-                                                                 zip(ow, _vec(o, 0),
-                                                                     strict=True)]),
-                    _pack_inertia(world_inertia(d, Rw))]
-        elif name == "aba_out":
-            zr, wv, qd = ca.SX.sym("zr", 6), ca.SX.sym("wv", 6), ca.SX.sym("qd")
-            S, (w, vl), (cw, cv) = aba_out(d, _vec(zr, 0), _vec(zr, 3), _vec(wv, 0),
-                                           _vec(wv, 3), qd)
-            ins = [v_data, zr, wv, qd]
-            outs = [ca.vertcat(*S[0], *S[1]), ca.vertcat(*w, *vl), ca.vertcat(*cw, *cv)]
-        elif name == "aba_in":
-            Ib, S, wv, c, zr = (ca.SX.sym(x, k) for x, k in (("Ib", 21), ("S", 6), ("wv", 6),
-                                                              ("c", 6), ("zr", 6)))
-            tau, inertia, bias = ca.SX.sym("tau"), ca.SX.sym("inertia", 21), ca.SX.sym("bias", 6)
-            U, D, u, I2, b2 = aba_in(d, _unpack_inertia(Ib), _pair(S), _vec(wv, 0), _vec(wv, 3),
-                                     _pair(c), _vec(zr, 3), tau, _unpack_inertia(inertia),
-                                     _pair(bias))
-            ins = [v_data, Ib, S, wv, c, zr, tau, inertia, bias]
-            outs = [ca.vertcat(*U[0], *U[1]), ca.vertcat(D, u), _pack_inertia(I2),
-                    ca.vertcat(*b2[0], *b2[1])]
-        elif name == "aba_acc":
-            acc, c, S, zr, U, Du = (ca.SX.sym(x, k) for x, k in (("acc", 6), ("c", 6), ("S", 6),
-                                                                   ("zr", 6), ("U", 6),
-                                                                   ("Du", 2)))
-            (aw, av), qdd = aba_acc(_pair(acc), _pair(c), _pair(S), _vec(zr, 3), _pair(U),
-                                    Du[0], Du[1])
-            ins, outs = [v_data, acc, c, S, zr, U, Du], [ca.vertcat(*aw, *av), qdd]
         else:  # newton_euler_in
             force, FN, T = ca.SX.sym("force", 6), ca.SX.sym("FN", 6), ca.SX.sym("T", 12)
             qdd = ca.SX.sym("qdd")
@@ -258,27 +237,66 @@ class ChainLoops:
                                        T[i + 1] if i + 1 < n else last, qdd[i])
         return ca.vertcat(*tau)
 
+    def _axis_step(self, name: str, revolute: bool, dh: bool, armature: bool) -> ca.Function:
+        """One step of the joint-axis ABA (:func:`axis_out`, :func:`axis_in`,
+        :func:`axis_acc`) as an SX Function of the joint's numbers and the handed-on state."""
+        key = (name, revolute, dh, armature)
+        if key in self._steps:
+            return self._steps[key]
+        v = ca.SX.sym("joint", 20 if dh else 27)  # the layout of axis_frames
+        j = _axis_joint(v, revolute, dh, armature)
+        cs, q, qd, tau = ca.SX.sym("cs", 2), ca.SX.sym("q"), ca.SX.sym("qd"), ca.SX.sym("tau")
+        c4 = ca.SX.sym("c", 4)
+        if name == "axis_out":
+            wv = ca.SX.sym("wv", 6)
+            cs_o, (w, vl), c_o, p = axis_out(j, q, qd, _vec(wv, 0), _vec(wv, 3))
+            ins = [v, q, qd, wv]
+            outs = [ca.vertcat(*cs_o), ca.vertcat(*w, *vl), ca.vertcat(*c_o),
+                    ca.vertcat(*p[0], *p[1])]
+        elif name == "axis_in":
+            p, inertia, bias = ca.SX.sym("p", 6), ca.SX.sym("inertia", 21), ca.SX.sym("bias", 6)
+            U, Du, blocks, (nf, ff) = axis_in(j, cs, q, _vec(c4, 0, 4), _pair(p), tau,
+                                              _blocks(_unpack21(inertia)), _pair(bias))
+            ins = [v, cs, q, c4, p, tau, inertia, bias]
+            outs = [ca.vertcat(*U), ca.vertcat(*Du), _pack21(_full6(blocks)),
+                    ca.vertcat(*nf, *ff)]
+        else:  # axis_acc
+            acc, U, Du = ca.SX.sym("acc", 6), ca.SX.sym("U", 6), ca.SX.sym("Du", 2)
+            (aw, av), qdd = axis_acc(j, cs, q, _pair(acc), _vec(c4, 0, 4), _vec(U, 0, 6),
+                                     [Du[0], Du[1]])
+            ins, outs = [v, cs, q, acc, c4, U, Du], [ca.vertcat(*aw, *av), qdd]
+        kind = ("rev" if revolute else "pri") + ("" if dh else "_general") + (
+            "_armature" if armature else "")
+        fn = ca.Function(f"chain_{name}_{kind}", ins, outs, {"cse": True})
+        self._steps[key] = fn
+        return fn
+
     def forward_dynamics(self, q: Any, qd: Any, tau: Any) -> ca.MX:
-        """qdd by the articulated-body algorithm in world axes (as
-        ChainDynamics.forward_dynamics): 4 n steps, where M and its factorisation take
-        n^2 / 2 steps and n^3 / 6 operations."""
+        """qdd by the articulated-body algorithm in joint-axis frames (see
+        :func:`axis_frames`; the same quantity as ChainDynamics.forward_dynamics): 3 n steps,
+        where M and its factorisation take n^2 / 2 steps and n^3 / 6 operations."""
         n = self.n
-        R, o = ca.MX(ca.DM([1, 0, 0, 0, 1, 0, 0, 0, 1])), ca.MX(ca.DM.zeros(3))
+
+        def call(name: str, i: int, *args: Any) -> list:
+            step = self._axis_step(name, self._data[i]["revolute"], self._axis_dh[i],
+                                   self._data[i]["armature"] != 0.0)
+            return step.call([self._axis_tables[i], *args])
+
         wv, out = ca.MX(ca.DM.zeros(6)), []
         for i in range(n):
-            R, o, zr, Ib = self._call("world_joint", i, R, o, q[i])
-            S, wv, c = self._call("aba_out", i, zr, wv, qd[i])
-            out.append((Ib, S, wv, c, zr))
+            cs, wv, c4, p = call("axis_out", i, q[i], qd[i], wv)
+            out.append((cs, c4, p))
         inertia, bias = ca.MX(ca.DM.zeros(21)), ca.MX(ca.DM.zeros(6))
         passed: list[Any] = [None] * n
         for i in range(n - 1, -1, -1):
-            U, Du, inertia, bias = self._call("aba_in", i, *out[i], tau[i], inertia, bias)
+            cs, c4, p = out[i]
+            U, Du, inertia, bias = call("axis_in", i, cs, q[i], c4, p, tau[i], inertia, bias)
             passed[i] = (U, Du)
-        acc = ca.MX(ca.DM([0, 0, 0, 0, 0, self._g0]))
+        acc = ca.MX(ca.DM([0.0, 0.0, 0.0, *self._axis_gravity]))
         qdd = []
         for i in range(n):
-            Ib, S, wv, c, zr = out[i]
-            acc, qi = self._call("aba_acc", i, acc, c, S, zr, *passed[i])
+            cs, c4, _ = out[i]
+            acc, qi = call("axis_acc", i, cs, q[i], acc, c4, *passed[i])
             qdd.append(qi)
         return ca.vertcat(*qdd)
 
@@ -348,3 +366,332 @@ class ChainLoops:
 def _flat_comp(comp: list) -> list[float]:
     m, h, IO = comp
     return [m, *h, *(v for row in IO for v in row)]
+
+
+# ---- forward dynamics in joint-axis frames ---------------------------------------------------
+# The articulated-body algorithm (Featherstone 2008, ch. 7) with every body's quantities in a
+# frame fixed to the body whose z axis is its joint's axis. Frames are placed by the modified
+# Denavit-Hartenberg convention (Craig 1986) where that is well conditioned: body i's frame on
+# joint i's axis where the common normal to joint i + 1's axis meets it, x along that normal,
+# so that body i's frame in body i-1's is Rx(alpha) Tx(a) Rz(theta) Tz(d) with one variable
+# (theta = q + theta0 for a revolute joint, d = q + d0 for a prismatic one). Then
+# * the motion subspace S is a coordinate axis (angular or linear e_z): U = I^A S is a column of
+#   I^A, D one of its entries, and without armature I^a = I^A - U U^T / D has that row and
+#   column exactly zero (I^a S = U armature / D), which stays so through the Rz and Tz moves;
+# * body inertias are constants (the world-axes version rotates one per joint and step);
+# * moving a vector or an inertia to the parent is two rotations about coordinate axes (2-D
+#   rotations of the 3x3 blocks: a symmetric 2x2 block costs 12 operations with cos and sin of
+#   twice the angle, against 21 as products) and two shifts along them (cross products with
+#   one-entry vectors).
+# A revolute joint without armature costs 462 arithmetic operations over the three passes,
+# against 723 in world axes (CasADi's instruction counts of the steps). Where the convention is
+# ill conditioned (axes parallel up to the rounding of a URDF's rpy, or a common normal far from
+# the joints: inertias about far points lose digits) that joint's move is a general rotation E
+# and shift p instead (the "general" steps).
+_DH_ALIGNED = 1e-14  # residual (rounding) up to which a move is taken as Rx Tx Rz Tz
+_FAR = 4.0  # a foot farther than this many joint distances (+ 0.1 m) from the previous one
+
+
+def _unit(v: np.ndarray) -> np.ndarray:
+    return v / np.linalg.norm(v)
+
+
+def _perpendicular(z: np.ndarray, hints: list) -> np.ndarray:
+    """A unit vector perpendicular to z: the first hint with a part perpendicular to z."""
+    for cand in [*hints, *np.eye(3)[np.argsort(np.abs(z))]]:
+        if cand is None:
+            continue
+        x = cand - np.dot(cand, z) * z
+        if np.linalg.norm(x) > 1e-6 * max(1.0, np.linalg.norm(cand)):
+            return _unit(x)
+    raise AssertionError("unreachable: some coordinate axis is not parallel to z")
+
+
+def _pose(R: np.ndarray, p: np.ndarray) -> np.ndarray:
+    T = np.eye(4)
+    T[:3, :3], T[:3, 3] = R, p
+    return T
+
+
+def _rx(c: float, s: float) -> np.ndarray:
+    return np.array([[1.0, 0.0, 0.0], [0.0, c, -s], [0.0, s, c]])
+
+
+def _rz(c: float, s: float) -> np.ndarray:
+    return np.array([[c, -s, 0.0], [s, c, 0.0], [0.0, 0.0, 1.0]])
+
+
+def axis_frames(data: list[dict], g0: float) -> tuple[list[tuple[bool, list[float]]], list]:
+    """Every joint's numbers for the joint-axis ABA steps, and gravity in the base frame.
+
+    Parameters
+    ----------
+    data : list of dict
+        The chain's float numbers (:meth:`SerialChain._numbers`).
+    g0 : float
+        Gravity, an upward acceleration g0 e_z of the base in world axes.
+
+    Returns
+    -------
+    tables : list of (bool, list of float)
+        Per joint: whether its move is Rx Tx (the convention), and its numbers in the layout
+        of :func:`_axis_joint`.
+    gravity : list of float
+        The base's linear acceleration in the base frame.
+    """
+    n = len(data)
+    z = [np.asarray(d["axis"], dtype=float) for d in data]
+    rot = [np.asarray(d["rot"], dtype=float) for d in data]
+    trans = [np.asarray(d["trans"], dtype=float) for d in data]
+    # body i's joint-axis frame in its URDF frame, from the base out. Frame i's origin t z_i
+    # and x axis are chosen with joint i + 1's axis (p + s u in body i's frame) in view.
+    frames: list[np.ndarray] = []
+    t_prev, x_prev = 0.0, None  # previous normal's foot on axis i, previous x (body i, q = 0)
+    for i in range(n):
+        zi, t, x = z[i], t_prev, None
+        if i + 1 < n:
+            p, u = trans[i + 1], rot[i + 1] @ z[i + 1]
+            nrm = np.cross(zi, u)
+            if np.linalg.norm(nrm) > 1e-6:  # skew or intersecting: the common normal
+                b, dz, du = np.dot(zi, u), np.dot(zi, p), np.dot(u, p)
+                tf = (dz - b * du) / (1.0 - b * b)
+                scale = np.linalg.norm(p - t_prev * zi) + 0.1
+                if abs(tf - t_prev) <= _FAR * scale:
+                    t = tf
+                x = _unit(nrm)
+            else:  # parallel: the normal through the previous foot (x along the offset)
+                w = p - t * zi
+                x = _perpendicular(zi, [w - np.dot(w, u) * u, x_prev])
+        else:  # the last body: the previous x (theta0 = 0) and the previous foot (d = 0)
+            x = _perpendicular(zi, [x_prev])
+        frames.append(_pose(np.column_stack([x, np.cross(zi, x), zi]), t * zi))
+        if i + 1 < n:  # where this frame's x line comes closest to axis i + 1, and x, in
+            # body i + 1's frame at q = 0
+            o = t * zi
+            t_prev = float(np.dot(u, o + np.dot(x, p - o) * x - p))
+            x_prev = rot[i + 1].T @ x
+    zb, xb = rot[0] @ z[0], rot[0] @ frames[0][:3, 0]  # theta0 = 0 for joint 0
+    base = _pose(np.column_stack([xb, np.cross(zb, xb), zb]), trans[0] + rot[0] @ frames[0][:3, 3])
+    tables = []
+    for i, d in enumerate(data):
+        parent = base if i == 0 else frames[i - 1]
+        E = np.linalg.solve(parent, _pose(rot[i], trans[i]) @ frames[i])  # body i in i-1, q=0
+        R, p = E[:3, :3], E[:3, 3]
+        alpha = math.atan2(-R[1, 2], R[2, 2])
+        c, s = math.cos(alpha), math.sin(alpha)
+        Rz = _rx(c, s).T @ R
+        theta0 = math.atan2(Rz[1, 0], Rz[0, 0])
+        ct, st = math.cos(theta0), math.sin(theta0)
+        d0 = float(np.dot(_rx(c, s)[:, 2], p))
+        dh = (np.max(np.abs(_rx(c, s) @ _rz(ct, st) - R)) <= _DH_ALIGNED
+              and np.max(np.abs(np.array([p[0], 0.0, 0.0]) + d0 * _rx(c, s)[:, 2] - p))
+              <= _DH_ALIGNED * (1.0 + np.max(np.abs(p))))
+        if dh:
+            outer = [c, s, math.cos(2 * alpha), math.sin(2 * alpha), float(p[0])]
+        else:  # E Rz(theta) with theta0 = 0, and the origin p + E d e_z with d0 = 0
+            theta0, ct, st, d0 = 0.0, 1.0, 0.0, 0.0
+            outer = [*R.reshape(-1), *p]
+        Rm, pm = frames[i][:3, :3], frames[i][:3, 3]
+        m = float(d["mass"])
+        com = Rm.T @ (np.asarray(d["com"], dtype=float) - pm)
+        Ic = Rm.T @ np.asarray(d["inertia"], dtype=float) @ Rm
+        A = Ic + m * (np.dot(com, com) * np.eye(3) - np.outer(com, com))
+        tables.append((dh, [*outer, theta0, ct, st, d0, m, *(m * com),
+                            *(A[r, k] for r, k in _SYM), float(d["armature"])]))
+    return tables, list(base[:3, :3].T @ np.array([0.0, 0.0, g0]))
+
+
+def _axis_joint(v: ca.SX, revolute: bool, dh: bool, armature: bool) -> dict:
+    """The symbolic joint of the joint-axis steps (layout of :func:`axis_frames`); without
+    ``armature`` its armature is a structural zero (its table entry is 0)."""
+    k = 5 if dh else 12
+    if dh:
+        c, s, c2, s2, a = (v[i] for i in range(5))
+        outer = {"rot": ("x", c, s, c2, s2), "shift": [a, 0.0, 0.0]}
+    else:
+        outer = {"rot": [[v[3 * r + j] for j in range(3)] for r in range(3)],
+                 "shift": [v[9], v[10], v[11]]}
+    sym = {rc: v[k + 8 + i] for i, rc in enumerate(_SYM)}
+    return {"revolute": revolute, **outer, "theta0": v[k], "ct0": v[k + 1], "st0": v[k + 2],
+            "d0": v[k + 3], "mass": v[k + 4], "h": [v[k + 5], v[k + 6], v[k + 7]],
+            "A": [[sym[min(r, j), max(r, j)] for j in range(3)] for r in range(3)],
+            "armature": v[k + 14] if armature else 0.0}
+
+
+# spatial algebra on (angular, linear) pairs of 3-vectors and inertias (A, B, C), A and C
+# symmetric, momentum (A w + B v, B^T w + C v); structural zeros are Python 0.0 and CasADi
+# folds them away
+def _rot_vec(R: Any, v: list, transpose: bool = False) -> list:
+    """R v (R^T v) for a rotation about a coordinate axis ("x" or "z", c, s, ...) or a 3x3."""
+    if isinstance(R, tuple):
+        i, j = (1, 2) if R[0] == "x" else (0, 1)
+        c, s = R[1], -R[2] if transpose else R[2]
+        out = list(v)
+        out[i], out[j] = c * v[i] - s * v[j], s * v[i] + c * v[j]
+        return out
+    return mtv(R, v) if transpose else mv(R, v)
+
+
+def _rot_block(R: Any, M: list, symmetric: bool) -> list:
+    """R M R^T."""
+    if not isinstance(R, tuple):
+        RM = mm(R, M)
+        if symmetric:
+            return _sym(lambda i, k: dot(RM[i], R[k]))
+        return [[dot(RM[i], R[k]) for k in range(3)] for i in range(3)]
+    # the plane block [[p, r1], [r2, t]] turns as a 2-D tensor: its symmetric part with twice
+    # the angle, its antisymmetric part not at all; the axis' row and column turn as vectors
+    i, j = (1, 2) if R[0] == "x" else (0, 1)
+    ax = 3 - i - j
+    c2, s2 = R[3], R[4]
+    p, t = M[i][i], M[j][j]
+    r = M[i][j] if symmetric else 0.5 * (M[i][j] + M[j][i])
+    tot, hdif = p + t, 0.5 * (p - t)
+    pp = 0.5 * tot + hdif * c2 - r * s2
+    rr = hdif * s2 + r * c2
+    out = [list(row) for row in M]
+    out[i][i], out[j][j] = pp, tot - pp
+    col = _rot_vec(R, [M[0][ax], M[1][ax], M[2][ax]])
+    if symmetric:
+        out[i][j] = out[j][i] = rr
+        out[i][ax] = out[ax][i] = col[i]
+        out[j][ax] = out[ax][j] = col[j]
+        return out
+    w = 0.5 * (M[i][j] - M[j][i])
+    out[i][j], out[j][i] = rr + w, rr - w
+    row = _rot_vec(R, M[ax])
+    out[i][ax], out[j][ax], out[ax][i], out[ax][j] = col[i], col[j], row[i], row[j]
+    return out
+
+
+def _rot_inertia(R: Any, inertia: tuple) -> tuple:
+    A, B, C = inertia
+    return _rot_block(R, A, True), _rot_block(R, B, False), _rot_block(R, C, True)
+
+
+def _shift_inertia_at(inertia: tuple, r: list) -> tuple:
+    """An inertia about P + r as one about P (same axes): B' = B + [r]x C and A' = A - B [r]x
+    + [r]x B^T - [r]x C [r]x = A + X^T + [r]x B'^T with X = [r]x B^T (each entry of [r]x M^T
+    is one component of r x (a row of M): cheap for a one-entry r)."""
+    A, B, C = inertia
+    rC = [cross(r, [C[0][k], C[1][k], C[2][k]]) for k in range(3)]  # columns of [r]x C
+    B2 = [[B[i][k] + rC[k][i] for k in range(3)] for i in range(3)]
+    xB = [cross(r, B[k]) for k in range(3)]  # xB[k][i] = ([r]x B^T)_{ik}
+    xB2 = [cross(r, B2[k]) for k in range(3)]
+    return _sym(lambda i, k: A[i][k] + xB[i][k] + xB2[k][i]), B2, C
+
+
+def _motion_to_child(j: dict, R_in: Any, d: Any, w: list, v: list) -> tuple[list, list]:
+    """A motion at the parent's origin in its axes, at the child's in the child's."""
+    v = add(v, cross(w, j["shift"]))
+    w, v = _rot_vec(j["rot"], w, True), _rot_vec(j["rot"], v, True)
+    v = add(v, cross(w, [0.0, 0.0, d]))
+    return _rot_vec(R_in, w, True), _rot_vec(R_in, v, True)
+
+
+def _inner(j: dict, cs: Any, q: Any) -> tuple[tuple, Any]:
+    """Rz(theta) and d of the joint's inner move (cos, sin of theta from the first pass)."""
+    if j["revolute"]:
+        c, s = cs[0], cs[1]
+        return ("z", c, s, c * c - s * s, 2.0 * c * s), j["d0"]
+    c, s = j["ct0"], j["st0"]
+    return ("z", c, s, c * c - s * s, 2.0 * c * s), j["d0"] + q
+
+
+def axis_out(j: dict, q: Any, qd: Any, w: list, v: list) -> tuple:
+    """Pass 1 for body i: cos and sin of theta (computed once, used by all passes), its
+    velocity (the parent's moved in, plus S qd), c = v x S qd (4 entries: the rest are zero)
+    and the velocity-product force v x* (I v)."""
+    if j["revolute"]:
+        th = q + j["theta0"]
+        cs = [ca.cos(th), ca.sin(th)]
+    else:
+        cs = [j["ct0"], j["st0"]]
+    R_in, d = _inner(j, cs, q)
+    w, v = _motion_to_child(j, R_in, d, w, v)
+    if j["revolute"]:
+        w = [w[0], w[1], w[2] + qd]
+        c4 = [qd * w[1], -qd * w[0], qd * v[1], -qd * v[0]]  # (w, v) x e_z qd
+    else:
+        v = [v[0], v[1], v[2] + qd]
+        c4 = [0.0, 0.0, qd * w[1], -qd * w[0]]
+    m, h, A = j["mass"], j["h"], j["A"]
+    n0 = add(mv(A, w), cross(h, v))
+    f0 = add(scale(m, v), cross(w, h))
+    p = (add(cross(w, n0), cross(v, f0)), cross(w, f0))
+    return cs, (w, v), c4, p
+
+
+def _c6(c4: list) -> list:
+    return [c4[0], c4[1], 0.0, c4[2], c4[3], 0.0]
+
+
+def axis_in(j: dict, cs: Any, q: Any, c4: list, p: tuple, tau: Any, inertia: tuple,
+            bias: tuple) -> tuple:
+    """Pass 2 for body i: I^A (its inertia plus what its child handed on, in its frame), p^A,
+    U = I^A S (a column), D = S^T U + armature, u = tau - S^T p^A, I^a = I^A - U U^T / D
+    (its S row and column zero), p^a = p^A + I^a c + U u / D, both moved to the parent."""
+    m, h, A = j["mass"], j["h"], j["A"]
+    hx = [[0.0, -h[2], h[1]], [h[2], 0.0, -h[0]], [-h[1], h[0], 0.0]]  # B = [h]x, C = m E
+    IA = _full6((_madd(A, inertia[0]), _madd(hx, inertia[1]),
+                 _madd([[m if r == k else 0.0 for k in range(3)] for r in range(3)],
+                       inertia[2])))
+    pA = [a + b for a, b in zip([*p[0], *p[1]], [*bias[0], *bias[1]], strict=True)]
+    k = 2 if j["revolute"] else 5
+    U = [IA[r][k] for r in range(6)]
+    D = U[k] + j["armature"]
+    Dinv = 2.0 / (2.0 * D)  # one reciprocal, kept one (see functions._reciprocal)
+    u = tau - pA[k]
+    UD = [x * Dinv for x in U]
+    # I^a S = U armature / D: zero (and kept an exact zero) without armature
+    bare = isinstance(j["armature"], float) and j["armature"] == 0.0
+    e = {(r, s): 0.0 if bare and k in (r, s) else IA[r][s] - U[r] * UD[s]
+         for r in range(6) for s in range(r, 6)}
+    Ia = [[e[min(r, s), max(r, s)] for s in range(6)] for r in range(6)]
+    c6 = _c6(c4)
+    uD = u * Dinv
+    pa = [pA[r] + sum(Ia[r][s] * c6[s] for s in range(6)) + U[r] * uD for r in range(6)]
+    R_in, d = _inner(j, cs, q)
+    blocks = _rot_inertia(R_in, _blocks(Ia))
+    blocks = _shift_inertia_at(blocks, [0.0, 0.0, d])
+    blocks = _shift_inertia_at(_rot_inertia(j["rot"], blocks), j["shift"])
+    n_, f_ = _rot_vec(R_in, pa[:3]), _rot_vec(R_in, pa[3:])
+    n_ = add(n_, cross([0.0, 0.0, d], f_))
+    n_, f_ = _rot_vec(j["rot"], n_), _rot_vec(j["rot"], f_)
+    n_ = add(n_, cross(j["shift"], f_))
+    return U, (Dinv, u), blocks, (n_, f_)
+
+
+def axis_acc(j: dict, cs: Any, q: Any, acc: tuple[list, list], c4: list, U: list, Du: Any
+             ) -> tuple[tuple[list, list], Any]:
+    """Pass 3: the parent's acceleration moved in, plus c; qdd = (u - U^T a') / D; body i's
+    acceleration a' + S qdd."""
+    R_in, d = _inner(j, cs, q)
+    aw, av = _motion_to_child(j, R_in, d, *acc)
+    c6 = _c6(c4)
+    acc = [*add(aw, c6[:3]), *add(av, c6[3:])]
+    qdd = (Du[1] - sum(U[r] * acc[r] for r in range(6))) * Du[0]
+    k = 2 if j["revolute"] else 5
+    acc[k] = acc[k] + qdd
+    return (acc[:3], acc[3:]), qdd
+
+
+def _sym(f: Any) -> list:
+    """The symmetric 3x3 matrix with entries f(i, k), i <= k, each computed once."""
+    e = {(i, k): f(i, k) for i in range(3) for k in range(i, 3)}
+    return [[e[min(i, k), max(i, k)] for k in range(3)] for i in range(3)]
+
+
+def _madd(X: list, Y: list) -> list:
+    return [[X[r][k] + Y[r][k] for k in range(3)] for r in range(3)]
+
+
+def _full6(inertia: tuple) -> list:
+    A, B, C = inertia
+    return [[*A[r], *B[r]] for r in range(3)] + [[*(B[k][r] for k in range(3)), *C[r]]
+                                                 for r in range(3)]
+
+
+def _blocks(M: list) -> tuple:
+    return ([row[:3] for row in M[:3]], [row[3:] for row in M[:3]],
+            [row[3:] for row in M[3:]])
