@@ -27,14 +27,15 @@ chain's independent 40-digit reference (:func:`elgain_opt.model.chain.reference_
 
 from __future__ import annotations
 
-import math
 from typing import Any
 
 import casadi as ca
+import mpmath
 import numpy as np
+import sympy as sp
 
 from ..model.chain import SerialChain
-from ..model.vec3 import add, cross, dot, mm, mtv, mv, scale
+from ..model.vec3 import add, cross, dot, mm, mtv, mv, scale, sub
 from .recursions import (
     column_start,
     column_step,
@@ -147,7 +148,10 @@ class ChainLoops:
         self._g0 = float(chain.gravity)
         self._tables = [ca.DM(_joint_vector(d)) for d in self._data]
         self._steps: dict[tuple, ca.Function] = {}
-        axis, self._axis_gravity = axis_frames(self._data, self._g0)
+        with mpmath.workdps(_DPS):  # the chain's exact numbers (as reference_terms reads them)
+            exact = chain._numbers(lambda v: mpmath.mpf(sp.Rational(v).p) / sp.Rational(v).q)
+            g0 = mpmath.mpf(chain.gravity.p) / chain.gravity.q
+        axis, self._axis_gravity = axis_frames(exact, g0)
         self._axis_dh = [bool(dh) for dh, _ in axis]
         self._axis_tables = [ca.DM(t) for _, t in axis]
 
@@ -389,6 +393,7 @@ def _flat_comp(comp: list) -> list[float]:
 # the joints: inertias about far points lose digits) that joint's move is a general rotation E
 # and shift p instead (the "general" steps).
 _DH_ALIGNED = 1e-14  # residual (rounding) up to which a move is taken as Rx Tx Rz Tz
+_DPS = 30  # digits of the constants' computation (rounded once to floats)
 _FAR = 4.0  # a foot farther than this many joint distances (+ 0.1 m) from the previous one
 
 
@@ -407,48 +412,18 @@ def _perpendicular(z: np.ndarray, hints: list) -> np.ndarray:
     raise AssertionError("unreachable: some coordinate axis is not parallel to z")
 
 
-def _pose(R: np.ndarray, p: np.ndarray) -> np.ndarray:
-    T = np.eye(4)
-    T[:3, :3], T[:3, 3] = R, p
-    return T
-
-
-def _rx(c: float, s: float) -> np.ndarray:
-    return np.array([[1.0, 0.0, 0.0], [0.0, c, -s], [0.0, s, c]])
-
-
-def _rz(c: float, s: float) -> np.ndarray:
-    return np.array([[c, -s, 0.0], [s, c, 0.0], [0.0, 0.0, 1.0]])
-
-
-def axis_frames(data: list[dict], g0: float) -> tuple[list[tuple[bool, list[float]]], list]:
-    """Every joint's numbers for the joint-axis ABA steps, and gravity in the base frame.
-
-    Parameters
-    ----------
-    data : list of dict
-        The chain's float numbers (:meth:`SerialChain._numbers`).
-    g0 : float
-        Gravity, an upward acceleration g0 e_z of the base in world axes.
-
-    Returns
-    -------
-    tables : list of (bool, list of float)
-        Per joint: whether its move is Rx Tx (the convention), and its numbers in the layout
-        of :func:`_axis_joint`.
-    gravity : list of float
-        The base's linear acceleration in the base frame.
-    """
+def _choose_frames(data: list[dict]) -> list[tuple[np.ndarray, float]]:
+    """Body i's joint-axis frame in its URDF frame as (x axis, origin t z_i), in floats: a
+    choice (any orthonormal frame with z the joint axis is exact once completed in
+    :func:`axis_frames`), made with joint i + 1's axis (p + s u in body i's frame) in view."""
     n = len(data)
-    z = [np.asarray(d["axis"], dtype=float) for d in data]
-    rot = [np.asarray(d["rot"], dtype=float) for d in data]
-    trans = [np.asarray(d["trans"], dtype=float) for d in data]
-    # body i's joint-axis frame in its URDF frame, from the base out. Frame i's origin t z_i
-    # and x axis are chosen with joint i + 1's axis (p + s u in body i's frame) in view.
-    frames: list[np.ndarray] = []
+    z = [np.array([float(v) for v in d["axis"]]) for d in data]
+    rot = [np.array([[float(v) for v in row] for row in d["rot"]]) for d in data]
+    trans = [np.array([float(v) for v in d["trans"]]) for d in data]
+    frames = []
     t_prev, x_prev = 0.0, None  # previous normal's foot on axis i, previous x (body i, q = 0)
     for i in range(n):
-        zi, t, x = z[i], t_prev, None
+        zi, t = z[i], t_prev
         if i + 1 < n:
             p, u = trans[i + 1], rot[i + 1] @ z[i + 1]
             nrm = np.cross(zi, u)
@@ -462,43 +437,95 @@ def axis_frames(data: list[dict], g0: float) -> tuple[list[tuple[bool, list[floa
             else:  # parallel: the normal through the previous foot (x along the offset)
                 w = p - t * zi
                 x = _perpendicular(zi, [w - np.dot(w, u) * u, x_prev])
-        else:  # the last body: the previous x (theta0 = 0) and the previous foot (d = 0)
-            x = _perpendicular(zi, [x_prev])
-        frames.append(_pose(np.column_stack([x, np.cross(zi, x), zi]), t * zi))
-        if i + 1 < n:  # where this frame's x line comes closest to axis i + 1, and x, in
-            # body i + 1's frame at q = 0
+            # where this frame's x line comes closest to axis i + 1, and x, in body i + 1's
+            # frame at q = 0
             o = t * zi
             t_prev = float(np.dot(u, o + np.dot(x, p - o) * x - p))
             x_prev = rot[i + 1].T @ x
-    zb, xb = rot[0] @ z[0], rot[0] @ frames[0][:3, 0]  # theta0 = 0 for joint 0
-    base = _pose(np.column_stack([xb, np.cross(zb, xb), zb]), trans[0] + rot[0] @ frames[0][:3, 3])
-    tables = []
-    for i, d in enumerate(data):
-        parent = base if i == 0 else frames[i - 1]
-        E = np.linalg.solve(parent, _pose(rot[i], trans[i]) @ frames[i])  # body i in i-1, q=0
-        R, p = E[:3, :3], E[:3, 3]
-        alpha = math.atan2(-R[1, 2], R[2, 2])
-        c, s = math.cos(alpha), math.sin(alpha)
-        Rz = _rx(c, s).T @ R
-        theta0 = math.atan2(Rz[1, 0], Rz[0, 0])
-        ct, st = math.cos(theta0), math.sin(theta0)
-        d0 = float(np.dot(_rx(c, s)[:, 2], p))
-        dh = (np.max(np.abs(_rx(c, s) @ _rz(ct, st) - R)) <= _DH_ALIGNED
-              and np.max(np.abs(np.array([p[0], 0.0, 0.0]) + d0 * _rx(c, s)[:, 2] - p))
-              <= _DH_ALIGNED * (1.0 + np.max(np.abs(p))))
-        if dh:
-            outer = [c, s, math.cos(2 * alpha), math.sin(2 * alpha), float(p[0])]
-        else:  # E Rz(theta) with theta0 = 0, and the origin p + E d e_z with d0 = 0
-            theta0, ct, st, d0 = 0.0, 1.0, 0.0, 0.0
-            outer = [*R.reshape(-1), *p]
-        Rm, pm = frames[i][:3, :3], frames[i][:3, 3]
-        m = float(d["mass"])
-        com = Rm.T @ (np.asarray(d["com"], dtype=float) - pm)
-        Ic = Rm.T @ np.asarray(d["inertia"], dtype=float) @ Rm
-        A = Ic + m * (np.dot(com, com) * np.eye(3) - np.outer(com, com))
-        tables.append((dh, [*outer, theta0, ct, st, d0, m, *(m * com),
-                            *(A[r, k] for r, k in _SYM), float(d["armature"])]))
-    return tables, list(base[:3, :3].T @ np.array([0.0, 0.0, g0]))
+        else:  # the last body: the previous x (theta0 = 0) and the previous foot (d = 0)
+            x = _perpendicular(zi, [x_prev])
+        frames.append((x, float(t)))
+    return frames
+
+
+def _frame(z: list, x: Any, origin: list) -> tuple[list, list]:
+    """The rotation with columns (x', z x', z), x' = x made a unit vector normal to z, and
+    the origin (mpmath lists, at the working precision)."""
+    xm = [mpmath.mpf(v) for v in x]
+    xm = [a - dot(xm, z) * b for a, b in zip(xm, z, strict=True)]
+    xm = scale(1 / mpmath.sqrt(dot(xm, xm)), xm)
+    y = cross(z, xm)
+    return [[xm[r], y[r], z[r]] for r in range(3)], origin
+
+
+def axis_frames(data: list[dict], g0: Any) -> tuple[list[tuple[bool, list[float]]], list]:
+    """Every joint's numbers for the joint-axis ABA steps, and gravity in the base frame.
+
+    The frames are chosen in floats (:func:`_choose_frames`); the numbers are then computed
+    at 30 digits from the chain's exact data and rounded once: the steps' constants are within
+    half an ulp of the chain's, where float arithmetic here (a pose inverse, products, atan2)
+    cost 3 times the world-axes version's error on a 30-joint chain.
+
+    Parameters
+    ----------
+    data : list of dict
+        The chain's numbers (:meth:`SerialChain._numbers`): mpmath numbers (exact) or floats.
+    g0 : number
+        Gravity, an upward acceleration g0 e_z of the base in world axes.
+
+    Returns
+    -------
+    tables : list of (bool, list of float)
+        Per joint: whether its move is Rx Tx (the convention), and its numbers in the layout
+        of :func:`_axis_joint`.
+    gravity : list of float
+        The base's linear acceleration in the base frame.
+    """
+    choice = _choose_frames(data)
+    with mpmath.workdps(_DPS):
+        mp = mpmath.mpf
+        data = [{k: (v if k == "revolute" else
+                     [[mp(x) for x in row] for row in v] if k in ("rot", "inertia") else
+                     [mp(x) for x in v] if k in ("axis", "trans", "com") else mp(v))
+                 for k, v in d.items()} for d in data]
+        frames = [_frame(d["axis"], x, scale(mp(t), d["axis"])) for d, (x, t) in
+                  zip(data, choice, strict=True)]
+        R0, p0 = data[0]["rot"], data[0]["trans"]
+        x0 = mv(R0, [row[0] for row in frames[0][0]])  # theta0 = 0 for joint 0
+        base = _frame(mv(R0, data[0]["axis"]), x0, add(p0, mv(R0, frames[0][1])))
+        tables = []
+        for i, d in enumerate(data):
+            (Rp, pp), (Rf, pf) = base if i == 0 else frames[i - 1], frames[i]
+            # body i's frame in body i-1's at q = 0: parent^-1 (rot, trans) frame
+            R = mm([[Rp[k][r] for k in range(3)] for r in range(3)], mm(d["rot"], Rf))
+            p = mtv(Rp, add(sub(d["trans"], pp), mv(d["rot"], pf)))
+            alpha = mpmath.atan2(-R[1][2], R[2][2])
+            c, s = mpmath.cos(alpha), mpmath.sin(alpha)
+            Rx = [[1, 0, 0], [0, c, -s], [0, s, c]]
+            Rz = mm([[Rx[k][r] for k in range(3)] for r in range(3)], R)  # Rx^T R
+            theta0 = mpmath.atan2(Rz[1][0], Rz[0][0])
+            ct, st = mpmath.cos(theta0), mpmath.sin(theta0)
+            d0 = s * -p[1] + c * p[2]
+            back = mm(Rx, [[ct, -st, 0], [st, ct, 0], [0, 0, 1]])
+            off = max(abs(back[r][k] - R[r][k]) for r in range(3) for k in range(3))
+            gap = max(abs(-s * d0 - p[1]), abs(c * d0 - p[2]))  # p = (a, 0, 0) + d0 Rx e_z
+            dh = off <= _DH_ALIGNED and gap <= _DH_ALIGNED * (1 + max(abs(v) for v in p))
+            if dh:
+                outer = [c, s, mpmath.cos(2 * alpha), mpmath.sin(2 * alpha), p[0]]
+            else:  # E Rz(theta) with theta0 = 0, and the origin p + E d e_z with d0 = 0
+                theta0, ct, st, d0 = mp(0), mp(1), mp(0), mp(0)
+                outer = [*(R[r][k] for r in range(3) for k in range(3)), *p]
+            m = d["mass"]
+            com = mtv(Rf, sub(d["com"], pf))
+            Ic = mm(mm([[Rf[k][r] for k in range(3)] for r in range(3)], d["inertia"]), Rf)
+            cc = dot(com, com)
+            A = [[Ic[r][k] + m * ((cc if r == k else 0) - com[r] * com[k]) for k in range(3)]
+                 for r in range(3)]
+            tables.append((bool(dh), [float(v) for v in (
+                *outer, theta0, ct, st, d0, m, *scale(m, com), *(A[r][k] for r, k in _SYM),
+                d["armature"])]))
+        gravity = [float(v) for v in mtv(base[0], [0, 0, mp(g0)])]
+    return tables, gravity
 
 
 def _axis_joint(v: ca.SX, revolute: bool, dh: bool, armature: bool) -> dict:
@@ -603,8 +630,10 @@ def axis_out(j: dict, q: Any, qd: Any, w: list, v: list) -> tuple:
     velocity (the parent's moved in, plus S qd), c = v x S qd (4 entries: the rest are zero)
     and the velocity-product force v x* (I v)."""
     if j["revolute"]:
-        th = q + j["theta0"]
-        cs = [ca.cos(th), ca.sin(th)]
+        # theta = q + theta0 by the angle sum: q + theta0 would round the angle by up to
+        # 4e-16 absolute, where cos q and sin q are within half an ulp of the exact state's
+        cq, sq, ct, st = ca.cos(q), ca.sin(q), j["ct0"], j["st0"]
+        cs = [cq * ct - sq * st, sq * ct + cq * st]
     else:
         cs = [j["ct0"], j["st0"]]
     R_in, d = _inner(j, cs, q)
