@@ -387,7 +387,7 @@ def _flat_comp(comp: list) -> list[float]:
 #   rotations of the 3x3 blocks: a symmetric 2x2 block costs 12 operations with cos and sin of
 #   twice the angle, against 21 as products) and two shifts along them (cross products with
 #   one-entry vectors).
-# A revolute joint without armature costs 462 arithmetic operations over the three passes,
+# A revolute joint without armature costs 467 arithmetic operations over the three passes,
 # against 723 in world axes (CasADi's instruction counts of the steps). Where the convention is
 # ill conditioned (axes parallel up to the rounding of a URDF's rpy, or a common normal far from
 # the joints: inertias about far points lose digits) that joint's move is a general rotation E
