@@ -24,31 +24,67 @@ remains exogenous is p, d and nu; eps = eps~ + phi, and |phi_i| <= sup|ID_i| / (
 
 Lyapunov function and the LMI
 -----------------------------
-V = 1/2 xi^T S xi + 1/2 zeta^T (Pi (x) M(q)) zeta,  xi = (eps~, e), zeta = (eps~, e, edot),
-Pi >= 0 (3 x 3, shared by the joints), S symmetric. The M-weighted part generalises (4.10)
-(Pi = l l^T with l = (K_I, K_P, 1)). Mdot = C + C^T ((iv)) enters only through
-1/2 zeta^T (Pi (x) Mdot) zeta <= L_M |qd| / 2 zeta^T (Pi (x) I) zeta, and M multiplies only
-derivatives that do not contain eddot, so Vdot + lambda V is affine in (M, Gbar, Kc). The
-condition
+V = 1/2 xi^T S xi + 1/2 zeta^T (Pi (x) M(q)) zeta [+ V0],  xi = (eps~, e), zeta = (eps~, e, edot),
+Pi (3 x 3, shared by the joints), S symmetric. The M-weighted part generalises (4.10)
+(Pi = l l^T with l = (K_I, K_P, 1)). M multiplies only derivatives that do not contain
+eddot, so Vdot + lambda V is affine in the model's matrices. The condition
 
-    Vdot + lambda V - sum_i sigma_i |u_i|^2 + (S-procedure terms of the sectors) <= 0
+    Vdot + lambda V - sum_k sigma_k |u_k|^2 + (S-procedure terms of the sectors) <= 0
 
-for all states and inputs (u = p, d, nu, delta) is an LMI in (Pi, S, sigma, tau) for fixed
-lambda. It is checked
+for all states and inputs (u = p, d, nu, delta; and p_i per joint, |p_i| <= sup|ID_i'| /
+(alpha K_I,i), a box inside p's ball) is an LMI in the multipliers for fixed lambda. Inputs
+whose bound is 0 (d when D = 0, nu and delta for the continuous noise-free law) vanish: the
+form is only required negative on the subspace where they are zero. It is checked
 
-* ``vertex``: at every vertex of the polytope of (M, Gbar, Kc) over the region's box of q and
-  the reference's velocities, when M, G and Kc are affine in a few monomials of trigonometric
-  atoms and velocities (:func:`elgain_opt.model.bounds.affine_vertices`) -- exact for affine
-  dependence, since the matrices at each instant lie in the vertices' convex hull;
+* ``vertex``: at every vertex of the polytope of the model's matrices over the region's tube,
+  when they are affine in a few monomials of trigonometric atoms and velocities
+  (:func:`elgain_opt.model.bounds.affine_vertices`) -- exact for affine dependence, since the
+  matrices at each instant lie in the vertices' convex hull (the LMI is affine in each family
+  separately, so it holds on the product of the hulls when it holds at the products of
+  vertices). Two forms:
+
+  - *skew form* (property (iv), Mdot = C + C^T, proved symbolically for the model's C, as in
+    (4.15)-(4.16)): 1/2 zeta^T (Pi (x) Mdot) zeta = zeta^T (Pi (x) C(q, qd)) zeta, so the
+    M-weighted part of Vdot is sum_ab Pi_ab zeta_a^T (M zeta_b' + C(q, qd) zeta_b). For
+    b = edot, with qd = qd_d - edot and C linear in its velocity argument,
+
+        M eddot + C(q, qd) edot = -alpha h~ + D1 - Gbar e - K2(q, qd_d) edot - d - nu,
+
+    K2(q, v) w := C(q, w) v: the quadratic C(q, edot) edot of the Mdot form is gone, and so is
+    any bound of Mdot. For b = eps~, e: C(q, qd) zeta_b = C(q, qd_d) zeta_b - u_b with
+    u_b = C(q, edot) zeta_b, |u_b| <= c^* E_v |zeta_b| ((3.4)), a sector with its own
+    multiplier. The vertices are those of (M, Gbar, [C | K2](q, qd_d)); Pi need not be >= 0.
+  - *Mdot form* (without (iv)): 1/2 zeta^T (Pi (x) Mdot) zeta <= L_M |qd| / 2
+    zeta^T (Pi (x) I) zeta with Pi >= 0, and Drho's C(q, edot) edot as a sector (the form
+    above the skew one, kept for models whose C breaks (iv)); vertices of (M, Gbar, Kc).
+
+  In both, V0 = xi^T W edot + 1/2 edot^T Y edot (W, Y constant) adds the freedom of a
+  general constant P in the edot rows that the M-weighted part lacks (its edot block is
+  Pi_22 M). V0' contains eddot, which is not affine in M; a = eddot enters as a free variable
+  bound to the dynamics by Finsler's lemma: with any constant L, the slack
+  2 (L w)^T (M a - R) vanishes on every trajectory (w: all the LMI's variables, R the right
+  side above), so Vdot + ... <= 0 is implied by the LMI with the slack added -- affine in M,
+  hence checked at the vertices. On the paper's arm (alpha1 = 16, frozen-M linear part) this
+  alone moves the edot bound from 1.32 to 0.82.
 * ``decoupled``: otherwise, with M = m_c I + Delta, ||Delta|| <= (m^* - m_*) / 2 as two
   norm-bounded inputs, gravity as the sector [-L_g, L_g] and Kc as a sector; every term then
   is a sum over joints, so the LMI splits into one small block per joint with shared
   multipliers (cheap at n = 7 or 30).
 
+The tube (vertex form): the vertices' monomial ranges are taken over {(q_d(t) - e, qd_d(t)):
+t, |e_j| <= E_e} by interval arithmetic on the reference's exact pieces (intersected with
+the box's ranges), not over the box of q_d +- E_e: the box forgets that the joints do not peak
+together, and its far corner's gravity stiffness (paper arm, E_e = 0.3: G_22 = 11.77
+cos(q1 + q2) = -3.7 at the box's corner, >= -1.3 along the tube) is what the LMI would
+otherwise have to stand. Gbar, the
+mean of G on the segment [q_d, q], lies in the tube's hull.
+
 Peak-to-peak (invariant ellipsoid, Boyd et al. 1994, sec. 6.2.2): the LMI gives
-Vdot <= -lambda V + sum sigma_i U_i^2 while the sectors hold, so V(t) <= max(V(0),
-sum sigma_i U_i^2 / lambda) =: c, and |l^T x| <= sqrt(2 c l^T P_lo^{-1} l) with
-P_lo = S (+) 0 + Pi (x) m_* I <= the form of V (M >= m_* I).
+Vdot <= -lambda V + sum sigma_k U_k^2 while the sectors hold, so V(t) <= max(V(0),
+sum sigma_k U_k^2 / lambda) =: c. V = 1/2 x^T P(M(q)) x with P(M) = S (+) 0 + V0 +
+Pi (x) M affine in M, so sup |l^T x| over {V <= c} is sqrt(2 c l^T P(M)^{-1} l), a convex
+function of P, hence at most its largest value at the inertia vertices (``decoupled``: with
+P_lo = S (+) 0 + Pi (x) m_* I <= the form of V, M >= m_* I, Pi >= 0).
 
 Region and first exit (proof sketch)
 ------------------------------------
@@ -76,15 +112,27 @@ horizon; the result then holds with the stated probability).
 
 Exact re-proof
 --------------
-The SDP (cvxpy + Clarabel) is accepted only when ``optimal``; then everything is rebuilt in
-rational arithmetic (:mod:`elgain_opt.certify.exact`): the multipliers taken exactly, every LMI
-block at every exact vertex, Pi >= 0, P_lo > 0, the level c, the region's strict inequalities
-(as Schur complements), m_* I <= M_v <= m^* I at the exact vertices, and the bounds
-(square roots rounded up). The exact check is the proof; ``exact_verified`` says it passed.
+The SDP (Clarabel; posed directly in the vertex form, through cvxpy in the decoupled one) only
+proposes multipliers: a solution reported solved or almost solved is a candidate, and
+everything is rebuilt in rational arithmetic (:mod:`elgain_opt.certify.exact`): the
+multipliers (Pi, S, W, Y, the Finsler slack L, sigma, tau) taken exactly, every LMI block at
+every exact vertex, Pi >= 0 (Mdot form only), P(M_v) > 0 at the exact inertia vertices
+(P_lo > 0, decoupled), the level c, the region's strict inequalities (as Schur complements,
+at every inertia vertex), m_* I <= M_v <= m^* I at the exact vertices, and the bounds (square
+roots rounded up, the largest over the vertices). The exact check is the proof;
+``exact_verified`` says it passed.
+
+Solve count and time
+--------------------
+One certificate: a line search on lambda at region 0 (three rates of the grid, then the two
+midpoints around the best), then one solve per fixed-point iteration at the rate found, the
+region grown by 10 % over what it achieved (two iterations on the paper's arm), then one exact
+re-proof.
 """
 
 from __future__ import annotations
 
+import itertools
 import math
 import time
 import warnings
@@ -106,6 +154,7 @@ from ..model.properties import (
     inertia_bounds,
     loop_constants,
     numeric_only,
+    skew_property,
     trig_reduced,
 )
 from .exact import fraction, ldl_psd, solve_exact, sqrt_up
@@ -133,9 +182,13 @@ CHAIN_BOX_PAD = 0.05
 MAX_VERTICES = 64
 #: Relative margin of the SDP's strict inequalities (F <= -margin * scale * I).
 _MARGIN = 1e-7
-#: Growth of the region's guesses between fixed-point iterations.
-_GROW = 0.03
+#: Growth of the region's guesses between fixed-point iterations: the sectors grow slowly with
+#: the region (paper arm, alpha1 = 32: E_v 0.2097 at region 0, 0.2174 at 1.03 x that), so a
+#: 10 % margin closes the fixed point one iteration earlier at a cost below 0.1 % of the bound.
+_GROW = 0.10
 _ITERATIONS = 25
+#: Pose the vertex SDP through cvxpy instead of directly (the tests compare the two).
+_VIA_CVXPY = False
 
 
 class Status(StrEnum):
@@ -259,19 +312,26 @@ class _Vertices:
     G_exact: list[Any] | None
     K: list[np.ndarray] | None
     K_exact: list[Any] | None
+    #: skew form (property (iv) used): vertices of [C(q, v) | K2(q, v)], v over the
+    #: reference's velocity box, K2(q, v) w = C(q, w) v; None: the Mdot-bound form.
+    CK: list[np.ndarray] | None = None
+    CK_exact: list[Any] | None = None
 
     @property
     def count(self) -> int:
-        return len(self.M) * (len(self.G) if self.G else 1) * (len(self.K) if self.K else 1)
+        return len(self.M) * (len(self.G) if self.G else 1) * (len(self.K) if self.K else 1) \
+            * (len(self.CK) if self.CK else 1)
 
     def triples(self, exact: bool = False):
         Ms = self.M_exact if exact else self.M
         Gs = (self.G_exact if exact else self.G) or [None]
         Ks = (self.K_exact if exact else self.K) or [None]
+        CKs = (self.CK_exact if exact else self.CK) or [None]
         for a in Ms:
             for b in Gs:
                 for c in Ks:
-                    yield a, b, c
+                    for d in CKs:
+                        yield a, b, c, d
 
 
 class _LoopModel:
@@ -294,6 +354,12 @@ class _LoopModel:
             Cv = sp.Matrix(model.C).xreplace(dict(zip(model.qd, v, strict=True))) * sp.Matrix(v)
             self._K = Cv.jacobian(v)
             self._M = sp.Matrix(trig_reduced(model.M, q))
+            # the skew form needs (iv), Mdot = C + C^T, proved symbolically for this C
+            self.skew = skew_property(model)[0]
+            w = sp.symbols(f"_w1:{model.n + 1}", real=True)
+            Cw = sp.Matrix(model.C).xreplace(dict(zip(model.qd, w, strict=True)))
+            self._CK = sp.Matrix(model.C).xreplace(dict(zip(model.qd, v, strict=True))
+                                                   ).row_join((Cw * sp.Matrix(v)).jacobian(w))
             self.periodic = [self._trig_only(s) for s in q]
         else:
             self._lc = None
@@ -348,10 +414,15 @@ class _LoopModel:
             return self._global
         return self._lc(box)
 
-    def vertices(self, box: np.ndarray, qd_joint: Sequence[float]) -> _Vertices | None:
+    def vertices(self, box: np.ndarray, qd_joint: Sequence[float],
+                 tube: _Tube | None = None, Ee: float = 0.0) -> _Vertices | None:
         if not self.symbolic:
             return None
-        from ..model.bounds import affine_vertices
+        from ..model.bounds import affine_vertices as box_vertices
+
+        def affine_vertices(M, symbols, bx):  # monomial ranges along the tube where known
+            return box_vertices(M, symbols, bx) if tube is None else \
+                tube.vertices(M, symbols, bx, Ee)
 
         q = list(self.model.q)
         Mv = affine_vertices(self._M, q, box)
@@ -359,8 +430,21 @@ class _LoopModel:
             return None
         Gv = affine_vertices(self._G, q, box)
         vb = np.array([[-w, w] for w in qd_joint])
-        Kv = affine_vertices(self._K, [*q, *self._v], np.vstack([box, vb])) \
-            if any(w > 0 for w in qd_joint) else None
+        moving = any(w > 0 for w in qd_joint)
+        if self.skew:
+            n = self.n
+            CK = affine_vertices(self._CK, [*q, *self._v], np.vstack([box, vb])) if moving \
+                else ([np.zeros((n, 2 * n))], [sp.zeros(n, 2 * n)])
+            if CK is not None:
+                verts = _Vertices(list(Mv[0]), list(Mv[1]),
+                                  None if Gv is None else list(Gv[0]),
+                                  None if Gv is None else list(Gv[1]), None, None,
+                                  list(CK[0]), list(CK[1]))
+                if verts.G and verts.count > MAX_VERTICES:
+                    verts = replace(verts, G=None, G_exact=None)
+                if verts.count <= MAX_VERTICES:
+                    return verts
+        Kv = affine_vertices(self._K, [*q, *self._v], np.vstack([box, vb])) if moving else None
         verts = _Vertices(list(Mv[0]), list(Mv[1]), None if Gv is None else list(Gv[0]),
                           None if Gv is None else list(Gv[1]),
                           None if Kv is None else list(Kv[0]),
@@ -381,6 +465,88 @@ class _LoopModel:
         return float(lo.value), float(hi.value), f"model bounds: {lo.method}"
 
 
+class _Tube:
+    """Ranges of the model's monomials along the reference's tube {(q_d(t) - e, qd_d(t))}.
+
+    The box of q_d loses how the joints move together (the paper's q_d1 and q_d2 never peak
+    at once: q_d1 + q_d2 <= 1.05 where the box allows 1.29), and the gravity stiffness at
+    the box's far corner is what an LMI over the box must stand. Along the tube, with
+    |e_j| <= E_e, each monomial mu(q, v) of M, G and [C | K2] is bounded by interval
+    arithmetic on mu(q_d(t) - E_e s, qd_d(t)) with t in sub-intervals of each piece and
+    s in [-1, 1]^n (outward rounded, so sound); the range used is its intersection with the
+    box's. Gbar, the mean of G on the segment [q_d, q], stays in the tube's hull.
+    """
+
+    SUBINTERVALS = 24
+
+    def __init__(self, model: EulerLagrangeModel, reference: Any, horizon: float | None,
+                 v: Sequence[sp.Symbol]):
+        self.t, self.pieces, _ = reference.sympy_pieces(horizon)
+        n = model.n
+        self.q, self.v = list(model.q), list(v)
+        self.s = sp.symbols(f"_s1:{n + 1}", real=True)
+        self.E = sp.Symbol("_E", positive=True)
+        self._fns: dict[str, list] = {}
+
+    def _compiled(self, monos: list[sp.Expr]) -> list:
+        from ..model.bounds import interval_function
+
+        key = sp.srepr(monos)
+        if key not in self._fns:
+            out = []
+            for t0, t1, ex in self.pieces:
+                rep = {qi: e - self.E * si for qi, e, si in zip(self.q, ex, self.s, strict=True)}
+                rep |= {vi: sp.diff(e, self.t) for vi, e in zip(self.v, ex, strict=True)}
+                subs = [sp.sympify(m).xreplace(rep) for m in monos]
+                out.append((t0, t1, interval_function(subs, [self.t, *self.s, self.E])))
+            self._fns[key] = out
+        return self._fns[key]
+
+    def ranges(self, monos: list[sp.Expr], Ee: float) -> list[tuple[float, float]]:
+        from mpmath import iv
+
+        lo = np.full(len(monos), np.inf)
+        hi = np.full(len(monos), -np.inf)
+        s_iv = [iv.mpf([-1, 1])] * len(self.s)
+        E_iv = iv.mpf([float(Ee), float(Ee)])
+        for t0, t1, f in self._compiled(monos):
+            edges = np.linspace(t0, t1, self.SUBINTERVALS + 1)
+            for a, b in itertools.pairwise(edges):
+                vals = f(iv.mpf([float(a), float(b)]), *s_iv, E_iv)
+                for k, val in enumerate(vals):
+                    a_, b_ = (float(val.a), float(val.b)) if hasattr(val, "a") else \
+                        (float(val), float(val))
+                    lo[k], hi[k] = min(lo[k], a_), max(hi[k], b_)
+        return list(zip(lo.tolist(), hi.tolist(), strict=True))
+
+    def vertices(self, M: sp.Matrix, symbols: Sequence[sp.Symbol], box: np.ndarray,
+                 Ee: float, max_monomials: int = 6):
+        """As :func:`elgain_opt.model.bounds.affine_vertices`, monomials over the tube."""
+        from ..model.bounds import affine_monomials, affine_vertices, interval_function
+
+        A0, monos, mats = affine_monomials(M, symbols)
+        if len(monos) > max_monomials:
+            return None
+        if not monos:
+            return affine_vertices(M, symbols, box, max_monomials=max_monomials)
+        from mpmath import iv
+
+        vals = interval_function(monos, symbols)(*[iv.mpf([float(a), float(b)])
+                                                    for a, b in box])
+        lo_hi = []
+        for val, (a, b) in zip(vals, self.ranges(monos, Ee), strict=True):
+            ba, bb = (float(val.a), float(val.b)) if hasattr(val, "a") else \
+                (float(val), float(val))
+            lo_hi.append((max(a, ba), min(b, bb)))
+        exact = []
+        for corner in itertools.product(*lo_hi):
+            Mv = sp.Matrix(A0)
+            for c, Ak in zip(corner, mats, strict=True):
+                Mv += sp.Rational(c) * Ak
+            exact.append(sp.ImmutableMatrix(Mv))
+        return np.array([np.array(m.tolist(), dtype=float) for m in exact]), exact
+
+
 # ---- the LMI blocks -----------------------------------------------------------------------------
 
 _PI = ((0, 0), (0, 1), (0, 2), (1, 1), (1, 2), (2, 2))
@@ -398,6 +564,7 @@ class _Coeffs:
     m_lo: Any
     m_hi: Any
     U: tuple        # bounds of p, d, nu, delta
+    U_pj: tuple | None = None   # sup |p_i| per joint (vertex form: one multiplier per joint)
 
 
 Rows = list  # a linear map: one dict {column: coefficient} per row
@@ -446,12 +613,15 @@ def _quad(A: Rows, B: Rows, N: int, zero: Any, into: list | None = None, c: Any 
 
 
 def _block(kp, ki, alpha, Mv, Gv, Kv, co: _Coeffs, decoupled: bool, exact: bool,
-           jt: dict[str, Any] | None = None) -> tuple[dict[str, list[list[list[Any]]]], int]:
+           jt: dict[str, Any] | None = None, CKv: Any = None
+           ) -> tuple[dict[str, list[list[list[Any]]]], int]:
     """Constant matrices of one block's quadratic form, grouped by decision variable.
 
     The variables of a block of nb joints: eps~, e, edot (the state), p, d, nu, delta (the
     bounded inputs), D1, D2 (the sectors of Drho), and where needed dg (gravity as a sector)
-    and v0, v1 (M's spread as norm-bounded inputs, decoupled form).
+    and v0, v1 (M's spread as norm-bounded inputs, decoupled form). With ``CKv`` = [C_v | K2_v]
+    (a vertex of C(q, qd_d) and of K2(q, qd_d), skew form): no D2 and no Mdot bound; instead
+    u0 = C(q, edot) eps~, u1 = C(q, edot) e with |u_b| <= c^* E_v |zeta_b| (module docstring).
 
     ``jt`` (decoupled form, one joint, see :func:`_joint_terms`): the joint's own inertia
     centre (``Mv``), spread weight ``w_M``, Gershgorin ceiling ``mu_up``, gravity-stiffness
@@ -459,7 +629,11 @@ def _block(kp, ki, alpha, Mv, Gv, Kv, co: _Coeffs, decoupled: bool, exact: bool,
     L_g.
     """
     nb = len(kp)
-    names = ["eps", "e", "ed", "p", "d", "nu", "de", "d1", "d2"]
+    skew = CKv is not None
+    names = ["eps", "e", "ed", "p", "d", "nu", "de", "d1"] + (["u0", "u1"] if skew else ["d2"])
+    fin = not decoupled  # the constant edot part of V, eddot = a bound by Finsler's slack
+    if fin:
+        names.append("a")
     if Gv is None:
         names.append("dg")
     if decoupled:
@@ -472,10 +646,15 @@ def _block(kp, ki, alpha, Mv, Gv, Kv, co: _Coeffs, decoupled: bool, exact: bool,
     zeta = [V["eps"], V["e"], V["ed"]]
     y = [_lin((1, V["e"]), (-1, V["p"]), (1, V["de"])), V["ed"]]
     R = _lin((-alpha, _mat(KI, V["eps"])), (-alpha, _mat(KP, V["e"])), (-alpha, V["ed"]),
-             (1, V["d1"]), (1, V["d2"]), (-1, V["d"]), (-1, V["nu"]))
+             (1, V["d1"]), (-1, V["d"]), (-1, V["nu"]))
     R = _lin((1, R), (1, V["dg"]) if Gv is None else (-1, _mat(Gv, V["e"])))
     if jt is not None and jt["g_c"]:  # the joint's own gravity stiffness, centre of G_jj
         R = _lin((1, R), (-jt["g_c"], V["e"]))
+    if skew:  # R = M eddot + C(q, qd) edot: the K2 part of C(q, qd) qd_d (module docstring)
+        Cv = [row[:nb] for row in CKv]
+        R = _lin((1, R), (-1, _mat([row[nb:] for row in CKv], V["ed"])))
+    else:
+        R = _lin((1, R), (1, V["d2"]))
     if Kv is not None:
         R = _lin((1, R), (-1, _mat(Kv, V["ed"])))
     I_nb = [[1 if i == j else 0 for j in range(nb)] for i in range(nb)]
@@ -490,20 +669,23 @@ def _block(kp, ki, alpha, Mv, Gv, Kv, co: _Coeffs, decoupled: bool, exact: bool,
             _quad(zeta[a], R, N, zero, Q)
             return
         _quad(zeta[a], My[b], N, zero, Q)
+        if skew:  # + zeta_a^T C(q, qd) zeta_b = zeta_a^T (C_v zeta_b - u_b)
+            _quad(zeta[a], _lin((1, _mat(Cv, zeta[b])), (-1, V["u0" if b == 0 else "u1"])),
+                  N, zero, Q)
         if decoupled:
             _quad(zeta[a], V["v0" if b == 0 else "v1"], N, zero, Q)
 
     def new() -> list:
         return [[zero] * N for _ in range(N)]
 
-    groups: dict[str, list] = {"pi": [], "s": [], "sig": [], "tau": []}
+    groups: dict[str, list] = {"pi": [], "s": [], "sig": [], "tau": [], "fin": []}
     for a, b in _PI:
         k = 1 if a == b else 2
         Q = new()
         mdz(a, b, Q)
         if a != b:
             mdz(b, a, Q)
-        _quad(zeta[a], _lin((k * co.kappa, _mat(I_nb, zeta[b])),
+        _quad(zeta[a], _lin((0 if skew else k * co.kappa, _mat(I_nb, zeta[b])),
                             (k * co.lam / 2, _mat(Mlam, zeta[b]))), N, zero, Q)
         groups["pi"].append(Q)
     X = [*V["eps"], *V["e"]]
@@ -520,11 +702,16 @@ def _block(kp, ki, alpha, Mv, Gv, Kv, co: _Coeffs, decoupled: bool, exact: bool,
             groups["s"].append(Q)
     for nm in ("p", "d", "nu", "de"):
         groups["sig"].append(_quad(V[nm], V[nm], N, zero, None, -1))
+    if _per_joint_p(co, decoupled):  # also |p_i| <= U_p,i: a box inside the ball, more freedom
+        for i in range(nb):
+            groups["sig"].append(_quad([V["p"][i]], [V["p"][i]], N, zero, None, -1))
     t1 = _quad(V["e"], V["e"], N, zero, None, co.a_e * co.a_e)
     _quad(V["d1"], V["d1"], N, zero, t1, -1)
-    t2 = _quad(V["ed"], V["ed"], N, zero, None, co.b * co.b)
-    _quad(V["d2"], V["d2"], N, zero, t2, -1)
-    taus = [t1, t2]
+    taus = [t1]
+    for z, nm in ((V["eps"], "u0"), (V["e"], "u1")) if skew else ((V["ed"], "d2"),):
+        tb = _quad(z, z, N, zero, None, co.b * co.b)
+        _quad(V[nm], V[nm], N, zero, tb, -1)
+        taus.append(tb)
     if Gv is None and jt is not None:
         tg = _quad(V["e"], V["e"], N, zero, None, jt["w_G"])
         taus.append(_quad(V["dg"], V["dg"], N, zero, tg, -1))
@@ -539,7 +726,51 @@ def _block(kp, ki, alpha, Mv, Gv, Kv, co: _Coeffs, decoupled: bool, exact: bool,
             _quad(V[nm], V[nm], N, zero, tb, -1)
             taus.append(tb)
     groups["tau"] = taus
-    return groups, N
+    if decoupled:
+        return groups, N
+    # V0 = xi^T W edot + 1/2 edot^T Y edot (constant): V0' + lam V0 uses a = eddot, which the
+    # slack term 2 (L w)^T (M a - R) ties to the dynamics (Finsler; module docstring)
+    for i in range(2 * nb):
+        for j in range(nb):
+            Q = _quad([X[i]], [V["ed"][j]], N, zero, None, co.lam)
+            _quad([Xd[i]], [V["ed"][j]], N, zero, Q)
+            _quad([X[i]], [V["a"][j]], N, zero, Q)
+            groups["fin"].append(Q)
+    for j in range(nb):
+        for k in range(j, nb):
+            c = 1 if j == k else 2
+            Q = _quad([V["ed"][j]], [V["ed"][k]], N, zero, None, c * co.lam / 2)
+            _quad([V["ed"][j]], [V["a"][k]], N, zero, Q, c / 2)
+            _quad([V["ed"][k]], [V["a"][j]], N, zero, Q, c / 2)
+            groups["fin"].append(Q)
+    gamma = _lin((1, _mat(Mv, V["a"])), (-1, R))  # M a - R = 0 along every solution
+    # inputs bounded by 0 vanish: the form need only be negative where they are 0, so keep the
+    # principal submatrix without them (the SDP is then better conditioned; same statement)
+    U = dict(zip(("p", "d", "nu", "de"), co.U, strict=True))
+    zero_in = {(nm, i) for nm in U for i in range(nb) if not U[nm]}
+    if _per_joint_p(co, decoupled):
+        zero_in |= {("p", i) for i in range(nb) if not co.U_pj[i]}
+    keep = [k * nb + i for k, nm in enumerate(names) for i in range(nb)
+            if (nm, i) not in zero_in]
+    if len(keep) < N:
+        groups = {key: [[[Q[r][c] for c in keep] for r in keep] for Q in mats]
+                  for key, mats in groups.items()}
+    pos = {c: k for k, c in enumerate(keep)}
+    gamma = [{pos[c]: v for c, v in row.items() if c in pos} for row in gamma]
+    Nk = len(keep)
+    for r in range(nb):
+        for c in range(Nk):
+            groups["fin"].append(_quad([{c: 1}], [gamma[r]], Nk, zero))
+    return groups, Nk
+
+
+def _per_joint_p(co: _Coeffs, decoupled: bool) -> bool:
+    return not decoupled and co.U_pj is not None
+
+
+def _input_bounds(co: _Coeffs, decoupled: bool) -> list:
+    """The bounds U_k of the multipliers' inputs, in the order of ``groups["sig"]``."""
+    return [*co.U, *(co.U_pj if _per_joint_p(co, decoupled) else ())]
 
 
 @dataclass
@@ -633,19 +864,20 @@ def _blocks_of(pb: _Problem, exact: bool):
             yield j, g, N
         return
     conv = fraction if exact else float
-    for Mv, Gv, Kv in pb.verts.triples(exact):
+    for Mv, Gv, Kv, CKv in pb.verts.triples(exact):
         Mv = [[conv(x) for x in row] for row in Mv.tolist()]
         Gv = None if Gv is None else [[conv(x) for x in row] for row in Gv.tolist()]
         Kv = None if Kv is None else [[conv(x) for x in row] for row in Kv.tolist()]
-        g, N = _block(kp, ki, alpha, Mv, Gv, Kv, pb.co, False, exact)
+        CKv = None if CKv is None else [[conv(x) for x in row] for row in CKv.tolist()]
+        g, N = _block(kp, ki, alpha, Mv, Gv, Kv, pb.co, False, exact, CKv=CKv)
         yield 0, g, N
 
 
-def _layout(n_s: int, ntau: int) -> dict[str, slice]:
+def _layout(n_s: int, ntau: int, nsig: int = 4) -> dict[str, slice]:
     """Positions of the decision variables in the SDP's vector theta."""
     k = 0
     out = {}
-    for name, size in (("pi", 6), ("s", n_s), ("sig", 4), ("tau", ntau)):
+    for name, size in (("pi", 6), ("s", n_s), ("sig", nsig), ("tau", ntau)):
         out[name] = slice(k, k + size)
         k += size
     out["size"] = k
@@ -653,7 +885,7 @@ def _layout(n_s: int, ntau: int) -> dict[str, slice]:
 
 
 def _theta_groups(groups: dict[str, list]) -> list:
-    return [*groups["pi"], *groups["s"], *groups["sig"], *groups["tau"]]
+    return [*groups["pi"], *groups["s"], *groups["sig"], *groups["tau"], *groups.get("fin", [])]
 
 
 def _assemble_exact(groups: dict[str, list], theta: list[Fraction]) -> list[list[Fraction]]:
@@ -710,9 +942,179 @@ def _p_lo(pb: _Problem, Pi, S_list, block: int, exact: bool = False):
     return P
 
 
+def _n_v0(nb: int) -> int:
+    """Entries of V0 = xi^T W edot + 1/2 edot^T Y edot: W (2 nb x nb), then Y's upper part."""
+    return 2 * nb * nb + nb * (nb + 1) // 2
+
+
+def _v0_matrix(vec: Any, nb: int) -> Any:
+    """The (3 nb)^2 matrix of V0 (order of the "fin" groups of :func:`_block`)."""
+    size = 3 * nb
+    m = [[0] * size for _ in range(size)]
+    k = 0
+    for i in range(2 * nb):
+        for j in range(nb):
+            m[i][2 * nb + j] = m[2 * nb + j][i] = vec[k]
+            k += 1
+    for j in range(nb):
+        for i in range(j, nb):
+            m[2 * nb + j][2 * nb + i] = m[2 * nb + i][2 * nb + j] = vec[k]
+            k += 1
+    return m
+
+
+def _forms(pb: _Problem) -> list[np.ndarray]:
+    """The matrices of the inertia vertices that bound V's form from below (float).
+
+    Vertex form: V = 1/2 x^T P(M(q)) x with P(M) = S (+) 0 + Pi (x) M affine in M, so the
+    ellipsoid {V <= c} lies, for the current M, in {x^T P(M_v-hull) x <= 2 c}; sup of a linear
+    function over it is sqrt(2 c l^T P(M)^{-1} l), convex in P hence largest at a vertex.
+    Decoupled form: the one lower form P_lo (M >= m_* I).
+    """
+    if pb.decoupled:
+        return []
+    return [np.asarray(Mv, float) for Mv in pb.verts.M]
+
+
+def _svec(G: np.ndarray) -> np.ndarray:
+    """Clarabel's PSD-triangle vector: upper triangle by columns, off-diagonals x sqrt 2."""
+    iu = np.triu_indices(G.shape[-1])
+    order = np.lexsort((iu[0], iu[1]))  # column-major
+    r, c = iu[0][order], iu[1][order]
+    w = np.where(r == c, 1.0, math.sqrt(2.0))
+    return G[..., r, c] * w
+
+
+def _solve_vertex(pb: _Problem) -> dict[str, Any]:
+    """The vertex-form SDP of one (lambda, region), posed to Clarabel directly.
+
+    The same problem as the cvxpy form of :func:`_solve_sdp` (minimise t, the largest squared
+    component bound at c = 1), without cvxpy's compilation, which cost more than the solve.
+    Variables z = (theta, t, D); every constraint is G0 + sum_k z_k G_k in a cone.
+    """
+    import clarabel
+    from scipy import sparse
+
+    n = len(pb.kp)
+    ns = (2 * n) * (2 * n + 1) // 2
+    built = list(_blocks_of(pb, exact=False))
+    groups0 = built[0][1]
+    ntau, nsig = len(groups0["tau"]), len(groups0["sig"])
+    nfin = len(groups0.get("fin", []))
+    s0 = 6 + ns
+    f0 = s0 + nsig + ntau
+    n_theta = f0 + nfin
+    it = n_theta
+    use_d = bool(np.any(pb.phi0 > 0))
+    nz = n_theta + 1 + (n if use_d else 0)
+    scale = max(1.0, pb.alpha * float(np.max(pb.kp)))
+    eps = _MARGIN * scale
+    U = [float(u) for u in _input_bounds(pb.co, False)]
+    skew = pb.verts.CK is not None
+    rows_A, rows_b, cones = [], [], []
+
+    def add(kind: str, G0: np.ndarray, Gk: np.ndarray) -> None:
+        """G0 + Gk @ z in the cone (Gk: (..., nz) coefficient array)."""
+        if kind == "psd":
+            size = G0.shape[0]
+            rows_b.append(_svec(G0))
+            rows_A.append(-_svec(np.moveaxis(Gk, -1, 0)).T)
+            cones.append(clarabel.PSDTriangleConeT(size))
+        else:
+            rows_b.append(np.atleast_1d(G0))
+            rows_A.append(-np.atleast_2d(Gk))
+            cones.append(clarabel.ZeroConeT(len(rows_b[-1])) if kind == "zero"
+                         else clarabel.NonnegativeConeT(len(rows_b[-1])))
+
+    zero_sig = [k for k, u in enumerate(U) if not u]
+    if zero_sig:
+        Z = np.zeros((len(zero_sig), nz))
+        for r, k in enumerate(zero_sig):
+            Z[r, s0 + k] = 1.0
+        add("zero", np.zeros(len(zero_sig)), Z)
+    # sigma >= 0, tau >= 0, lam - sigma . U^2 >= 0
+    Nn = np.zeros((nsig + ntau + 1, nz))
+    Nn[np.arange(nsig + ntau), s0 + np.arange(nsig + ntau)] = 1.0
+    Nn[-1, s0: s0 + nsig] = -np.array(U) ** 2
+    g0 = np.zeros(nsig + ntau + 1)
+    g0[-1] = float(pb.co.lam)
+    add("nonneg", g0, Nn)
+    # the linear map theta -> Pi (3 x 3)
+    Pi_map = np.zeros((3, 3, nz))
+    for k, (a, b) in enumerate(_PI):
+        Pi_map[a, b, k] = Pi_map[b, a, k] = 1.0
+    if not skew:
+        add("psd", -eps * np.eye(3), Pi_map)
+    # every vertex block: -F(theta) - eps I >= 0
+    for _, groups, N in built:
+        mats = np.array(_theta_groups(groups), dtype=float)  # (n_theta, N, N)
+        Fk = np.zeros((N, N, nz))
+        Fk[:, :, :n_theta] = -np.moveaxis((mats + np.swapaxes(mats, 1, 2)) / 2, 0, -1)
+        add("psd", -eps * np.eye(N), Fk)
+    # the constant part of V: S (+) 0 + V0, and P(M_v) = that + Pi (x) M_v
+    Sx = np.zeros((3 * n, 3 * n, nz))
+    basis = np.eye(ns)
+    for k in range(ns):
+        Sk = np.array(_s_matrix(basis[k], 2 * n), float)
+        Sx[:2 * n, :2 * n, 6 + k] = Sk
+    if nfin:
+        bv = np.eye(_n_v0(n))
+        for k in range(_n_v0(n)):
+            Sx[:, :, f0 + k] += np.array(_v0_matrix(bv[k], n), float)
+    if use_d:  # V(0) <= 1/2 phi0^T diag(D) phi0 <= 1
+        for m_ in (pb.co.m_hi, pb.co.m_lo):
+            G = np.zeros((n, n, nz))
+            G[np.arange(n), np.arange(n), n_theta + 1 + np.arange(n)] = 1.0
+            G -= Sx[:n, :n] + float(m_) * Pi_map[0, 0][None, None, :] * np.eye(n)[:, :, None]
+            add("psd", np.zeros((n, n)), G)
+        row = np.zeros((n + 1, nz))
+        row[np.arange(n), n_theta + 1 + np.arange(n)] = 1.0
+        row[-1, n_theta + 1:] = -pb.phi0 ** 2
+        add("nonneg", np.r_[np.zeros(n), 2.0], row)
+    size = 3 * n
+    for Mv in _forms(pb):
+        P = Sx + np.einsum("abz,ij->aibjz", Pi_map, Mv).reshape(size, size, nz)
+        for k in range(size):
+            G = np.zeros((size + 1, size + 1, nz))
+            G[:size, :size] = P
+            G[size, size, it] = 0.5
+            G0 = np.zeros((size + 1, size + 1))
+            G0[k, size] = G0[size, k] = 1.0
+            add("psd", G0, G)
+    A = sparse.csc_matrix(np.vstack(rows_A))
+    b = np.concatenate(rows_b)
+    q = np.zeros(nz)
+    q[it] = 1.0
+    settings = clarabel.DefaultSettings()
+    settings.verbose = False
+    # measured on the paper's arm: without the chordal decomposition of the small Schur
+    # cones and with the single-threaded QDLDL, each solve is about 30 % faster
+    settings.chordal_decomposition_enable = False
+    settings.direct_solve_method = "qdldl"
+    solver = clarabel.DefaultSolver(sparse.csc_matrix((nz, nz)), q, A, b, cones, settings)
+    out = solver.solve()
+    status = str(out.status)
+    if status not in ("Solved", "AlmostSolved"):
+        return {"failed": status}
+    z = np.array(out.x, dtype=float)
+    th = z[:n_theta].copy()
+    th[s0: f0] = np.maximum(th[s0: f0], 0.0)
+    Pi_v = np.array(_pi_matrix(th[:6]), dtype=float)
+    S_v = np.array(_s_matrix(th[6: 6 + ns], 2 * n), dtype=float)
+    S_full = np.pad(S_v, (0, n))
+    if nfin:
+        S_full = S_full + np.array(_v0_matrix(th[f0: f0 + _n_v0(n)], n), float)
+    return {"theta": th, "Pi": Pi_v, "S": [S_full], "sig": th[s0: s0 + nsig],
+            "tau": th[s0 + nsig: f0], "t": float(z[it]), "ns": ns, "nsig": nsig,
+            "ntau": ntau, "nfin": nfin, "nblocks": 1}
+
+
 def _solve_sdp(pb: _Problem) -> dict[str, Any] | None:
     """The SDP of one (lambda, region): minimise the largest component bound (c = 1)."""
     import cvxpy as cp
+
+    if not pb.decoupled and not _VIA_CVXPY:
+        return _solve_vertex(pb)
 
     n = len(pb.kp)
     nb = 1 if pb.decoupled else n
@@ -720,22 +1122,28 @@ def _solve_sdp(pb: _Problem) -> dict[str, Any] | None:
     ns = (2 * nb) * (2 * nb + 1) // 2
     built = list(_blocks_of(pb, exact=False))
     ntau = len(built[0][1]["tau"])
-    # theta = [Pi (6), S (ns per block), sigma (4), tau (ntau)]
-    n_theta = 6 + ns * nblocks + 4 + ntau
+    nsig = len(built[0][1]["sig"])
+    nfin = len(built[0][1].get("fin", []))
+    # theta = [Pi (6), S (ns per block), sigma (nsig), tau (ntau), W, Y, L (nfin)]
+    s0 = 6 + ns * nblocks
+    n_theta = s0 + nsig + ntau + nfin
     theta = cp.Variable(n_theta)
     t = cp.Variable()
-    sig = theta[6 + ns * nblocks: 10 + ns * nblocks]
-    tau = theta[10 + ns * nblocks:]
+    sig = theta[s0: s0 + nsig]
+    tau = theta[s0 + nsig: s0 + nsig + ntau]
     scale = max(1.0, pb.alpha * float(np.max(pb.kp)))
     eps = _MARGIN * scale
-    cons = [sig >= 0, tau >= 0, sig @ np.array([float(u) ** 2 for u in pb.co.U]) <= pb.co.lam]
+    U = _input_bounds(pb.co, pb.decoupled)
+    cons = [sig >= 0, tau >= 0, sig @ np.array([float(u) ** 2 for u in U]) <= pb.co.lam]
+    cons += [sig[k] == 0 for k, u in enumerate(U) if not u]  # a vanished input (see _block)
     Pi = cp.bmat(_pi_matrix([theta[k] for k in range(6)]))
-    cons.append(Pi >> eps * np.eye(3))
+    skew = not pb.decoupled and pb.verts.CK is not None
+    if not skew:  # the Mdot bound kappa Pi (x) I needs Pi >= 0; the skew form uses (iv)
+        cons.append(Pi >> eps * np.eye(3))
     for blk, groups, N in built:
         mats = _theta_groups(groups)
         # columns of the block's matrix in theta: Pi, its own S, sigma, tau
-        cols = [*range(6), *range(6 + ns * blk, 6 + ns * (blk + 1)),
-                *range(6 + ns * nblocks, n_theta)]
+        cols = [*range(6), *range(6 + ns * blk, 6 + ns * (blk + 1)), *range(s0, n_theta)]
         A = np.zeros((N * N, n_theta))
         for c, B in zip(cols, mats, strict=True):
             A[:, c] = np.asarray(B, float).ravel()
@@ -751,20 +1159,29 @@ def _solve_sdp(pb: _Problem) -> dict[str, Any] | None:
             for j in range(n):
                 cons.append(S_blocks[j][0, 0] + ups[j] * Pi[0, 0] <= D[j])
         else:
-            cons.append(cp.diag(D) - S_blocks[0][:n, :n] - pb.co.m_hi * Pi[0, 0] * np.eye(n)
-                        >> 0)
+            for m_ in (pb.co.m_hi, pb.co.m_lo):  # V(0) <= 1/2 phi0^T D phi0 whatever Pi_00's sign
+                cons.append(cp.diag(D) - S_blocks[0][:n, :n] - m_ * Pi[0, 0] * np.eye(n) >> 0)
         cons.append(D @ (pb.phi0 ** 2) <= 2)
     Z1 = np.zeros((2 * nb, nb))
     floors = [pb.co.m_lo] * nblocks if not (pb.decoupled and pb.joint is not None) else \
         [t["floor"] for t in _joint_terms(pb.joint, float, pb.co.m_lo)]
+    forms = _forms(pb)
+    f0 = s0 + nsig + ntau
     for blk in range(nblocks):
-        P = cp.bmat([[S_blocks[blk], Z1], [Z1.T, np.zeros((nb, nb))]]) + \
-            cp.kron(Pi, floors[blk] * np.eye(nb))
+        Sx = cp.bmat([[S_blocks[blk], Z1], [Z1.T, np.zeros((nb, nb))]])
+        if nfin:
+            basis = np.eye(_n_v0(nb))
+            Sx = Sx + sum(theta[f0 + k] * np.array(_v0_matrix(basis[k], nb), float)
+                          for k in range(_n_v0(nb)))
+        Ps = [Sx + cp.kron(Pi, Mv) for Mv in forms] if forms else \
+            [Sx + cp.kron(Pi, floors[blk] * np.eye(nb))]
         size = 3 * nb
-        for k in range(size):
-            ell = np.zeros((size, 1))
-            ell[k] = 1.0
-            cons.append(cp.bmat([[P, ell], [ell.T, cp.reshape(t / 2, (1, 1), order="C")]]) >> 0)
+        for P in Ps:
+            for k in range(size):
+                ell = np.zeros((size, 1))
+                ell[k] = 1.0
+                cons.append(cp.bmat([[P, ell], [ell.T, cp.reshape(t / 2, (1, 1), order="C")]])
+                            >> 0)
     prob = cp.Problem(cp.Minimize(t), cons)
     try:
         with warnings.catch_warnings():
@@ -772,16 +1189,20 @@ def _solve_sdp(pb: _Problem) -> dict[str, Any] | None:
             prob.solve(solver=cp.CLARABEL, warm_start=False)
     except cp.error.SolverError:
         return {"failed": "solver_error"}
-    if prob.status != cp.OPTIMAL:
+    # an inaccurate solution is only a candidate, like every other: the exact re-proof decides
+    if prob.status not in (cp.OPTIMAL, cp.OPTIMAL_INACCURATE) or theta.value is None:
         return {"failed": str(prob.status)}
     th = np.array(theta.value, dtype=float)
-    th[6 + ns * nblocks:] = np.maximum(th[6 + ns * nblocks:], 0.0)
+    th[s0: s0 + nsig + ntau] = np.maximum(th[s0: s0 + nsig + ntau], 0.0)
     Pi_v = np.array(_pi_matrix(th[:6]), dtype=float)
     S_v = [np.array(_s_matrix(th[6 + ns * b: 6 + ns * (b + 1)], 2 * nb), dtype=float)
            for b in range(nblocks)]
-    return {"theta": th, "Pi": Pi_v, "S": S_v, "sig": th[6 + ns * nblocks: 10 + ns * nblocks],
-            "tau": th[10 + ns * nblocks:], "t": float(t.value), "ns": ns,
-            "nblocks": nblocks}
+    if nfin:  # S_v then carries the whole constant part of V: S (+) 0 + V0
+        S_v = [np.array(_v0_matrix(th[f0: f0 + _n_v0(nb)], nb), float) + np.pad(S_v[0],
+                                                                                   (0, nb))]
+    return {"theta": th, "Pi": Pi_v, "S": S_v, "sig": th[s0: s0 + nsig],
+            "tau": th[s0 + nsig: s0 + nsig + ntau], "t": float(t.value), "ns": ns,
+            "nsig": nsig, "ntau": ntau, "nfin": nfin, "nblocks": nblocks}
 
 
 # ---- coefficients, region -----------------------------------------------------------------------
@@ -821,7 +1242,9 @@ def _coeffs(num: Callable[[Any], Any], lam, lc: LoopConstants, rb: ReferenceBoun
     a_e = L_M * Q2 + L_C * Q1 * Q1
     b = cst * Ev + (0 if k_vertex else 2 * cst * Q1)
     U_p = f(rb.dID) / (a * kimin)
+    U_pj = None
     if rb.dID_joint is not None:  # also |p|_2^2 <= sum_i (sup|ID_i'| / (alpha K_I,i))^2
+        U_pj = tuple(f(d) / (a * f(k)) for d, k in zip(rb.dID_joint, ki, strict=True))
         per_joint = f(sqrt_up(sum((fraction(d) / (fraction(alpha) * fraction(k))) ** 2
                                   for d, k in zip(rb.dID_joint, ki, strict=True))))
         U_p = min(U_p, per_joint)
@@ -831,7 +1254,7 @@ def _coeffs(num: Callable[[Any], Any], lam, lc: LoopConstants, rb: ReferenceBoun
     base = a * dtf * (kim * (Ee + sq_n * Nq) + kpm * Ev + (a * H + A_D + Df) / mlo) \
         + a * sq_n * (kpm * Nq + Nv)
     U_nu = base / room if room > 0 else f(math.inf) if num is float else None
-    return _Coeffs(f(lam), kappa, a_e, b, L_g, mlo, mhi, (U_p, Df, U_nu, U_de)), room
+    return _Coeffs(f(lam), kappa, a_e, b, L_g, mlo, mhi, (U_p, Df, U_nu, U_de), U_pj), room
 
 
 def _region_float(pb: _Problem, sol: dict[str, Any]) -> tuple[_Region, np.ndarray]:
@@ -848,18 +1271,41 @@ def _region_float(pb: _Problem, sol: dict[str, Any]) -> tuple[_Region, np.ndarra
             ev, ee = max(ev, comps[2, j]), max(ee, comps[1, j])
             hh = max(hh, math.sqrt(max(2 * a_h @ Pinv @ a_h, 0.0)))
         return _Region(ev, ee, hh), comps
-    Pinv = np.linalg.inv(_p_lo(pb, sol["Pi"], sol["S"], 0))
-    comps = np.sqrt(np.maximum(2 * np.diag(Pinv), 0.0)).reshape(3, n)
+    # vertex form: the largest over the inertia vertices of the form P(M_v) (see _forms)
+    Sx = np.zeros((3 * n, 3 * n))
+    S0 = np.asarray(sol["S"][0], float)
+    Sx[:len(S0), :len(S0)] = S0
+    Pinvs = [np.linalg.inv(Sx + np.kron(sol["Pi"], Mv)) for Mv in _forms(pb)]
+    comps = np.sqrt(np.maximum(2 * np.max([np.diag(Pi_) for Pi_ in Pinvs], axis=0),
+                               0.0)).reshape(3, n)
     eye, Z = np.eye(n), np.zeros((n, n))
 
     def sup2(A: np.ndarray) -> float:
-        return math.sqrt(max(2 * float(np.linalg.eigvalsh(A @ Pinv @ A.T).max()), 0.0))
+        return math.sqrt(max(2 * max(float(np.linalg.eigvalsh(A @ Pinv @ A.T).max())
+                                     for Pinv in Pinvs), 0.0))
 
     return _Region(sup2(np.hstack([Z, Z, eye])), sup2(np.hstack([Z, eye, Z])),
                    sup2(np.hstack([np.diag(pb.ki), np.diag(pb.kp), eye]))), comps
 
 
 # ---- exact re-proof -----------------------------------------------------------------------------
+
+def _exact_forms(pb: _Problem, Pi: Any, S: list) -> Any:
+    """(block, exact P) pairs bounding V's form (see :func:`_forms`)."""
+    if pb.decoupled:
+        for blk in range(len(S)):
+            yield blk, _p_lo(pb, Pi, S, blk, exact=True)
+        return
+    n = len(pb.kp)
+    for Mv in pb.verts.M_exact:
+        Me = [[fraction(x) for x in row] for row in Mv.tolist()]
+        P = [[Pi[a][b] * Me[i][j] for b in range(3) for j in range(n)]
+             for a in range(3) for i in range(n)]
+        for i in range(len(S[0])):
+            for j in range(len(S[0])):
+                P[i][j] += S[0][i][j]
+        yield 0, P
+
 
 def _exact_proof(pb_float: _Problem, sol: dict[str, Any], reg: _Region, num_inputs: dict,
                  ) -> tuple[bool, str, dict[str, float], dict[str, Any]]:
@@ -873,10 +1319,13 @@ def _exact_proof(pb_float: _Problem, sol: dict[str, Any], reg: _Region, num_inpu
     theta = [Fraction(float(v)) for v in sol["theta"]]
     ns, nblocks = sol["ns"], sol["nblocks"]
     nb = 1 if pb.decoupled else n
+    s0 = 6 + ns * nblocks
     Pi = _pi_matrix(theta[:6])
     S = [_s_matrix(theta[6 + ns * k: 6 + ns * (k + 1)], 2 * nb) for k in range(nblocks)]
-    sig = theta[6 + ns * nblocks: 10 + ns * nblocks]
-    if not ldl_psd(Pi).psd:
+    sig = theta[s0: s0 + sol.get("nsig", 4)]
+    nfin = sol.get("nfin", 0)
+    skew = not pb.decoupled and pb.verts.CK is not None
+    if not skew and not ldl_psd(Pi).psd:  # the Mdot bound needs Pi >= 0 (not the skew form)
         return False, "Pi >= 0 not proved exactly", margins, {}
     for blk, groups, _ in _blocks_of(pb, exact=True):
         th = [*theta[:6], *theta[6 + ns * blk: 6 + ns * (blk + 1)], *theta[6 + ns * nblocks:]]
@@ -886,7 +1335,8 @@ def _exact_proof(pb_float: _Problem, sol: dict[str, Any], reg: _Region, num_inpu
             return False, f"LMI block {blk} not negative semidefinite in exact arithmetic " \
                           f"({proof.reason})", margins, {}
     # the level c = max(sum sigma U^2 / lambda, V(0))
-    level = sum(s_ * u * u for s_, u in zip(sig, co.U, strict=True)) / co.lam
+    level = sum(s_ * u * u for s_, u in zip(sig, _input_bounds(co, pb.decoupled), strict=True)
+                ) / co.lam
     phi0 = [fraction(v) for v in pb_float.phi0]
     v0 = Fraction(0)
     if any(phi0):
@@ -895,21 +1345,27 @@ def _exact_proof(pb_float: _Problem, sol: dict[str, Any], reg: _Region, num_inpu
                 [t["mu_up"] for t in _joint_terms(pb.joint, fraction, co.m_lo)]
             v0 = sum(abs(S[j][0][0] + ups[j] * Pi[0][0]) * phi0[j] ** 2 for j in range(n)) / 2
         else:
-            Q = [[S[0][i][j] + (co.m_hi * Pi[0][0] if i == j else 0) for j in range(n)]
+            m0 = co.m_hi if Pi[0][0] >= 0 else co.m_lo  # Pi_00 M <= m0 Pi_00 I
+            Q = [[S[0][i][j] + (m0 * Pi[0][0] if i == j else 0) for j in range(n)]
                  for i in range(n)]
             v0 = sum(abs(Q[i][j]) * phi0[i] * phi0[j] for i in range(n) for j in range(n)) / 2
+    if nfin:  # the constant edot part V0 (eps~ untouched, so V(0) above is unchanged)
+        f0 = s0 + sol["nsig"] + sol["ntau"]
+        V0 = _v0_matrix(theta[f0: f0 + _n_v0(nb)], nb)
+        S = [[[V0[i][j] + (S[0][i][j] if i < 2 * nb and j < 2 * nb else 0)
+               for j in range(3 * nb)] for i in range(3 * nb)]]
     c = max(level, v0, Fraction(1, 10 ** 30))
     margins["level_c"] = float(c)
-    # P_lo > 0 and the region's strict inequalities sup < R (1 - 1e-9), as Schur complements
+    # P > 0 and the region's strict inequalities sup < R (1 - 1e-9), as Schur complements, for
+    # P = P_lo (decoupled) or P = P(M_v) at every exact inertia vertex (vertex form, _forms)
     shrink = 1 - Fraction(1, 10 ** 9)
     targets = {"edot": fraction(reg.Ev) * shrink, "e": fraction(reg.Ee) * shrink,
                "h": fraction(reg.H) * shrink}
     kp = [fraction(v) for v in pb_float.kp]
     ki = [fraction(v) for v in pb_float.ki]
-    comps = [[None] * n for _ in range(3)]
-    hvals = [None] * n
-    for blk in range(nblocks):
-        P = _p_lo(pb, Pi, S, blk, exact=True)
+    comps = [[0.0] * n for _ in range(3)]
+    hvals = [0.0] * n
+    for blk, P in _exact_forms(pb, Pi, S):
         if not ldl_psd(P).definite:
             return False, "P_lo > 0 not proved exactly", margins, {}
         size = len(P)
@@ -937,10 +1393,11 @@ def _exact_proof(pb_float: _Problem, sol: dict[str, Any], reg: _Region, num_inpu
                 ell = [Fraction(0)] * size
                 ell[k * nb + r] = Fraction(1)
                 y = solve_exact(P, ell)
-                comps[k][j] = sqrt_up(2 * c * y[k * nb + r])
+                comps[k][j] = max(comps[k][j], sqrt_up(2 * c * y[k * nb + r]))
             a_h = rows["h"][r]
             y = solve_exact(P, a_h)
-            hvals[j] = sqrt_up(2 * c * sum(a * b for a, b in zip(a_h, y, strict=True)))
+            hvals[j] = max(hvals[j], sqrt_up(2 * c * sum(a * b for a, b in zip(a_h, y,
+                                                                                 strict=True))))
     return True, "", margins, {"comps": comps, "h": hvals, "c": c, "co": co}
 
 
@@ -995,12 +1452,12 @@ def _not_proved(what: str, by: float | None, method: str, reg: RegulationTest | 
 
 def _attempt(template: _Problem, lams: Sequence[float], best: Any) -> Any:
     """Solve the SDP at each decay rate; keep the smallest bound (problem, solution, lambda)."""
-    for lam0 in lams:
-        for lam in (lam0, lam0 * 0.93):  # a solve that fails: try a nearby rate once
-            cand = replace(template, co=replace(template.co, lam=lam))
+    for lam in lams:
+        cand = replace(template, co=replace(template.co, lam=lam))
+        found = _solve_sdp(cand)
+        if "failed" in found and template.decoupled:  # a nearby rate once (as before)
+            cand = replace(template, co=replace(template.co, lam=lam * 0.93))
             found = _solve_sdp(cand)
-            if "failed" not in found:
-                break
         if "failed" not in found and (best is None or found["t"] < best[1]["t"]):
             best = (cand, found, lam)
     return best
@@ -1063,6 +1520,8 @@ def closed_loop_certificate(gains: Any, model: EulerLagrangeModel, *, reference:
     lm = _loop_model(model)
     rb = _ref_bounds(model, reference, lm, horizon)
     regulation = rb.method.startswith("regulation")
+    tube = _Tube(model, reference, horizon, lm._v) \
+        if lm.symbolic and hasattr(reference, "sympy_pieces") else None
     timings["model_and_reference"] = time.perf_counter() - t0
     n = model.n
     kp, ki, alpha = np.asarray(g.kp, float), np.asarray(g.ki, float), float(g.alpha)
@@ -1111,7 +1570,7 @@ def closed_loop_certificate(gains: Any, model: EulerLagrangeModel, *, reference:
                                "must stay where the model bounds are certified)", -slack,
                                method, reg, assumptions, timings)
         lc = lm.constants(qbox)
-        verts = None if decoupled else lm.vertices(qbox, rb_it.qd_joint)
+        verts = None if decoupled else lm.vertices(qbox, rb_it.qd_joint, tube, region.Ee)
         dec = verts is None
         method = "decoupled" if dec else "vertex"
         m_lo, m_hi, m_how = lm.inertia(verts)
@@ -1125,7 +1584,8 @@ def closed_loop_certificate(gains: Any, model: EulerLagrangeModel, *, reference:
                                assumptions, timings)
         inputs = dict(lam=1.0, lc=lc, rb=rb_it, reg=region, kp=kp, ki=ki, alpha=alpha, D=D,
                       dt=0.0 if dt is None else dt, noise=noise, m_lo=m_lo, m_hi=m_hi,
-                      k_vertex=bool(verts is not None and verts.K is not None), n=n)
+                      k_vertex=bool(verts is not None and (verts.K is not None
+                                                            or verts.CK is not None)), n=n)
         co, room = _coeffs(float, **inputs)
         if room <= 0:
             return _not_proved("sampling: alpha dt < m_* fails", -room, method, reg,

@@ -266,3 +266,73 @@ def test_three_link_arm_diverging_gains_disproved():
     assert np.linalg.eigvals(A).real.max() > 0
     run = eo.simulate(arm, g, ref, duration=16.0, dt=DT, bounds=False)
     assert run.diverged
+
+
+# ---- the vertex form's pieces (skew form, Finsler slack, tube, direct Clarabel) --------------
+
+def test_tube_ranges_contain_the_monomials_along_the_tube(paper):
+    """The tube's interval ranges (sound by outward rounding) contain every sampled value of
+    the monomials of M, G and [C | K2] at q = q_d(t) - e, v = qd_d(t), |e_j| <= E_e."""
+    import sympy as sp
+
+    from elgain_opt.certify.closed_loop import _loop_model, _Tube
+    from elgain_opt.model.bounds import affine_monomials
+
+    lm = _loop_model(paper)
+    tube = _Tube(paper, PAPER_REFERENCE, None, lm._v)
+    Ee = 0.3
+    rng = np.random.default_rng(1)
+    t_s, pieces, _ = PAPER_REFERENCE.sympy_pieces(None)
+    q, v = list(paper.q), list(lm._v)
+    for mat, syms in ((lm._M, q), (lm._G, q), (lm._CK, [*q, *v])):
+        _, monos, _ = affine_monomials(mat, syms)
+        ranges = tube.ranges(monos, Ee)
+        f = sp.lambdify(syms, monos, "numpy")
+        for t0, t1, ex in pieces:
+            qd = sp.lambdify(t_s, ex, "numpy")
+            vd = sp.lambdify(t_s, [sp.diff(e, t_s) for e in ex], "numpy")
+            for tt in rng.uniform(t0, t1, 200):
+                e = rng.uniform(-Ee, Ee, paper.n)
+                args = [*(np.asarray(qd(tt), float) - e)]
+                if len(syms) > paper.n:
+                    args += list(np.asarray(vd(tt), float))
+                for val, (lo, hi) in zip(f(*args), ranges, strict=True):
+                    assert lo - 1e-12 <= float(val) <= hi + 1e-12
+    # and the tube is tighter than the box where the joints do not peak together: along it
+    # q1 + q2 <= 1.05 + 2 E_e, at the box's corner 1.29 + 2 E_e
+    _, monos, _ = affine_monomials(lm._G, q)
+    k = [str(m) for m in monos].index("cos(q1 + q2)")
+    assert tube.ranges(monos, Ee)[k][0] > math.cos(1.29 + 2 * Ee) + 0.15
+
+
+def test_direct_clarabel_matches_the_cvxpy_form(paper, monkeypatch):
+    """The vertex SDP posed to Clarabel directly (svec layout, cones) is the cvxpy problem."""
+    from dataclasses import replace as _replace
+
+    import elgain_opt.certify.closed_loop as cl
+    from elgain_opt.certify.reference import NoiseBound
+
+    lm = cl._loop_model(paper)
+    rb = cl._ref_bounds(paper, PAPER_REFERENCE, lm, None)
+    g = eo.PIDGains([15, 15], [15, 15], 2, 32)
+    kp, ki = np.array(g.kp, float), np.array(g.ki, float)
+    region = cl._Region(0.2, 0.07, 0.4)
+    qbox = np.array(rb.box) + np.array([-1.0, 1.0]) * region.Ee
+    verts = lm.vertices(qbox, rb.qd_joint, cl._Tube(paper, PAPER_REFERENCE, None, lm._v),
+                        region.Ee)
+    m_lo, m_hi, _ = lm.inertia(verts)
+    co, _ = cl._coeffs(float, lam=1.0, lc=lm.constants(qbox), rb=rb, reg=region, kp=kp, ki=ki,
+                       alpha=float(g.alpha), D=D_BOUND, dt=DT, noise=NoiseBound(), m_lo=m_lo,
+                       m_hi=m_hi, k_vertex=True, n=2)
+    pb = cl._Problem(kp, ki, float(g.alpha), False, verts, _replace(co, lam=1.0),
+                     np.zeros(2))
+    direct = cl._solve_vertex(pb)
+    monkeypatch.setattr(cl, "_VIA_CVXPY", True)
+    via_cvxpy = cl._solve_sdp(pb)
+    assert "failed" not in direct and "failed" not in via_cvxpy
+    # the same optimum up to the solvers' tolerance (cvxpy's stops a little higher here)
+    assert 0.95 * via_cvxpy["t"] <= direct["t"] <= via_cvxpy["t"] * (1 + 1e-3)
+    # and the direct solution satisfies the LMI blocks of the problem (floating check)
+    for _, groups, _ in cl._blocks_of(pb, exact=False):
+        F = np.tensordot(direct["theta"], np.array(cl._theta_groups(groups), float), 1)
+        assert np.linalg.eigvalsh((F + F.T) / 2).max() < 0
