@@ -54,9 +54,10 @@ form is only required negative on the subspace where they are zero. It is checke
     any bound of Mdot. For b = eps~, e: C(q, qd) zeta_b = C(q, qd_d) zeta_b - u_b with
     u_b = C(q, edot) zeta_b, |u_b| <= c^* E_v |zeta_b| ((3.4)), a sector with its own
     multiplier. The vertices are those of (M, Gbar, [C | K2](q, qd_d)); Pi need not be >= 0.
-  - *Mdot form* (without (iv)): 1/2 zeta^T (Pi (x) Mdot) zeta <= L_M |qd| / 2
-    zeta^T (Pi (x) I) zeta with Pi >= 0, and Drho's C(q, edot) edot as a sector (the form
-    above the skew one, kept for models whose C breaks (iv)); vertices of (M, Gbar, Kc).
+  - *Mdot form* (for a C that breaks (iv), or too many vertices): 1/2 zeta^T (Pi (x) Mdot)
+    zeta <= L_M |qd| / 2 zeta^T (Pi (x) I) zeta with Pi >= 0 (|qd| <= Q1 + E_v), and Drho
+    = D1 - Gbar e - Kc(q, qd_d) edot + C(q, edot) edot with |C(q, edot) edot| <= c^* E_v
+    |edot| as a sector; vertices of (M, Gbar, Kc).
 
   In both, V0 = xi^T W edot + 1/2 edot^T Y edot (W, Y constant) adds the freedom of a
   general constant P in the edot rows that the M-weighted part lacks (its edot block is
@@ -122,12 +123,15 @@ at every inertia vertex), m_* I <= M_v <= m^* I at the exact vertices, and the b
 roots rounded up, the largest over the vertices). The exact check is the proof;
 ``exact_verified`` says it passed.
 
-Solve count and time
+Solve count and size
 --------------------
 One certificate: a line search on lambda at region 0 (three rates of the grid, then the two
 midpoints around the best), then one solve per fixed-point iteration at the rate found, the
-region grown by 10 % over what it achieved (two iterations on the paper's arm), then one exact
-re-proof.
+region grown by 10 % over what it achieved, then one exact re-proof. An interior point's
+cost grows with the square of each PSD cone's svec length, so the vertex blocks are kept
+small: inputs with bound 0 are dropped, and p - delta and d + nu enter as one input each
+(they enter the dynamics in the same direction, so one multiplier for the sum, bounded by the
+sum of the bounds, is as good as two).
 """
 
 from __future__ import annotations
@@ -189,6 +193,7 @@ _GROW = 0.10
 _ITERATIONS = 25
 #: Pose the vertex SDP through cvxpy instead of directly (the tests compare the two).
 _VIA_CVXPY = False
+_VERBOSE = False
 
 
 class Status(StrEnum):
@@ -630,7 +635,12 @@ def _block(kp, ki, alpha, Mv, Gv, Kv, co: _Coeffs, decoupled: bool, exact: bool,
     """
     nb = len(kp)
     skew = CKv is not None
-    names = ["eps", "e", "ed", "p", "d", "nu", "de", "d1"] + (["u0", "u1"] if skew else ["d2"])
+    # vertex form: p - delta and d + nu enter as one input each (the same direction, so one
+    # multiplier for the sum, bounded by the sum of the bounds, loses nothing); the PSD
+    # cones then have 4 fewer rows, which is what the interior point's cost grows with
+    merged = not decoupled
+    names = ["eps", "e", "ed", "p", "d"] + ([] if merged else ["nu", "de"]) + ["d1"] \
+        + (["u0", "u1"] if skew else ["d2"])
     fin = not decoupled  # the constant edot part of V, eddot = a bound by Finsler's slack
     if fin:
         names.append("a")
@@ -644,9 +654,12 @@ def _block(kp, ki, alpha, Mv, Gv, Kv, co: _Coeffs, decoupled: bool, exact: bool,
     KP = [[kp[i] if i == j else 0 for j in range(nb)] for i in range(nb)]
     KI = [[ki[i] if i == j else 0 for j in range(nb)] for i in range(nb)]
     zeta = [V["eps"], V["e"], V["ed"]]
-    y = [_lin((1, V["e"]), (-1, V["p"]), (1, V["de"])), V["ed"]]
+    y = [_lin((1, V["e"]), (-1, V["p"])) if merged else
+         _lin((1, V["e"]), (-1, V["p"]), (1, V["de"])), V["ed"]]
     R = _lin((-alpha, _mat(KI, V["eps"])), (-alpha, _mat(KP, V["e"])), (-alpha, V["ed"]),
-             (1, V["d1"]), (-1, V["d"]), (-1, V["nu"]))
+             (1, V["d1"]), (-1, V["d"]))
+    if not merged:
+        R = _lin((1, R), (-1, V["nu"]))
     R = _lin((1, R), (1, V["dg"]) if Gv is None else (-1, _mat(Gv, V["e"])))
     if jt is not None and jt["g_c"]:  # the joint's own gravity stiffness, centre of G_jj
         R = _lin((1, R), (-jt["g_c"], V["e"]))
@@ -701,7 +714,7 @@ def _block(kp, ki, alpha, Mv, Gv, Kv, co: _Coeffs, decoupled: bool, exact: bool,
                 _quad([X[u]], [X[w]], N, zero, Q, half)
             groups["s"].append(Q)
     for nm in ("p", "d", "nu", "de"):
-        groups["sig"].append(_quad(V[nm], V[nm], N, zero, None, -1))
+        groups["sig"].append(_quad(V[nm], V[nm], N, zero, None, -1) if nm in V else new())
     if _per_joint_p(co, decoupled):  # also |p_i| <= U_p,i: a box inside the ball, more freedom
         for i in range(nb):
             groups["sig"].append(_quad([V["p"][i]], [V["p"][i]], N, zero, None, -1))
@@ -746,7 +759,7 @@ def _block(kp, ki, alpha, Mv, Gv, Kv, co: _Coeffs, decoupled: bool, exact: bool,
     gamma = _lin((1, _mat(Mv, V["a"])), (-1, R))  # M a - R = 0 along every solution
     # inputs bounded by 0 vanish: the form need only be negative where they are 0, so keep the
     # principal submatrix without them (the SDP is then better conditioned; same statement)
-    U = dict(zip(("p", "d", "nu", "de"), co.U, strict=True))
+    U = dict(zip(("p", "d", "nu", "de"), _input_bounds(co, False)[:4], strict=True))
     zero_in = {(nm, i) for nm in U for i in range(nb) if not U[nm]}
     if _per_joint_p(co, decoupled):
         zero_in |= {("p", i) for i in range(nb) if not co.U_pj[i]}
@@ -769,8 +782,16 @@ def _per_joint_p(co: _Coeffs, decoupled: bool) -> bool:
 
 
 def _input_bounds(co: _Coeffs, decoupled: bool) -> list:
-    """The bounds U_k of the multipliers' inputs, in the order of ``groups["sig"]``."""
-    return [*co.U, *(co.U_pj if _per_joint_p(co, decoupled) else ())]
+    """The bounds U_k of the multipliers' inputs, in the order of ``groups["sig"]``.
+
+    Vertex form: the inputs are p - delta (|.| <= U_p + U_delta, per joint U_p,i + U_delta)
+    and d + nu (|.| <= D + U_nu); the slots of nu and delta are empty (bound 0).
+    """
+    if decoupled:
+        return list(co.U)
+    U_p, D, U_nu, U_de = co.U
+    out = [U_p + U_de, D + U_nu, 0 * U_nu, 0 * U_de]
+    return out + ([u + U_de for u in co.U_pj] if _per_joint_p(co, decoupled) else [])
 
 
 @dataclass
@@ -1086,7 +1107,7 @@ def _solve_vertex(pb: _Problem) -> dict[str, Any]:
     q = np.zeros(nz)
     q[it] = 1.0
     settings = clarabel.DefaultSettings()
-    settings.verbose = False
+    settings.verbose = _VERBOSE
     # measured on the paper's arm: without the chordal decomposition of the small Schur
     # cones and with the single-threaded QDLDL, each solve is about 30 % faster
     settings.chordal_decomposition_enable = False

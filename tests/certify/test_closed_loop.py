@@ -120,10 +120,12 @@ def _noise_free_peak(model, gains, duration=16.0, **kw):
 def test_tightness_paper_alpha1_32(paper, proved32):
     run = _noise_free_peak(paper, ([15, 15], [15, 15], 2, 32))
     ratio = proved32.bounds.x_inf / run.metrics["x_inf"]
-    assert ratio <= 10.0, ratio          # today 9.0 (issue 13's target: within 10x)
+    # today 4.24 (0.2688 / 0.0634; 9.0 before the skew form, the Finsler slack and the tube;
+    # issue 13's target: within 10x)
+    assert ratio <= 4.24 * 1.25, ratio
     b = proved32.bounds
-    assert max(b.eps) <= 0.105 * 1.25 and max(b.e) <= 0.0881 * 1.25
-    assert max(b.edot) <= 0.571 * 1.25 and max(b.tau) <= 52.7 * 1.25
+    assert max(b.eps) <= 0.1016 * 1.25 and max(b.e) <= 0.0819 * 1.25
+    assert max(b.edot) <= 0.2688 * 1.25 and max(b.tau) <= 38.92 * 1.25
 
 
 def test_tightness_shipped_design(paper, shipped):
