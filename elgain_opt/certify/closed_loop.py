@@ -186,10 +186,12 @@ CHAIN_BOX_PAD = 0.05
 MAX_VERTICES = 64
 #: Relative margin of the SDP's strict inequalities (F <= -margin * scale * I).
 _MARGIN = 1e-7
-#: Growth of the region's guesses between fixed-point iterations: the sectors grow slowly with
-#: the region (paper arm, alpha1 = 32: E_v 0.2097 at region 0, 0.2174 at 1.03 x that), so a
-#: 10 % margin closes the fixed point one iteration earlier at a cost below 0.1 % of the bound.
-_GROW = 0.10
+#: Growth of the region's guesses between fixed-point iterations (decoupled form).
+_GROW = 0.03
+#: The same in the vertex form: its sectors grow slowly with the region (paper arm,
+#: alpha1 = 32: E_v 0.2097 at region 0, 0.2174 at 1.03 x that), so a 10 % margin closes the
+#: fixed point one iteration earlier at a cost below 0.1 % of the bound.
+_GROW_VERTEX = 0.10
 _ITERATIONS = 25
 #: Pose the vertex SDP through cvxpy instead of directly (the tests compare the two).
 _VIA_CVXPY = False
@@ -1156,7 +1158,8 @@ def _solve_sdp(pb: _Problem) -> dict[str, Any] | None:
     eps = _MARGIN * scale
     U = _input_bounds(pb.co, pb.decoupled)
     cons = [sig >= 0, tau >= 0, sig @ np.array([float(u) ** 2 for u in U]) <= pb.co.lam]
-    cons += [sig[k] == 0 for k, u in enumerate(U) if not u]  # a vanished input (see _block)
+    if not pb.decoupled:  # a vanished input (dropped from the vertex blocks, see _block)
+        cons += [sig[k] == 0 for k, u in enumerate(U) if not u]
     Pi = cp.bmat(_pi_matrix([theta[k] for k in range(6)]))
     skew = not pb.decoupled and pb.verts.CK is not None
     if not skew:  # the Mdot bound kappa Pi (x) I needs Pi >= 0; the skew form uses (iv)
@@ -1642,7 +1645,7 @@ def closed_loop_certificate(gains: Any, model: EulerLagrangeModel, *, reference:
                                    timings, margins)
             return _proved(g, pb, ex, rb_it, region, achieved, qbox, lam, it + 1, method,
                            m_how, lc, margins, reg, assumptions, timings, slack)
-        region = region.grown(achieved, _GROW)
+        region = region.grown(achieved, _GROW if dec else _GROW_VERTEX)
         last_fail = (f"the region's fixed point did not close in {_ITERATIONS} iterations "
                      f"(E_v = {region.Ev:.4g})", None)
     timings["fixed_point"] = time.perf_counter() - t0
