@@ -608,8 +608,15 @@ def closed_loop_step(g: PIDGains, model: EulerLagrangeModel | None, reference: A
         g, model, reference=ref, disturbance_bound=disturbance_bound, dt=dt, noise=noise,
         horizon=horizon, reference_key=_code_reference_key(ref),
         compute=lambda: closed_loop_certificate(
-            g, model, reference=_reference_bounds(model, ref, horizon),
+            g, model, reference=ref, reference_bounds=_bounds_or_none(model, ref, horizon),
             disturbance_bound=disturbance_bound, dt=dt, noise=noise, horizon=horizon)))
+
+
+def _bounds_or_none(model: EulerLagrangeModel, ref: Any, horizon: float | None) -> Any:
+    """The cached bounds of a reference with exact pieces (the certificate still takes the
+    pieces themselves: its vertices follow the reference's tube); None otherwise."""
+    rb = _reference_bounds(model, ref, horizon)
+    return rb if isinstance(rb, ReferenceBounds) and hasattr(ref, "sympy_pieces") else None
 
 
 def _reference_bounds(model: EulerLagrangeModel, ref: Any, horizon: float | None) -> Any:

@@ -1494,7 +1494,9 @@ def _lambda_grid(lam_max: float) -> list[float]:
 def closed_loop_certificate(gains: Any, model: EulerLagrangeModel, *, reference: Any = None,
                             disturbance_bound: float = 0.0, dt: float | None = None,
                             noise: NoiseBound | None = None, decoupled: bool | None = None,
-                            horizon: float | None = None) -> ClosedLoopResult:
+                            horizon: float | None = None,
+                            reference_bounds: ReferenceBounds | None = None
+                            ) -> ClosedLoopResult:
     """Certify the nonlinear closed loop of ``model`` under the PID law (4.1)-(4.2).
 
     Parameters
@@ -1515,6 +1517,9 @@ def closed_loop_certificate(gains: Any, model: EulerLagrangeModel, *, reference:
     horizon : float, optional
         For references that are not periodic (expressions): the bounds of q_d are taken on
         [0, horizon], and the certificate covers runs of that length.
+    reference_bounds : ReferenceBounds, optional
+        The bounds of ``reference`` computed beforehand (e.g. from a disk cache); the exact
+        pieces of ``reference`` are still used for the tube's vertices.
 
     Returns
     -------
@@ -1542,7 +1547,11 @@ def closed_loop_certificate(gains: Any, model: EulerLagrangeModel, *, reference:
     timings: dict[str, float] = {}
     t0 = time.perf_counter()
     lm = _loop_model(model)
-    rb = _ref_bounds(model, reference, lm, horizon)
+    if reference_bounds is not None and not isinstance(reference_bounds, ReferenceBounds):
+        raise ValidationError("reference_bounds", "a ReferenceBounds or None",
+                              type(reference_bounds).__name__)
+    rb = reference_bounds if reference_bounds is not None else \
+        _ref_bounds(model, reference, lm, horizon)
     regulation = rb.method.startswith("regulation")
     tube = _Tube(model, reference, horizon, lm._v) \
         if lm.symbolic and hasattr(reference, "sympy_pieces") else None
