@@ -78,7 +78,11 @@ the box's ranges), not over the box of q_d +- E_e: the box forgets that the join
 together, and its far corner's gravity stiffness (paper arm, E_e = 0.3: G_22 = 11.77
 cos(q1 + q2) = -3.7 at the box's corner, >= -1.3 along the tube) is what the LMI would
 otherwise have to stand. Gbar, the
-mean of G on the segment [q_d, q], lies in the tube's hull.
+mean of G on the segment [q_d, q], lies in the tube's hull, and closer: each of its monomials
+is within the reference's own range (E_e = 0) widened by 1/2 sum_j sup_tube |d mu / d q_j| E_e
+(mean value theorem under the integral, :meth:`_Tube.mean_widening`), half of what the tube
+adds. On the paper's arm at alpha1 = 16 that halving is what lets the fixed point close: with
+G over the full tube the region's e bound runs from 0.29 to 0.65 in one step.
 
 Peak-to-peak (invariant ellipsoid, Boyd et al. 1994, sec. 6.2.2): the LMI gives
 Vdot <= -lambda V + sum sigma_k U_k^2 while the sectors hold, so V(t) <= max(V(0),
@@ -427,15 +431,15 @@ class _LoopModel:
             return None
         from ..model.bounds import affine_vertices as box_vertices
 
-        def affine_vertices(M, symbols, bx):  # monomial ranges along the tube where known
+        def affine_vertices(M, symbols, bx, mean=False):  # ranges along the tube where known
             return box_vertices(M, symbols, bx) if tube is None else \
-                tube.vertices(M, symbols, bx, Ee)
+                tube.vertices(M, symbols, bx, Ee, mean=mean)
 
         q = list(self.model.q)
         Mv = affine_vertices(self._M, q, box)
         if Mv is None:
             return None
-        Gv = affine_vertices(self._G, q, box)
+        Gv = affine_vertices(self._G, q, box, mean=True)  # Gbar: G's mean on [q_d, q]
         vb = np.array([[-w, w] for w in qd_joint])
         moving = any(w > 0 for w in qd_joint)
         if self.skew:
@@ -526,17 +530,30 @@ class _Tube:
                     lo[k], hi[k] = min(lo[k], a_), max(hi[k], b_)
         return list(zip(lo.tolist(), hi.tolist(), strict=True))
 
-    def vertices(self, M: sp.Matrix, symbols: Sequence[sp.Symbol], box: np.ndarray,
-                 Ee: float, max_monomials: int = 6):
-        """As :func:`elgain_opt.model.bounds.affine_vertices`, monomials over the tube."""
-        from ..model.bounds import affine_monomials, affine_vertices, interval_function
+    def mean_widening(self, monos: list[sp.Expr], Ee: float) -> list[float]:
+        """Half-widths w_k with |mu_k-bar - mu_k(q_d)| <= w_k, mu_k-bar the mean on [q_d, q].
 
-        A0, monos, mats = affine_monomials(M, symbols)
-        if len(monos) > max_monomials:
-            return None
-        if not monos:
-            return affine_vertices(M, symbols, box, max_monomials=max_monomials)
+        mu(q_d - s e) - mu(q_d) = -int_0^s grad mu(q_d - u e) . e du, so the mean over
+        s in [0, 1] differs from mu(q_d) by -int_0^1 (1 - u) grad mu(q_d - u e) . e du, at
+        most 1/2 sum_j sup_tube |d mu / d q_j| E_e: half of what the tube's own range adds.
+        """
+        derivs = [sp.diff(m, qj) for m in monos for qj in self.q]
+        rng = self.ranges(derivs, Ee) if derivs else []
+        n = len(self.q)
+        out = []
+        for k in range(len(monos)):
+            sup = sum(max(abs(a), abs(b)) for a, b in rng[k * n:(k + 1) * n])
+            out.append(math.nextafter(0.5 * sup * float(Ee) * (1 + 1e-12), math.inf))
+        return out
+
+    def monomial_ranges(self, monos: list[sp.Expr], symbols: Sequence[sp.Symbol],
+                        box: np.ndarray, Ee: float, mean: bool = False
+                        ) -> list[tuple[float, float]]:
+        """Each monomial's range: along the tube, within the box's; ``mean`` as in
+        :meth:`vertices`."""
         from mpmath import iv
+
+        from ..model.bounds import interval_function
 
         vals = interval_function(monos, symbols)(*[iv.mpf([float(a), float(b)])
                                                     for a, b in box])
@@ -545,6 +562,30 @@ class _Tube:
             ba, bb = (float(val.a), float(val.b)) if hasattr(val, "a") else \
                 (float(val), float(val))
             lo_hi.append((max(a, ba), min(b, bb)))
+        if mean and Ee > 0:
+            for k, ((a, b), w) in enumerate(zip(self.ranges(monos, 0.0),
+                                                self.mean_widening(monos, Ee), strict=True)):
+                lo, hi = lo_hi[k]
+                lo_hi[k] = (max(lo, math.nextafter(a - w, -math.inf)),
+                            min(hi, math.nextafter(b + w, math.inf)))
+        return lo_hi
+
+    def vertices(self, M: sp.Matrix, symbols: Sequence[sp.Symbol], box: np.ndarray,
+                 Ee: float, max_monomials: int = 6, mean: bool = False):
+        """As :func:`elgain_opt.model.bounds.affine_vertices`, monomials over the tube.
+
+        ``mean``: the vertices of the mean of M on the segment [q_d, q] (Gbar of the error
+        dynamics): each range is also within the reference's own range widened by
+        :meth:`mean_widening`.
+        """
+        from ..model.bounds import affine_monomials, affine_vertices
+
+        A0, monos, mats = affine_monomials(M, symbols)
+        if len(monos) > max_monomials:
+            return None
+        if not monos:
+            return affine_vertices(M, symbols, box, max_monomials=max_monomials)
+        lo_hi = self.monomial_ranges(monos, symbols, box, Ee, mean)
         exact = []
         for corner in itertools.product(*lo_hi):
             Mv = sp.Matrix(A0)
@@ -1114,6 +1155,11 @@ def _solve_vertex(pb: _Problem) -> dict[str, Any]:
     # cones and with the single-threaded QDLDL, each solve is about 30 % faster
     settings.chordal_decomposition_enable = False
     settings.direct_solve_method = "qdldl"
+    # the solution only proposes multipliers (the exact re-proof decides), and t is a bound
+    # wanted to a few digits: the default 1e-8 gap costs about a third more iterations
+    settings.tol_gap_abs = 1e-7
+    settings.tol_gap_rel = 1e-4
+    settings.tol_feas = 1e-7
     solver = clarabel.DefaultSolver(sparse.csc_matrix((nz, nz)), q, A, b, cones, settings)
     out = solver.solve()
     status = str(out.status)

@@ -307,6 +307,41 @@ def test_tube_ranges_contain_the_monomials_along_the_tube(paper):
     assert tube.ranges(monos, Ee)[k][0] > math.cos(1.29 + 2 * Ee) + 0.15
 
 
+def test_gravity_mean_ranges_contain_the_mean_along_the_segment(paper):
+    """Gbar = int_0^1 G(q_d - s e) ds: its monomials' means (Gauss-Legendre, exact for these
+    smooth integrands to 1e-14) lie in the mean ranges, which are narrower than the tube's."""
+    import sympy as sp
+
+    from elgain_opt.certify.closed_loop import _loop_model, _Tube
+    from elgain_opt.model.bounds import affine_monomials
+
+    lm = _loop_model(paper)
+    tube = _Tube(paper, PAPER_REFERENCE, None, lm._v)
+    Ee = 0.3
+    q = list(paper.q)
+    box = np.array([[-3.0, 3.0]] * paper.n)
+    _, monos, _ = affine_monomials(lm._G, q)
+    mean = tube.monomial_ranges(monos, q, box, Ee, mean=True)
+    plain = tube.monomial_ranges(monos, q, box, Ee)
+    f = sp.lambdify(q, monos, "numpy")
+    s_nodes, s_w = np.polynomial.legendre.leggauss(20)
+    s_nodes, s_w = (s_nodes + 1) / 2, s_w / 2
+    rng = np.random.default_rng(3)
+    t_s, pieces, _ = PAPER_REFERENCE.sympy_pieces(None)
+    for t0, t1, ex in pieces:
+        qd = sp.lambdify(t_s, ex, "numpy")
+        for tt in rng.uniform(t0, t1, 100):
+            e = rng.uniform(-Ee, Ee, paper.n) * rng.choice([0.5, 1.0])
+            q0 = np.asarray(qd(tt), float)
+            vals = sum(w * np.asarray(f(*(q0 - s * e)), float)
+                       for s, w in zip(s_nodes, s_w, strict=True))
+            for val, (lo, hi) in zip(vals, mean, strict=True):
+                assert lo - 1e-12 <= float(val) <= hi + 1e-12
+    widths = [(b - a, d - c) for (a, b), (c, d) in zip(mean, plain, strict=True)]
+    assert all(wm <= wp + 1e-15 for wm, wp in widths)
+    assert any(wm < 0.9 * wp for wm, wp in widths)
+
+
 def test_direct_clarabel_matches_the_cvxpy_form(paper, monkeypatch):
     """The vertex SDP posed to Clarabel directly (svec layout, cones) is the cvxpy problem."""
     from dataclasses import replace as _replace
