@@ -129,8 +129,8 @@ roots rounded up, the largest over the vertices). The exact check is the proof;
 
 Solve count and size
 --------------------
-One certificate: a line search on lambda at region 0 (three rates of the grid, then the two
-midpoints around the best), then one solve per fixed-point iteration at the rate found, the
+One certificate: a line search on lambda at region 0 (three rates of the grid, then one
+refined rate, :func:`_refined_rate`), then one solve per fixed-point iteration at the rate found, the
 region grown by 10 % over what it achieved, then one exact re-proof. An interior point's
 cost grows with the square of each PSD cone's svec length, so the vertex blocks are kept
 small: inputs with bound 0 are dropped, and p - delta and d + nu enter as one input each
@@ -1160,6 +1160,9 @@ def _solve_vertex(pb: _Problem) -> dict[str, Any]:
     settings.tol_gap_abs = 1e-7
     settings.tol_gap_rel = 1e-4
     settings.tol_feas = 1e-7
+    # iterative refinement of each KKT solve: about a quarter of the solve's time here, and
+    # a less polished candidate only has to pass the same exact re-proof
+    settings.iterative_refinement_enable = False
     solver = clarabel.DefaultSolver(sparse.csc_matrix((nz, nz)), q, A, b, cones, settings)
     out = solver.solve()
     status = str(out.status)
@@ -1537,6 +1540,23 @@ def _lambda_grid(lam_max: float) -> list[float]:
     return [float(v) for v in lam_max * np.array([0.15, 0.4, 0.7])]
 
 
+def _refined_rate(grid: Sequence[float], ts: Sequence[float], lam_max: float) -> float:
+    """One more decay rate after the grid: the minimum of the parabola through (lambda,
+    log t) at the grid where the best is interior and the three are convex, else the midpoint
+    towards the better side (each SDP solve costs seconds, so one point, not two)."""
+    k = int(np.argmin(ts))
+    lo = grid[k - 1] if k > 0 else grid[k] / 2
+    hi = grid[k + 1] if k + 1 < len(grid) else (grid[k] + lam_max) / 2
+    if 0 < k < len(grid) - 1 and all(math.isfinite(t) for t in ts):
+        x, y = np.asarray(grid, float), np.log(np.asarray(ts, float))
+        c2, c1, _ = np.polyfit(x, y, 2)
+        if c2 > 0:
+            return float(np.clip(-c1 / (2 * c2), (lo + grid[k]) / 2, (grid[k] + hi) / 2))
+    left = ts[k - 1] if k > 0 else math.inf
+    right = ts[k + 1] if k + 1 < len(ts) else math.inf
+    return (lo + grid[k]) / 2 if left < right else (grid[k] + hi) / 2
+
+
 def closed_loop_certificate(gains: Any, model: EulerLagrangeModel, *, reference: Any = None,
                             disturbance_bound: float = 0.0, dt: float | None = None,
                             noise: NoiseBound | None = None, decoupled: bool | None = None,
@@ -1675,14 +1695,14 @@ def closed_loop_certificate(gains: Any, model: EulerLagrangeModel, *, reference:
         best = None
         if lam is not None and sol is not None:
             best = _attempt(template, [lam], None)
-        if best is None:  # a line search on the decay rate: grid, then the two midpoints
+        if best is None:  # a line search on the decay rate: grid, then one refined rate
             grid = _lambda_grid(lam_max)
-            best = _attempt(template, grid, None)
-            if best is not None:
-                k = int(np.argmin([abs(v - best[2]) for v in grid]))
-                lo = grid[k - 1] if k > 0 else best[2] / 2
-                hi = grid[k + 1] if k + 1 < len(grid) else (best[2] + lam_max) / 2
-                best = _attempt(template, [(lo + best[2]) / 2, (best[2] + hi) / 2], best)
+            tried = [_attempt(template, [v], None) for v in grid]
+            found = [b for b in tried if b is not None]
+            if found:
+                best = min(found, key=lambda b: b[1]["t"])
+                ts = [math.inf if b is None else b[1]["t"] for b in tried]
+                best = _attempt(template, [_refined_rate(grid, ts, lam_max)], best)
         if best is None:
             last_fail = (f"the LMI is infeasible for every decay rate tried (region E_v = "
                          f"{region.Ev:.4g}, E_e = {region.Ee:.4g}, H = {region.H:.4g})", None)
