@@ -130,8 +130,8 @@ roots rounded up, the largest over the vertices). The exact check is the proof;
 Solve count and size
 --------------------
 One certificate: a line search on lambda at region 0 (three rates of the grid, then one
-refined rate, :func:`_refined_rate`), then one solve per fixed-point iteration at the rate found, the
-region grown by 10 % over what it achieved, then one exact re-proof. An interior point's
+refined rate, :func:`_refined_rate`), then one solve per fixed-point iteration at the rate
+found, the region grown by 10 % over what it achieved, then one exact re-proof. An interior point's
 cost grows with the square of each PSD cone's svec length, so the vertex blocks are kept
 small: inputs with bound 0 are dropped, and p - delta and d + nu enter as one input each
 (they enter the dynamics in the same direction, so one multiplier for the sum, bounded by the

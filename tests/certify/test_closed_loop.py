@@ -82,6 +82,20 @@ def test_shipped_design_gains_are_proved(shipped):
     assert shipped.status is Status.PROVED and shipped.exact_verified
 
 
+def test_paper_alpha1_16_is_proved_without_disturbance_and_a_long_run_stays_inside(paper):
+    """Table 1's alpha1 = 16 (continuous law, D = 0): proved, and 96 s of the paper's scenario
+    stay inside the a priori bounds (simulated at 1 ms, zero-order hold: close to the continuous
+    law the certificate covers, and far inside its bounds); the bound is within 10x of that
+    run's peak."""
+    c = _cert(paper, ([15, 15], [15, 15], 2, 16), disturbance_bound=0.0, dt=None)
+    assert c.status is Status.PROVED and c.exact_verified and c.method == "vertex"
+    run = eo.simulate(paper, eo.PIDGains([15, 15], [15, 15], 2, 16), "paper", duration=96.0,
+                      dt=DT, bounds=False)
+    assert not run.diverged
+    _inside(run, c.bounds)
+    assert c.bounds.x_inf <= 10 * run.x_inf     # today 1.36 against 0.156
+
+
 @pytest.mark.parametrize("gains", [([15, 15], [15, 15], 2, 4), ([50, 50], [400, 400], 2, 32)])
 def test_diverging_gains_are_disproved(paper, gains):
     c = _cert(paper, gains)
@@ -367,8 +381,10 @@ def test_direct_clarabel_matches_the_cvxpy_form(paper, monkeypatch):
     monkeypatch.setattr(cl, "_VIA_CVXPY", True)
     via_cvxpy = cl._solve_sdp(pb)
     assert "failed" not in direct and "failed" not in via_cvxpy
-    # the same optimum up to the solvers' tolerance (cvxpy's stops a little higher here)
-    assert 0.95 * via_cvxpy["t"] <= direct["t"] <= via_cvxpy["t"] * (1 + 1e-3)
+    # the same optimum up to the solvers' tolerances (the direct solve stops at a relative gap
+    # of 1e-4 without iterative refinement, cvxpy's at Clarabel's defaults): a wrong layout
+    # would move t by far more than 1 %
+    assert 0.95 * via_cvxpy["t"] <= direct["t"] <= via_cvxpy["t"] * (1 + 1e-2)
     # and the direct solution satisfies the LMI blocks of the problem (floating check)
     for _, groups, _ in cl._blocks_of(pb, exact=False):
         F = np.tensordot(direct["theta"], np.array(cl._theta_groups(groups), float), 1)
