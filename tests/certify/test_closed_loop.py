@@ -82,6 +82,20 @@ def test_shipped_design_gains_are_proved(shipped):
     assert shipped.status is Status.PROVED and shipped.exact_verified
 
 
+def test_paper_alpha1_16_is_proved_without_disturbance_and_a_long_run_stays_inside(paper):
+    """Table 1's alpha1 = 16 (continuous law, D = 0): proved, and 96 s of the paper's scenario
+    stay inside the a priori bounds (simulated at 1 ms, zero-order hold: close to the continuous
+    law the certificate covers, and far inside its bounds); the bound is within 10x of that
+    run's peak."""
+    c = _cert(paper, ([15, 15], [15, 15], 2, 16), disturbance_bound=0.0, dt=None)
+    assert c.status is Status.PROVED and c.exact_verified and c.method == "vertex"
+    run = eo.simulate(paper, eo.PIDGains([15, 15], [15, 15], 2, 16), "paper", duration=96.0,
+                      dt=DT, bounds=False)
+    assert not run.diverged
+    _inside(run, c.bounds)
+    assert c.bounds.x_inf <= 10 * run.x_inf     # today 1.36 against 0.156
+
+
 @pytest.mark.parametrize("gains", [([15, 15], [15, 15], 2, 4), ([50, 50], [400, 400], 2, 32)])
 def test_diverging_gains_are_disproved(paper, gains):
     c = _cert(paper, gains)
@@ -120,10 +134,12 @@ def _noise_free_peak(model, gains, duration=16.0, **kw):
 def test_tightness_paper_alpha1_32(paper, proved32):
     run = _noise_free_peak(paper, ([15, 15], [15, 15], 2, 32))
     ratio = proved32.bounds.x_inf / run.metrics["x_inf"]
-    assert ratio <= 10.0, ratio          # today 9.0 (issue 13's target: within 10x)
+    # today 4.24 (0.2688 / 0.0634; 9.0 before the skew form, the Finsler slack and the tube;
+    # issue 13's target: within 10x)
+    assert ratio <= 4.24 * 1.25, ratio
     b = proved32.bounds
-    assert max(b.eps) <= 0.105 * 1.25 and max(b.e) <= 0.0881 * 1.25
-    assert max(b.edot) <= 0.571 * 1.25 and max(b.tau) <= 52.7 * 1.25
+    assert max(b.eps) <= 0.1016 * 1.25 and max(b.e) <= 0.0819 * 1.25
+    assert max(b.edot) <= 0.2688 * 1.25 and max(b.tau) <= 38.92 * 1.25
 
 
 def test_tightness_shipped_design(paper, shipped):
@@ -266,3 +282,110 @@ def test_three_link_arm_diverging_gains_disproved():
     assert np.linalg.eigvals(A).real.max() > 0
     run = eo.simulate(arm, g, ref, duration=16.0, dt=DT, bounds=False)
     assert run.diverged
+
+
+# ---- the vertex form's pieces (skew form, Finsler slack, tube, direct Clarabel) --------------
+
+def test_tube_ranges_contain_the_monomials_along_the_tube(paper):
+    """The tube's interval ranges (sound by outward rounding) contain every sampled value of
+    the monomials of M, G and [C | K2] at q = q_d(t) - e, v = qd_d(t), |e_j| <= E_e."""
+    import sympy as sp
+
+    from elgain_opt.certify.closed_loop import _loop_model, _Tube
+    from elgain_opt.model.bounds import affine_monomials
+
+    lm = _loop_model(paper)
+    tube = _Tube(paper, PAPER_REFERENCE, None, lm._v)
+    Ee = 0.3
+    rng = np.random.default_rng(1)
+    t_s, pieces, _ = PAPER_REFERENCE.sympy_pieces(None)
+    q, v = list(paper.q), list(lm._v)
+    for mat, syms in ((lm._M, q), (lm._G, q), (lm._CK, [*q, *v])):
+        _, monos, _ = affine_monomials(mat, syms)
+        ranges = tube.ranges(monos, Ee)
+        f = sp.lambdify(syms, monos, "numpy")
+        for t0, t1, ex in pieces:
+            qd = sp.lambdify(t_s, ex, "numpy")
+            vd = sp.lambdify(t_s, [sp.diff(e, t_s) for e in ex], "numpy")
+            for tt in rng.uniform(t0, t1, 200):
+                e = rng.uniform(-Ee, Ee, paper.n)
+                args = [*(np.asarray(qd(tt), float) - e)]
+                if len(syms) > paper.n:
+                    args += list(np.asarray(vd(tt), float))
+                for val, (lo, hi) in zip(f(*args), ranges, strict=True):
+                    assert lo - 1e-12 <= float(val) <= hi + 1e-12
+    # and the tube is tighter than the box where the joints do not peak together: along it
+    # q1 + q2 <= 1.05 + 2 E_e, at the box's corner 1.29 + 2 E_e
+    _, monos, _ = affine_monomials(lm._G, q)
+    k = [str(m) for m in monos].index("cos(q1 + q2)")
+    assert tube.ranges(monos, Ee)[k][0] > math.cos(1.29 + 2 * Ee) + 0.15
+
+
+def test_gravity_mean_ranges_contain_the_mean_along_the_segment(paper):
+    """Gbar = int_0^1 G(q_d - s e) ds: its monomials' means (Gauss-Legendre, exact for these
+    smooth integrands to 1e-14) lie in the mean ranges, which are narrower than the tube's."""
+    import sympy as sp
+
+    from elgain_opt.certify.closed_loop import _loop_model, _Tube
+    from elgain_opt.model.bounds import affine_monomials
+
+    lm = _loop_model(paper)
+    tube = _Tube(paper, PAPER_REFERENCE, None, lm._v)
+    Ee = 0.3
+    q = list(paper.q)
+    box = np.array([[-3.0, 3.0]] * paper.n)
+    _, monos, _ = affine_monomials(lm._G, q)
+    mean = tube.monomial_ranges(monos, q, box, Ee, mean=True)
+    plain = tube.monomial_ranges(monos, q, box, Ee)
+    f = sp.lambdify(q, monos, "numpy")
+    s_nodes, s_w = np.polynomial.legendre.leggauss(20)
+    s_nodes, s_w = (s_nodes + 1) / 2, s_w / 2
+    rng = np.random.default_rng(3)
+    t_s, pieces, _ = PAPER_REFERENCE.sympy_pieces(None)
+    for t0, t1, ex in pieces:
+        qd = sp.lambdify(t_s, ex, "numpy")
+        for tt in rng.uniform(t0, t1, 100):
+            e = rng.uniform(-Ee, Ee, paper.n) * rng.choice([0.5, 1.0])
+            q0 = np.asarray(qd(tt), float)
+            vals = sum(w * np.asarray(f(*(q0 - s * e)), float)
+                       for s, w in zip(s_nodes, s_w, strict=True))
+            for val, (lo, hi) in zip(vals, mean, strict=True):
+                assert lo - 1e-12 <= float(val) <= hi + 1e-12
+    widths = [(b - a, d - c) for (a, b), (c, d) in zip(mean, plain, strict=True)]
+    assert all(wm <= wp + 1e-15 for wm, wp in widths)
+    assert any(wm < 0.9 * wp for wm, wp in widths)
+
+
+def test_direct_clarabel_matches_the_cvxpy_form(paper, monkeypatch):
+    """The vertex SDP posed to Clarabel directly (svec layout, cones) is the cvxpy problem."""
+    from dataclasses import replace as _replace
+
+    import elgain_opt.certify.closed_loop as cl
+    from elgain_opt.certify.reference import NoiseBound
+
+    lm = cl._loop_model(paper)
+    rb = cl._ref_bounds(paper, PAPER_REFERENCE, lm, None)
+    g = eo.PIDGains([15, 15], [15, 15], 2, 32)
+    kp, ki = np.array(g.kp, float), np.array(g.ki, float)
+    region = cl._Region(0.2, 0.07, 0.4)
+    qbox = np.array(rb.box) + np.array([-1.0, 1.0]) * region.Ee
+    verts = lm.vertices(qbox, rb.qd_joint, cl._Tube(paper, PAPER_REFERENCE, None, lm._v),
+                        region.Ee)
+    m_lo, m_hi, _ = lm.inertia(verts)
+    co, _ = cl._coeffs(float, lam=1.0, lc=lm.constants(qbox), rb=rb, reg=region, kp=kp, ki=ki,
+                       alpha=float(g.alpha), D=D_BOUND, dt=DT, noise=NoiseBound(), m_lo=m_lo,
+                       m_hi=m_hi, k_vertex=True, n=2)
+    pb = cl._Problem(kp, ki, float(g.alpha), False, verts, _replace(co, lam=1.0),
+                     np.zeros(2))
+    direct = cl._solve_vertex(pb)
+    monkeypatch.setattr(cl, "_VIA_CVXPY", True)
+    via_cvxpy = cl._solve_sdp(pb)
+    assert "failed" not in direct and "failed" not in via_cvxpy
+    # the same optimum up to the solvers' tolerances (the direct solve stops at a relative gap
+    # of 1e-4 without iterative refinement, cvxpy's at Clarabel's defaults): a wrong layout
+    # would move t by far more than 1 %
+    assert 0.95 * via_cvxpy["t"] <= direct["t"] <= via_cvxpy["t"] * (1 + 1e-2)
+    # and the direct solution satisfies the LMI blocks of the problem (floating check)
+    for _, groups, _ in cl._blocks_of(pb, exact=False):
+        F = np.tensordot(direct["theta"], np.array(cl._theta_groups(groups), float), 1)
+        assert np.linalg.eigvalsh((F + F.T) / 2).max() < 0
