@@ -288,33 +288,61 @@ class _Parts:
                 *(("tau_applied", "q_measured") if not self.effects.actuator.ideal else ()),
                 *(("w", "w_eff") if self.with_w else ()))
 
-    def step(self) -> ca.Function:
-        """One controller period: S -> S_next, series row, peaks row.
+    def running(self) -> tuple[tuple[str, int], ...]:
+        """The running peaks the step carries after the loop state, (name, size) in order.
 
-        The series row holds :meth:`rows` at t_k just after the sample (``tau`` the commanded
-        torque; when the actuator is not ideal, ``tau_applied`` what the drive applies and
-        ``q_measured`` the position the law saw); the
-        peaks row the largest |X_i|, |tau_i| (commanded) (and |w|_inf, |w|_2^2, |w_eff|_inf,
-        |w_eff|_2^2) over the points of the period other than its end t_{k+1}^-, whose left
-        limits the horizon reconstructs (zero-order hold), or over all of them (continuous
-        law).
+        ``x`` (3n), ``tau`` (n): sup |X_i|, |tau_i| (commanded); ``w`` (4, model-free PID):
+        sup |w|_inf, |w|_2^2, |w_eff|_inf, |w_eff|_2^2; ``dtau`` (n): sup |tau_k - tau_{k-1}|;
+        ``left`` (2, zero-order hold with w): sup |w_eff(t_k^-)|_inf and |w_eff(t_k^-)|_2^2
+        over k >= 1; ``tau_prev`` (n): the last sample's commanded torque; ``tau_a_prev`` (n,
+        zero-order hold with a non-ideal actuator): its applied torque; ``started`` (1): 0
+        before the first sample (no previous torque yet), then 1.
+        """
+        n, zoh = self.n, not self.continuous
+        return (("x", 3 * n), ("tau", n), *((("w", 4),) if self.with_w else ()),
+                ("dtau", n), *((("left", 2),) if zoh and self.with_w else ()),
+                ("tau_prev", n),
+                *((("tau_a_prev", n),) if zoh and not self.effects.actuator.ideal else ()),
+                ("started", 1))
+
+    def step(self, series: bool = True) -> ca.Function:
+        """One controller period: S -> S_next (and, with ``series``, the series at t_k).
+
+        S is the loop state followed by the running peaks (:meth:`running`): the peaks are
+        accumulated along the horizon, not stacked per step and reduced afterwards -- a
+        stacked peaks row and its reduction over N columns cost a third of the compiled
+        horizon's time. The running ``x``, ``tau`` (and ``w``) peaks take the largest |X_i|,
+        |tau_i| (commanded) (and |w|_inf, |w|_2^2, |w_eff|_inf, |w_eff|_2^2) over the points
+        of the period other than its end t_{k+1}^-, which the next step (its left limit) or
+        the horizon's final point covers (zero-order hold), or over all of them (continuous
+        law). ``dtau`` and ``left`` use the previous sample's torque kept in the state.
+
+        The series outputs are :meth:`rows` at t_k just after the sample, one output each
+        (``tau`` the commanded torque; when the actuator is not ideal, ``tau_applied`` what
+        the drive applies and ``q_measured`` the position the law saw): each is then an
+        output of the horizon as it is, with no rows to gather from a stacked block.
         """
         n, blk = self.n, self.blk
-        S = ca.SX.sym("S", self.nstate)
+        nrun = sum(size for _, size in self.running())
+        S = ca.SX.sym("S", self.nstate + nrun)
         r = ca.SX.sym("r", blk * self.npts)
 
         def block(j: int) -> Any:
             return r[j * blk:(j + 1) * blk]
 
+        run, at = {}, self.nstate
+        for name, size in self.running():
+            run[name] = S[at:at + size]
+            at += size
         q0, qd0, epsc0 = S[:n], S[n:2 * n], S[3 * n:4 * n]
         in_flight = S[4 * n:4 * n + self.delay * n]
-        q_prev = S[4 * n + self.delay * n:] if self.difference else None
+        q_prev = S[4 * n + self.delay * n:self.nstate] if self.difference else None
         sig0 = self.signals(block(0))
         tau_k, q_m = self.law(q0, qd0, epsc0, sig0, q_prev)
         tau_a, in_flight = self.actuate(tau_k, in_flight)
         plant = self.plant()
         if self.continuous:
-            x = S
+            x = S[:self.nstate]
         else:
             epsc_next = epsc0 + self.dt * (sig0[0] - q_m)
             x = S[:3 * n]
@@ -329,9 +357,9 @@ class _Parts:
             S_next = x
         else:
             S_next = ca.vertcat(x, epsc_next, in_flight, *([q_m] if self.difference else []))
-            points = points[:-1]  # t_{k+1}^-: reconstructed by the horizon from the series
-        xpk = taupk = wpk = None
-        series = None
+            points = points[:-1]  # t_{k+1}^-: the next step's left limit, or the final point
+        xpk, taupk, wpk = run["x"], run["tau"], run.get("w")
+        outs = None
         for xj, j in points:
             sig = self.signals(block(j))
             if j > 0 and self.continuous:
@@ -339,21 +367,37 @@ class _Parts:
             else:
                 tau_j, tau_aj = tau_k, tau_a
             X, w, w_eff = self.point(xj, sig, tau_aj)
-            xpk = ca.fabs(X) if xpk is None else ca.fmax(xpk, ca.fabs(X))
-            taupk = ca.fabs(tau_j) if taupk is None else ca.fmax(taupk, ca.fabs(tau_j))
-            row = [xj[:n], xj[n:2 * n], X, tau_j]
+            xpk, taupk = ca.fmax(xpk, ca.fabs(X)), ca.fmax(taupk, ca.fabs(tau_j))
+            row = [xj[:n], xj[n:2 * n], X[:n], X[n:2 * n], X[2 * n:], tau_j]
             if not self.effects.actuator.ideal:
                 row += [tau_aj, q_m]
             if self.with_w:
-                norms = _norms(w, w_eff)
-                wpk = norms if wpk is None else ca.fmax(wpk, norms)
+                wpk = ca.fmax(wpk, _norms(w, w_eff))
                 row += [w, w_eff]
             if j == 0:
-                series = ca.vertcat(*row)
-        pk = ca.vertcat(xpk, taupk, *([wpk] if self.with_w else []))
+                outs, w_eff0 = row, w_eff
+        # the previous sample counts from the second step on: ``started`` is 0 at the first,
+        # and 0 * |d| = 0 leaves a (nonnegative) running peak as it is
+        started = run["started"]
+        dtau = ca.fmax(run["dtau"], started * ca.fabs(tau_k - run["tau_prev"]))
+        nxt = {"x": xpk, "tau": taupk, "w": wpk, "dtau": dtau, "tau_prev": tau_k,
+               "tau_a_prev": tau_a, "started": ca.SX(1.0)}
+        if "left" in run:
+            # w_eff(t_k^-): x and w are continuous at t_k, only the applied torque jumps
+            prev_a = run["tau_a_prev"] if "tau_a_prev" in run else run["tau_prev"]
+            left = w_eff0 + tau_a - prev_a
+            nxt["left"] = ca.fmax(run["left"], started * ca.vertcat(ca.mmax(ca.fabs(left)),
+                                                                   ca.sumsqr(left)))
+        S_next = ca.vertcat(S_next, *[nxt[name] for name, _ in self.running()])
         ins, names = self.inputs()
-        return ca.Function("step", [S, r, *ins], [S_next, series, pk],
-                           ["S", "r", *names], ["S_next", "series", "peaks"], {"cse": True})
+        rows = self.rows() if series else ()
+        return ca.Function("step", [S, r, *ins], [S_next, *(outs[:len(rows)])],
+                           ["S", "r", *names], ["S_next", *rows], {"cse": True})
+
+    def running_start(self) -> Any:
+        """The running peaks before the first step: every peak 0 (all are of nonnegative
+        quantities), no previous torque, ``started`` 0."""
+        return ca.MX.zeros(sum(size for _, size in self.running()), 1)
 
     def start(self, x0: Any, fx: Mapping[str, Any]) -> Any:
         """The step's initial state from x0 = (q, qd, eps)(0) (MX): the controller's integrator
@@ -796,7 +840,6 @@ def _build(model: EulerLagrangeModel, controller: Controller, steps: int, dt: fl
     n = model.n
     dynamics = None if plant is None else plant.functions()
     parts = _Parts(model, controller, dt, substeps, sampling, parametric, effects, dynamics)
-    step = parts.step()
     with_w = parts.with_w
     if plant is None:
         nm = numeric_model(model, parametric=parametric)
@@ -812,47 +855,35 @@ def _build(model: EulerLagrangeModel, controller: Controller, steps: int, dt: fl
     gain_names = tuple(name for name, _ in controller.gain_inputs(n))
     extra = [ca.MX.sym("p", len(p0))] if parametric else []
     fx = {name: ca.MX.sym(name, size) for name, size in effects.input_sizes(n)}
-    S0 = parts.start(x0, fx)
-    S_all, SER, PK = _accumulate(step, steps)(S0, R, NZ, *gains, *extra, *fx.values())
-    xf = S_all[:3 * n, steps - 1]
-    rows = parts.rows()
-
-    def row(name: str) -> Any:
-        i = rows.index(name)
-        return SER[i * n:(i + 1) * n, :]
-
-    def rowmax(A: Any) -> Any:
-        return ca.vertcat(*[ca.mmax(A[i, :]) for i in range(A.shape[0])])
-
-    tau = row("tau")  # commanded: the limits judge it
-    tau_a = row("tau_applied") if "tau_applied" in rows else tau  # what w_eff carries
-    pk = rowmax(PK)
-    xpk = pk[:3 * n]
-    taupk = pk[3 * n:4 * n]
-    dtau = rowmax(ca.fabs(tau[:, 1:] - tau[:, :-1])) if steps > 1 else ca.MX.zeros(n, 1)
-    wp = pk[4 * n:] if with_w else None
+    S0 = ca.vertcat(parts.start(x0, fx), parts.running_start())
+    step = parts.step(series=outputs == "series")
+    SF, *SER = _accumulate(step, steps).call([S0, R, NZ, *gains, *extra, *fx.values()])
+    xf = SF[:3 * n]
+    run, at = {}, parts.nstate
+    for name, size in parts.running():
+        run[name] = SF[at:at + size]
+        at += size
+    xpk, taupk, dtau, wp = run["x"], run["tau"], run["dtau"], run.get("w")
     if sampling == "zoh":
         # the step leaves out its end t_{k+1}^-. There x and w equal their values at
-        # t_{k+1}^+ (continuous); only the applied torque jumps, so w_eff(t_k^-) =
-        # w_eff(t_k^+) + tau_k - tau_{k-1}. The end of the last period, t_N^-, is evaluated
-        # from the final state.
-        fin = parts.final_point()(xf, R[(npts - 1) * blk:, steps - 1], tau_a[:, steps - 1],
+        # t_{k+1}^+ (continuous), and the next step took w_eff's left limit there (only the
+        # applied torque jumps); the end of the last period, t_N^-, is evaluated from the
+        # final state and the last applied torque.
+        tau_a = run["tau_a_prev"] if "tau_a_prev" in run else run["tau_prev"]
+        fin = parts.final_point()(xf, R[(npts - 1) * blk:, steps - 1], tau_a,
                                   NZ[:, steps - 1], *gains, *extra, *fx.values())
         xpk = ca.fmax(xpk, ca.fabs(fin[0]))
         if with_w:
             wp = ca.fmax(wp, fin[1])
-            if steps > 1:
-                left = row("w_eff")[:, 1:] + tau_a[:, 1:] - tau_a[:, :-1]
-                linf = ca.mmax(ca.fabs(left))
-                l2sq = ca.mmax(ca.sum1(left * left))
-                wp = ca.fmax(wp, ca.vertcat(0, 0, linf, l2sq))
+            wp = ca.fmax(wp, ca.vertcat(0, 0, run["left"]))
     wpk = [ca.vertcat(wp[0], ca.sqrt(wp[1]), wp[2], ca.sqrt(wp[3]))] if with_w else []
     peaks = ca.vertcat(xpk, taupk, dtau, *wpk)
     layout = PeakLayout(n, with_w)
     out_names = ["peaks", "xf"]
     outs = [peaks, xf]
+    rows = parts.rows()
     if outputs == "series":
-        outs += [row(name) for name in rows]
+        outs += SER
         out_names += list(rows)
     structure: tuple = (model.fingerprint, model.parametric_fingerprint if parametric else "",
                         controller.structure(), steps, dt, substeps, sampling, parametric,
@@ -883,16 +914,18 @@ _ACCUMULATE_BASE = 32
 
 
 def _accumulate(step: ca.Function, steps: int, base: int = _ACCUMULATE_BASE) -> ca.Function:
-    """``step.mapaccum("steps", steps)`` for the horizon, built faster and leaner.
+    """``step`` folded over ``steps``: its state carried, every other output stacked.
 
-    The same Function (S accumulated, every output stacked column by column), built as
-    CasADi's mapaccum builds it -- levels of ``base`` calls of the level below, and one chain
-    of those for ``steps`` in base ``base`` -- but (i) without the level above the last one,
-    which CasADi's builder makes and throws away (for 16 000 steps in base 10 a function over
-    100 000 columns: 0.7 s of the 0.8 s it takes), and (ii) with the inputs other than
-    :data:`_PER_STEP` (gains, parameters) passed to every call once, instead of repeated to
-    one column per step and split again at every level (copies that cost a third of the
-    compiled horizon's run time). Callers pass those inputs as one column, as before.
+    What ``step.mapaccum("steps", steps)`` computes, except that only the FINAL state is
+    returned (the horizon needs no other; stacking every state and copying it at every level
+    cost ~8 % of the compiled horizon's time), built as CasADi's mapaccum builds it -- levels
+    of ``base`` calls of the level below, and one chain of those for ``steps`` in base
+    ``base`` -- but (i) without the level above the last one, which CasADi's builder makes and
+    throws away (for 16 000 steps in base 10 a function over 100 000 columns: 0.7 s of the
+    0.8 s it takes), and (ii) with the inputs other than :data:`_PER_STEP` (gains,
+    parameters) passed to every call once, instead of repeated to one column per step and
+    split again at every level (copies that cost a third of the compiled horizon's run time).
+    Callers pass those inputs as one column, as before.
     """
     levels, size = [step], base
     while size <= steps:
@@ -906,12 +939,12 @@ def _accumulate(step: ca.Function, steps: int, base: int = _ACCUMULATE_BASE) -> 
 
 
 def _chain(step: ca.Function, chain: list[ca.Function], name: str) -> ca.Function:
-    """Call ``chain`` in turn, each on the previous one's last state; stack the outputs."""
+    """Call ``chain`` in turn, each on the previous one's final state; the last final state
+    and the other outputs stacked."""
     args = step.mx_in()
     ins: list[list[Any]] = [[arg] for arg in args]
     outs: list[list[Any]] = [[] for _ in range(step.n_out())]
     mapped = [step.name_in(i) in _PER_STEP for i in range(step.n_in())]
-    width0 = step.size2_in(0)
     for i, f in enumerate(chain):
         for j in range(1, step.n_in()):
             if mapped[j] and i > 0:
@@ -922,11 +955,11 @@ def _chain(step: ca.Function, chain: list[ca.Function], name: str) -> ca.Functio
         res = f.call(args)
         for j, r in enumerate(res):
             outs[j].append(r)
-        state = res[0]
-        args[0] = state[:, state.shape[1] - width0:] if state.shape[1] > width0 else state
+        args[0] = res[0]
     return ca.Function(name, [ca.horzcat(*v) if mapped[j] else v[0]
                               for j, v in enumerate(ins)],
-                       [ca.horzcat(*v) for v in outs], step.name_in(), step.name_out())
+                       [outs[0][-1], *[ca.horzcat(*v) for v in outs[1:]]],
+                       step.name_in(), step.name_out())
 
 
 #: Flags of the horizon's library. -O3: 11 % fewer instructions per evaluation than -O2 for the

@@ -54,7 +54,11 @@ def test_accumulated_step_equals_casadis_mapaccum(steps, base, effects):
                                         steps if step.name_in(i) in ("r", "noise") else 1))
             * (0.1 if step.name_in(i) in ("S", "r", "noise") else 1.0)
             for i in range(step.n_in())]
-    for a, b in zip(ours.call(args), theirs.call(args)):
+    mine, full = ours.call(args), theirs.call(args)
+    # ours keeps only the final state; the other outputs stacked as mapaccum stacks them
+    full[0] = full[0][:, -1]
+    assert len(mine) == len(full) == step.n_out() > 1
+    for a, b in zip(mine, full):
         assert a.shape == b.shape
         np.testing.assert_array_equal(np.array(a), np.array(b))  # same operations, same order
     assert ours.name_in() == step.name_in() and ours.name_out() == step.name_out()
@@ -147,3 +151,37 @@ def test_signals_with_inf_are_still_rejected_when_cached():
     assert np.all(np.isfinite(hz.evaluate(r=good, **gains)["q"]))
     with pytest.raises(H.ValidationError, match=r"^r: expected finite numbers"):
         hz.evaluate(r=bad, **gains)
+
+
+@pytest.mark.parametrize("effects", sorted(EFFECTS))
+@pytest.mark.parametrize("sampling", ["zoh", "continuous"])
+def test_running_peaks_equal_the_reduced_series(effects, sampling):
+    """The peaks carried along the horizon (the step's running state) are exactly the sups
+    of the series that a reduction over the stacked steps gives: tau and dtau per joint
+    (taken at the samples only), x and w_eff's 2-norm at least those of the series, and with
+    zero-order hold the left limits w_eff(t_k^-) = w_eff(t_k^+) + tau_a,k - tau_a,k-1."""
+    fx = EFFECTS[effects]
+    if sampling == "continuous" and not fx.actuator.ideal:
+        pytest.skip("actuator effects act on the sampled loop only")
+    hz = H.build_horizon(PAPER, "pid", 0.3, 1e-3, sampling=sampling, effects=fx)
+    r = hz.signal_samples(H.make_reference("paper", 2), H.expression_signal(None, 2))
+    out = hz.evaluate(r=r, noise=hz.noise_samples(0.2, 0.0, 5), kp=np.array([15.0, 15.0]),
+                      ki=np.array([15.0, 15.0]), alpha=34.0,
+                      **hz.effect_inputs(fx))
+    pk = hz.peaks_of(out["peaks"])
+    tau = out["tau"]
+    np.testing.assert_array_equal(pk.tau, np.abs(tau).max(axis=0))
+    np.testing.assert_array_equal(pk.dtau, np.abs(np.diff(tau, axis=0)).max(axis=0))
+    X = np.hstack([out["eps"], out["e"], out["edot"]])
+    assert np.all(np.hstack([pk.eps, pk.e, pk.edot]) >= np.abs(X).max(axis=0))
+    w2 = np.linalg.norm(out["w_eff"], axis=1)
+    if sampling == "zoh":
+        tau_a = out.get("tau_applied", tau)
+        left = out["w_eff"][1:] + tau_a[1:] - tau_a[:-1]
+        w2 = np.concatenate([w2, np.linalg.norm(left, axis=1)])
+        # the left limits matter here: the noisy torque jumps at every sample
+        assert np.linalg.norm(left, axis=1).max() != np.linalg.norm(out["w_eff"], axis=1).max()
+        # only the final point t_N^- is not in the series
+        assert w2.max() <= pk.w_eff_2 <= w2.max() * 1.01
+    else:  # the continuous law also takes each period's end (the noise is held per period)
+        assert pk.w_eff_2 >= w2.max()
