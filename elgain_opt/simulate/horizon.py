@@ -857,7 +857,7 @@ def _build(model: EulerLagrangeModel, controller: Controller, steps: int, dt: fl
     fx = {name: ca.MX.sym(name, size) for name, size in effects.input_sizes(n)}
     S0 = ca.vertcat(parts.start(x0, fx), parts.running_start())
     step = parts.step(series=outputs == "series")
-    SF, *SER = _accumulate(step, steps).call([S0, R, NZ, *gains, *extra, *fx.values()])
+    SF, *SER = _fold(step, steps, [S0, R, NZ, *gains, *extra, *fx.values()])
     xf = SF[:3 * n]
     run, at = {}, parts.nstate
     for name, size in parts.running():
@@ -914,7 +914,17 @@ _ACCUMULATE_BASE = 32
 
 
 def _accumulate(step: ca.Function, steps: int, base: int = _ACCUMULATE_BASE) -> ca.Function:
-    """``step`` folded over ``steps``: its state carried, every other output stacked.
+    """``step`` folded over ``steps`` as one Function (see :func:`_fold`)."""
+    args = [ca.MX.sym(step.name_in(i), step.size1_in(i),
+                      steps if step.name_in(i) in _PER_STEP else step.size2_in(i))
+            for i in range(step.n_in())]
+    return ca.Function("steps", args, _fold(step, steps, args, base), step.name_in(),
+                       step.name_out())
+
+
+def _fold(step: ca.Function, steps: int, args: Sequence[Any],
+          base: int = _ACCUMULATE_BASE) -> list[Any]:
+    """``step`` folded over ``steps`` on ``args``: the final state, every other output stacked.
 
     What ``step.mapaccum("steps", steps)`` computes, except that only the FINAL state is
     returned (the horizon needs no other; stacking every state and copying it at every level
@@ -922,10 +932,11 @@ def _accumulate(step: ca.Function, steps: int, base: int = _ACCUMULATE_BASE) -> 
     of ``base`` calls of the level below, and one chain of those for ``steps`` in base
     ``base`` -- but (i) without the level above the last one, which CasADi's builder makes and
     throws away (for 16 000 steps in base 10 a function over 100 000 columns: 0.7 s of the
-    0.8 s it takes), and (ii) with the inputs other than :data:`_PER_STEP` (gains,
-    parameters) passed to every call once, instead of repeated to one column per step and
-    split again at every level (copies that cost a third of the compiled horizon's run time).
-    Callers pass those inputs as one column, as before.
+    0.8 s it takes), (ii) with the inputs other than :data:`_PER_STEP` (gains, parameters)
+    passed to every call once, instead of repeated to one column per step and split again at
+    every level (copies that cost a third of the compiled horizon's run time), and (iii) with
+    the top chain called in the caller's graph rather than wrapped in a Function of its own
+    (one level less of output copies).
     """
     levels, size = [step], base
     while size <= steps:
@@ -935,31 +946,42 @@ def _accumulate(step: ca.Function, steps: int, base: int = _ACCUMULATE_BASE) -> 
     for k in range(len(levels) - 1, -1, -1):
         count, rest = divmod(rest, base ** k)
         chain += [levels[k]] * count
-    return chain[0] if len(chain) == 1 else _chain(step, chain, "steps")
+    return _call_chain(step, chain, args)
+
+
+def _call_chain(step: ca.Function, chain: list[ca.Function], args: Sequence[Any]
+                ) -> list[Any]:
+    """Call ``chain`` in turn on ``args``, each call on the previous one's final state and on
+    its own columns of the :data:`_PER_STEP` inputs; the last final state and the other
+    outputs stacked.
+
+    The per-step inputs are cut with one ``horzsplit`` each, not assembled from pieces with
+    ``horzcat``: in generated C both are pointer offsets into the input, but building a
+    horzcat costs ~0.1 us per nonzero (50 ms for the paper's 24 x 16 000 ``r``).
+    """
+    mapped = [step.name_in(i) in _PER_STEP for i in range(step.n_in())]
+    offsets = [0]
+    for f in chain:
+        offsets.append(offsets[-1] + f.size2_in(1))
+    cols = [ca.horzsplit(arg, offsets) if mapped[j] else None for j, arg in enumerate(args)]
+    state, outs = args[0], [[] for _ in range(step.n_out() - 1)]
+    for i, f in enumerate(chain):
+        res = f.call([state, *[cols[j][i] if mapped[j] else args[j]
+                               for j in range(1, len(args))]])
+        state = res[0]
+        for j, r in enumerate(res[1:]):
+            outs[j].append(r)
+    return [state, *[ca.horzcat(*v) for v in outs]]
 
 
 def _chain(step: ca.Function, chain: list[ca.Function], name: str) -> ca.Function:
-    """Call ``chain`` in turn, each on the previous one's final state; the last final state
-    and the other outputs stacked."""
-    args = step.mx_in()
-    ins: list[list[Any]] = [[arg] for arg in args]
-    outs: list[list[Any]] = [[] for _ in range(step.n_out())]
-    mapped = [step.name_in(i) in _PER_STEP for i in range(step.n_in())]
-    for i, f in enumerate(chain):
-        for j in range(1, step.n_in()):
-            if mapped[j] and i > 0:
-                args[j] = ca.MX.sym(f"{step.name_in(j)}_{i}", f.sparsity_in(j))
-                ins[j].append(args[j])
-            elif mapped[j]:
-                args[j] = ins[j][0] = ca.MX.sym(f"{step.name_in(j)}_0", f.sparsity_in(j))
-        res = f.call(args)
-        for j, r in enumerate(res):
-            outs[j].append(r)
-        args[0] = res[0]
-    return ca.Function(name, [ca.horzcat(*v) if mapped[j] else v[0]
-                              for j, v in enumerate(ins)],
-                       [outs[0][-1], *[ca.horzcat(*v) for v in outs[1:]]],
-                       step.name_in(), step.name_out())
+    """:func:`_call_chain` as a Function of its own (a level of :func:`_fold`)."""
+    width = sum(f.size2_in(1) for f in chain)
+    args = [ca.MX.sym(step.name_in(i), step.size1_in(i),
+                      width if step.name_in(i) in _PER_STEP else step.size2_in(i))
+            for i in range(step.n_in())]
+    return ca.Function(name, args, _call_chain(step, chain, args), step.name_in(),
+                       step.name_out())
 
 
 #: Flags of the horizon's library. -O3: 11 % fewer instructions per evaluation than -O2 for the
