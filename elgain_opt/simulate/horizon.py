@@ -989,14 +989,24 @@ def _chain(step: ca.Function, chain: list[ca.Function], name: str) -> ca.Functio
 _FLAGS = ("-std=c99", "-O3")
 
 
+#: CasADi's C99 ``casadi_fmax`` calls libm's ``fmax``, out of line (the running peaks make
+#: ~16 calls per step: 6 % of the paper horizon's instructions). It is replaced by glibc's own
+#: rule written inline, which returns x on ties and the other argument when one is NaN --
+#: the same double as glibc's ``fmax`` (and CasADi's VM, which calls it) for every pair of
+#: inputs, signed zeros and NaNs included; see tests/simulate/test_horizon_compile.py.
+_FMAX_LIBM = "  return fmax(x, y);\n"
+_FMAX_INLINE = "  return (x >= y || y != y) ? x : y;\n"
+
+
 def _sources(fun: ca.Function, tag: str, derivatives: bool) -> dict[str, str]:
-    """The C file of ``fun`` (and its first derivatives), CasADi's helpers made static."""
+    """The C file of ``fun`` (and its first derivatives), CasADi's helpers made static and
+    ``casadi_fmax`` inline (:data:`_FMAX_INLINE`)."""
     cg = ca.CodeGenerator(f"{tag}.c", {"with_header": False, "verbose": False})
     cg.add(fun)
     if derivatives:
         cg.add(fun.forward(1))
         cg.add(fun.reverse(1))
-    return {f"{tag}.c": static_helpers(cg.dump())}
+    return {f"{tag}.c": static_helpers(cg.dump()).replace(_FMAX_LIBM, _FMAX_INLINE)}
 
 
 def _compile(fun: ca.Function, tag: str, derivatives: bool) -> ca.Function:

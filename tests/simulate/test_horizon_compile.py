@@ -4,6 +4,7 @@ the accumulated step, the background build and its switch to compiled code."""
 from __future__ import annotations
 
 import re
+import subprocess
 
 import numpy as np
 import pytest
@@ -185,3 +186,40 @@ def test_running_peaks_equal_the_reduced_series(effects, sampling):
         assert w2.max() <= pk.w_eff_2 <= w2.max() * 1.01
     else:  # the continuous law also takes each period's end (the noise is held per period)
         assert pk.w_eff_2 >= w2.max()
+
+
+def test_horizon_source_has_fmax_inline():
+    hz = H.build_horizon(PAPER, "pid", 0.05, 1e-3)
+    text = H._sources(hz.function, "hz", derivatives=False)["hz.c"]
+    # CasADi's helper text changed if this fails: the libm call would silently stay
+    assert H._FMAX_INLINE in text and H._FMAX_LIBM not in text
+
+
+@needs_cc
+def test_inline_fmax_is_libms_fmax_bit_for_bit(tmp_path):
+    """The inline rule returns libm's fmax for every pair of special and ordinary doubles,
+    signed zeros and NaNs included (so compiled code and CasADi's VM agree)."""
+    src = tmp_path / "fmax.c"
+    src.write_text(r"""
+#include <math.h>
+#include <stdio.h>
+#include <string.h>
+static double inline_fmax(double x, double y) {
+""" + H._FMAX_INLINE + r"""}
+int main(void) {
+  volatile double v[] = {0.0, -0.0, 1.0, -1.0, NAN, -NAN, INFINITY, -INFINITY, 4.9e-324,
+                         -2.5, 2.5, 1e308};
+  int n = sizeof v / sizeof v[0], bad = 0, i, j;
+  for (i = 0; i < n; ++i) for (j = 0; j < n; ++j) {
+    double a = fmax(v[i], v[j]), b = inline_fmax(v[i], v[j]);
+    if (memcmp(&a, &b, sizeof a) != 0 && !(isnan(a) && isnan(b))) ++bad;
+  }
+  printf("%d\n", bad);
+  return 0;
+}
+""")
+    exe = tmp_path / "fmax"
+    subprocess.run([find_compiler(), "-std=c99", "-O3", str(src), "-o", str(exe), "-lm"],
+                   check=True)
+    assert subprocess.run([str(exe)], capture_output=True, text=True,
+                          check=True).stdout.strip() == "0"
