@@ -276,6 +276,10 @@ class Effects:
         vis = _broadcast(f.viscous, n, f"{f.prefix}.viscous", problems) if f.viscous else ()
         cou = _broadcast(f.coulomb, n, f"{f.prefix}.coulomb", problems) if f.coulomb else ()
         problems.raise_if_any()
+        if (lim, cnt, vis, cou) == (a.torque_limit, a.quantization, f.viscous, f.coulomb):
+            # already per joint (always so for the ideal loop): the same frozen object, not
+            # two re-validated copies -- simulate() asks four times per call
+            return self
         return Effects(replace(a, torque_limit=lim, quantization=cnt),
                        replace(f, viscous=vis, coulomb=cou))
 

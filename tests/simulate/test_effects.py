@@ -206,3 +206,14 @@ BAD = [
 def test_bad_effects_are_named(kwargs, message):
     with pytest.raises(ValidationError, match=message):
         _run(duration=0.1, compiled=False, **kwargs)
+
+
+def test_for_joints_keeps_effects_already_per_joint():
+    ideal = Effects()
+    assert ideal.for_joints(2) is ideal
+    one = Effects.of({"saturation": True, "torque_limit": [40.0]}, None)
+    both = one.for_joints(2)
+    assert both is not one and both.actuator.torque_limit == (40.0, 40.0)
+    assert both.for_joints(2) is both
+    with pytest.raises(ValidationError):
+        both.for_joints(3)  # two limits for three joints
