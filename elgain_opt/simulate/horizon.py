@@ -54,6 +54,19 @@ Speed
 ``compiled=True`` (the default where a C compiler exists) code-generates the horizon, compiles
 it once per content into the disk cache (:func:`elgain_opt.numeric.cache.compiled_library`) and
 loads it with :func:`casadi.external`; the paper's 16 s at 1 kHz then takes a few milliseconds.
+What the compiled horizon spends its time on, and why it is built as it is:
+
+* the arithmetic of the step and libm's ``sincos`` (gcc pairs the sin and cos of each angle:
+  two calls per RK4 stage, eight per step for two joints; the controller and w at t_k share
+  the first stage's, CasADi's CSE merging them) -- about three quarters of the time;
+* the peaks are running maxima carried in the step's state (:meth:`_Parts.running`), the
+  fold keeps only the final state, and each series is an output of its own, so nothing of
+  size N is reduced or gathered after the loop; ``fmax`` is inline (:data:`_FMAX_INLINE`);
+* a few steps form one expanded SX unit (:data:`_UNIT_INSTRUCTIONS`), levels of calls of
+  those fold the rest (:func:`_fold`).
+
+gcc's ``-fno-math-errno`` was measured and changes nothing here (no call it would inline);
+``-ffast-math`` is not used (it reassociates: other doubles).
 """
 
 from __future__ import annotations
@@ -938,15 +951,34 @@ def _fold(step: ca.Function, steps: int, args: Sequence[Any],
     the top chain called in the caller's graph rather than wrapped in a Function of its own
     (one level less of output copies).
     """
-    levels, size = [step], base
-    while size <= steps:
-        levels.append(_chain(step, [levels[-1]] * base, f"{step.name()}_{size}"))
+    block = _block_size(step, steps)
+    unit = step if block == 1 else _chain(step, [step] * block, f"{step.name()}_x{block}"
+                                          ).expand()
+    units, tail = divmod(steps, block)
+    levels, size = [unit], base
+    while size <= units:
+        levels.append(_chain(step, [levels[-1]] * base, f"{step.name()}_{size * block}"))
         size *= base
-    chain, rest = [], steps
+    chain, rest = [], units
     for k in range(len(levels) - 1, -1, -1):
         count, rest = divmod(rest, base ** k)
         chain += [levels[k]] * count
-    return _call_chain(step, chain, args)
+    return _call_chain(step, chain + [step] * tail, args)
+
+
+#: The innermost unit of :func:`_fold` is a few steps expanded into one SX function of at
+#: most this many instructions: the state then stays in locals between those steps, with no
+#: call, argument set-up or output copy in between. For the paper's step (467 instructions)
+#: 4 steps: 6 % less CPU per compiled horizon and 25 % less on CasADi's VM (the first run),
+#: for ~0.5 s more of gcc; 8 steps gain 4 % more for another ~0.5 s, and larger units make
+#: gcc superlinearly slower (16 steps: 5 s).
+_UNIT_INSTRUCTIONS = 2000
+
+
+def _block_size(step: ca.Function, steps: int) -> int:
+    """Steps per innermost unit of :func:`_fold` (1 for large steps: long chains, many
+    substeps, where a call's overhead is small beside the step)."""
+    return max(1, min(steps, _UNIT_INSTRUCTIONS // max(1, step.n_instructions())))
 
 
 def _call_chain(step: ca.Function, chain: list[ca.Function], args: Sequence[Any]
@@ -985,7 +1017,8 @@ def _chain(step: ca.Function, chain: list[ca.Function], name: str) -> ca.Functio
 
 
 #: Flags of the horizon's library. -O3: 11 % fewer instructions per evaluation than -O2 for the
-#: paper's scenario, and the same doubles (ISO C: no fused multiply-add, no reassociation).
+#: paper's scenario (9 % with the running peaks), and the same doubles (ISO C: no fused
+#: multiply-add, no reassociation). -fno-math-errno: the same instructions, so not used.
 _FLAGS = ("-std=c99", "-O3")
 
 
