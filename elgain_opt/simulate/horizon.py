@@ -4,8 +4,9 @@ The plant (3.1), M(q) qdd + C(q, qd) qd + g(q) = tau + d, runs under a controlle
 :mod:`elgain_opt.simulate.controllers` sampled at period dt with zero-order hold (or, with
 ``sampling="continuous"``, the law evaluated continuously). The whole horizon is ONE CasADi
 function, :func:`build_horizon`: a step function (controller sample, then the plant integrated
-by CasADi's fixed-step ``rk`` integrator over the period) folded over the N steps with
-``mapaccum``; gains, noise and model parameters are its symbolic inputs, so one function (and
+by CasADi's fixed-step ``rk`` integrator over the period) folded over the N steps as
+``mapaccum`` would (:func:`_fold`: only the final state is kept, the peaks are running maxima
+in the state); gains, noise and model parameters are its symbolic inputs, so one function (and
 one compiled library) serves every gain value, is differentiable w.r.t. the gains (no
 branching on them), and maps in parallel over Monte Carlo samples.
 
