@@ -942,7 +942,8 @@ def _fold(step: ca.Function, steps: int, args: Sequence[Any],
 
     What ``step.mapaccum("steps", steps)`` computes, except that only the FINAL state is
     returned (the horizon needs no other; stacking every state and copying it at every level
-    cost ~8 % of the compiled horizon's time), built as CasADi's mapaccum builds it -- levels
+    was part of the copies that took a quarter of the compiled horizon's time), built as
+    CasADi's mapaccum builds it -- levels
     of ``base`` calls of the level below, and one chain of those for ``steps`` in base
     ``base`` -- but (i) without the level above the last one, which CasADi's builder makes and
     throws away (for 16 000 steps in base 10 a function over 100 000 columns: 0.7 s of the
