@@ -32,6 +32,8 @@ import numpy as np
 import sympy as sp
 from mpmath import iv
 
+from .identities import lambdify_numpy
+
 __all__ = [
     "Bound",
     "affine_monomials",
@@ -204,7 +206,7 @@ def _interval_box_bound(M: sp.Matrix, q: Sequence[sp.Symbol]):
     """Per-box bound on (lambda_min, lambda_max) by a centred interval form."""
     n = M.shape[0]
     f_iv = interval_function(list(M), q)
-    f_pt = sp.lambdify(list(q), list(M), modules="numpy")
+    f_pt = lambdify_numpy(q, list(M))
 
     def evaluate(box: np.ndarray) -> tuple[float, float]:
         lo, hi = _interval_matrix(f_iv(*[iv.mpf([a, b]) for a, b in box]), n)

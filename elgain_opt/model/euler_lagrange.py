@@ -23,7 +23,7 @@ import sympy as sp
 
 from ..errors import Problems, ValidationError
 from .backend import numeric_backend
-from .identities import exact_number, prove_zero
+from .identities import exact_number, lambdify_numpy, prove_zero
 from .properties import check as properties_check
 
 if TYPE_CHECKING:  # pragma: no cover
@@ -672,7 +672,7 @@ class EulerLagrangeModel:
         if which not in cache:
             expr = {"M": self.M, "C": self.C, "g": self.g}[which]
             args = [*self.q, *self.qd] if which == "C" else list(self.q)
-            f = sp.lambdify(args, expr, modules="numpy", cse=True)
+            f = lambdify_numpy(args, expr, cse=True)
             shape = expr.shape
 
             def batched(points: np.ndarray, _f=f, _shape=shape) -> np.ndarray:

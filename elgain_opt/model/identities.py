@@ -7,16 +7,21 @@ reduce the polynomial modulo ``s_i**2 + c_i**2 - 1``. These generators form a Gr
 (their leading monomials are pairwise coprime), so the remainder is zero exactly when the
 identity holds. Anything else falls back to :func:`sympy.simplify`, and a verdict that could not
 be proved says so.
+
+:func:`lambdify_numpy` is the model stage's numpy evaluator of SymPy expressions (the numeric
+sampling of the checks, and of the reference's expressions in the simulate stage).
 """
 
 from __future__ import annotations
 
+from collections.abc import Callable, Sequence
 from dataclasses import dataclass
 from fractions import Fraction
+from typing import Any
 
 import sympy as sp
 
-__all__ = ["ZeroVerdict", "exact_number", "prove_zero"]
+__all__ = ["ZeroVerdict", "exact_number", "lambdify_numpy", "prove_zero"]
 
 
 def exact_number(value: object) -> sp.Expr:
@@ -35,6 +40,40 @@ def exact_number(value: object) -> sp.Expr:
     if isinstance(value, Fraction):
         return sp.Rational(value.numerator, value.denominator)
     return sp.Rational(repr(float(value)))
+
+
+def lambdify_numpy(args: Sequence[sp.Symbol], expr: Any, *, cse: bool = False
+                   ) -> Callable[..., Any]:
+    """``sympy.lambdify(args, expr, "numpy", cse=cse)`` without its ``from numpy import *``.
+
+    The generated code is the same (SymPy's :class:`~sympy.printing.numpy.NumPyPrinter`, as
+    ``modules="numpy"`` selects), and every numpy function it calls is imported by name, as
+    the printer records them. What is left out is the star import that ``modules="numpy"``
+    does once per process to fill its namespace: with numpy 2 that import loads every
+    submodule numpy exports lazily (``f2py``, ``testing``, ``ma``, ``polynomial``, ...),
+    about 0.15 s of the start-up of ``elgain design``, for names the printed code never uses.
+
+    Parameters
+    ----------
+    args : sequence of sympy.Symbol
+        The arguments of the function, in order.
+    expr : sympy expression, matrix or list of them
+        What it returns (a matrix as a numpy array, a list as a list).
+    cse : bool
+        Evaluate common subexpressions once (``sympy.cse``), as ``lambdify``'s option.
+
+    Returns
+    -------
+    callable
+        ``f(*values)`` on floats or numpy arrays.
+    """
+    from sympy.printing.numpy import NumPyPrinter
+
+    # the settings lambdify itself gives the printer it picks for modules="numpy"
+    printer = NumPyPrinter({"fully_qualified_modules": False, "inline": True,
+                            "allow_unknown_functions": True, "user_functions": {}})
+    # {"I": 1j}: the one default of lambdify's numpy namespace the printer does not import
+    return sp.lambdify(list(args), expr, modules=[{"I": 1j}], printer=printer, cse=cse)
 
 
 @dataclass(frozen=True)

@@ -35,7 +35,7 @@ from .bounds import (
     trig_affine_decomposition,
     vertex_matrices,
 )
-from .identities import prove_zero
+from .identities import lambdify_numpy, prove_zero
 from .lyapunov import verify_lyapunov_identity
 
 if TYPE_CHECKING:  # pragma: no cover
@@ -303,7 +303,7 @@ def coriolis_bound(model: EulerLagrangeModel, *, samples: int = 400, seed: int =
     entries = [e for Ck in slices for e in Ck]
     rng = np.random.default_rng(seed)
     pts = model.sample_states(samples, seed=seed, include_corners=True)
-    f = sp.lambdify(list(model.q), [sp.Matrix(Ck) for Ck in slices], modules="numpy")
+    f = lambdify_numpy(model.q, [sp.Matrix(Ck) for Ck in slices])
     xs = rng.standard_normal((directions, model.n))
     xs = np.vstack([np.eye(model.n), xs / np.linalg.norm(xs, axis=1, keepdims=True)])
     est = frob = 0.0

@@ -31,6 +31,7 @@ import numpy as np
 import sympy as sp
 
 from ..errors import Problems, ValidationError
+from ..model.identities import lambdify_numpy
 from ..model.modelfile import parse_expression
 
 __all__ = ["ExpressionReference", "ExpressionSignal", "PaperReference", "Reference", "Signal",
@@ -121,7 +122,7 @@ _PAPER = PaperReference()
 
 def _compile(exprs: Sequence[sp.Expr]):
     """numpy and CasADi evaluators of expressions in t (sharing one translation table)."""
-    f_np = sp.lambdify([T_SYMBOL], list(exprs), modules="numpy")
+    f_np = lambdify_numpy([T_SYMBOL], list(exprs))
 
     def numpy_eval(t: np.ndarray) -> np.ndarray:
         vals = f_np(t)
