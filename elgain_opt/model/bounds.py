@@ -23,6 +23,7 @@ rounding cannot turn a bound into a non-bound.
 
 from __future__ import annotations
 
+import functools
 import heapq
 import itertools
 from collections.abc import Callable, Sequence
@@ -96,7 +97,19 @@ def trig_affine_decomposition(M: sp.Matrix, q: Sequence[sp.Symbol]
 
     Returns (atoms, M0, [A_k]) with exact SymPy coefficient matrices, or None when some entry
     is not affine in sin/cos atoms of linear combinations of q (e.g. a prismatic q2**2 term).
+
+    Memoised by the exact (structurally equal) M and q: a design asks for it of the same M
+    from its inertia bounds, the trigonometric reduction and the vertices (each time ~3 ms
+    of SymPy for the paper's arm).
     """
+    dec = _trig_affine_decomposition(sp.ImmutableMatrix(M), tuple(q))
+    return None if dec is None else (list(dec[0]), dec[1], list(dec[2]))
+
+
+@functools.lru_cache(maxsize=64)
+def _trig_affine_decomposition(M: sp.ImmutableMatrix, q: tuple[sp.Symbol, ...]
+                               ) -> tuple[tuple[sp.Expr, ...], sp.ImmutableMatrix,
+                                          tuple[sp.ImmutableMatrix, ...]] | None:
     qset = set(q)
     atoms: dict[str, sp.Expr] = {}
     for e in M:
@@ -134,7 +147,7 @@ def trig_affine_decomposition(M: sp.Matrix, q: Sequence[sp.Symbol]
                     M0[i, j] = coeff
                 else:
                     A[monom.index(1)][i, j] = coeff
-    return atom_list, sp.ImmutableMatrix(M0), [sp.ImmutableMatrix(a) for a in A]
+    return tuple(atom_list), sp.ImmutableMatrix(M0), tuple(sp.ImmutableMatrix(a) for a in A)
 
 
 def _atom_range(atom: sp.Expr, q: Sequence[sp.Symbol], ranges: np.ndarray) -> tuple[float, float]:

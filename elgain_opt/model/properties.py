@@ -36,7 +36,6 @@ from .bounds import (
     vertex_matrices,
 )
 from .identities import lambdify_numpy, prove_zero
-from .lyapunov import verify_lyapunov_identity
 
 if TYPE_CHECKING:  # pragma: no cover
     from .euler_lagrange import EulerLagrangeModel
@@ -187,9 +186,18 @@ def inertia_vertices(model: EulerLagrangeModel, *, exact: bool = False):
         return None
     if model.M.free_symbols - set(model.q):
         return None
-    res = vertex_matrices(trig_reduced(model.M, model.q), model.q, model.ranges_float,
-                          exact=exact)
-    return None if res is None else res[1]
+
+    def compute():
+        res = vertex_matrices(trig_reduced(model.M, model.q), model.q, model.ranges_float,
+                              exact=exact)
+        return None if res is None else res[1]
+
+    verts = _per_model(model, ("inertia_vertices", exact), compute)
+    # copies (of the float stack, of the list of immutable exact matrices): what the memo
+    # holds must not change when a caller edits what it got
+    if verts is None:
+        return None
+    return verts.copy() if isinstance(verts, np.ndarray) else list(verts)
 
 
 def _sampled_eigs(model: EulerLagrangeModel, samples: int, seed: int) -> tuple[float, float]:
@@ -205,7 +213,32 @@ def inertia_bounds(model: EulerLagrangeModel, *, samples: int = 2000, seed: int 
     When M is affine in trigonometric atoms, each box is bounded by the vertices of its atoms'
     box (exact at once for the paper's arm, whose M is affine in cos q2 alone); otherwise by a
     centred interval form. Boxes are split until the bounds meet the sampled extremes.
+
+    Computed once per model object and arguments (the design and its certificate both ask for
+    them; a model is immutable, so the second answer is the first).
     """
+    # numeric_only in the key: a lazy chain whose SymPy terms get built meanwhile is bounded
+    # by the certified path from then on, as without the memo
+    return _per_model(model, ("inertia_bounds", samples, seed, max_boxes, numeric_only(model)),
+                      lambda: _inertia_bounds(model, samples, seed, max_boxes))
+
+
+def _per_model(model: EulerLagrangeModel, key: tuple, compute: Any) -> Any:
+    """``compute()``, memoised on the model object under ``key``.
+
+    A model is immutable (its terms, ranges and parameters are fixed when it is built, and
+    ``replace``/``with_parameters`` make new objects with empty memos), so a value derived
+    from it alone is the same on every call; the memo lives in the instance's ``__dict__``
+    like its lambdified terms and is dropped when the model is pickled.
+    """
+    memo = model.__dict__.setdefault("_derived_memo", {})
+    if key not in memo:
+        memo[key] = compute()
+    return memo[key]
+
+
+def _inertia_bounds(model: EulerLagrangeModel, samples: int, seed: int, max_boxes: int
+                    ) -> tuple[Bound, Bound]:
     if numeric_only(model):
         lo, hi, _ = _numeric_inertia_bounds(model, samples, seed)
         return _structural(model, lo, hi)
@@ -426,6 +459,8 @@ def _check_symbolic(model: EulerLagrangeModel, *, lyapunov: bool, samples: int,
                     for i in range(model.n) for j in range(i + 1, model.n))
     skew, method = skew_property(model)
     lo, hi = inertia_bounds(model, samples=samples, seed=seed)
+    from .lyapunov import verify_lyapunov_identity  # only a full check needs (4.17)
+
     lyap = verify_lyapunov_identity(model) if lyapunov else None
     return PropertyReport(
         name=model.name, n=model.n, symmetric=symmetric, skew_symmetric=skew,

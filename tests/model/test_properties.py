@@ -112,3 +112,24 @@ def test_one_box_is_one_box():
     report = check(pend, lyapunov=False)
     assert report.gravity.method == "interval arithmetic over 1 box"
     assert "1 boxes" not in report.summary()
+
+
+def test_inertia_bounds_are_computed_once_per_model_object(monkeypatch):
+    """The design and its certificate both ask; the second answer is the first, a caller's
+    edit of the vertices does not reach the memo, and a new model computes its own."""
+    import elgain_opt.model.properties as props
+
+    calls = []
+    real = props._inertia_bounds
+    monkeypatch.setattr(props, "_inertia_bounds", lambda *a: calls.append(1) or real(*a))
+    m = paper_2dof()
+    first = inertia_bounds(m)
+    assert inertia_bounds(m) == first and len(calls) == 1
+    inertia_bounds(m, samples=500)  # other arguments: computed
+    assert len(calls) == 2
+    v = inertia_vertices(m)
+    v[0, 0, 0] = -1.0
+    assert inertia_vertices(m)[0, 0, 0] != -1.0
+    inertia_bounds(planar_arm([1.0, 2.0], [1.0, 1.0]))  # another model: its own
+    assert len(calls) == 3
+    assert inertia_bounds(paper_2dof()) == first and len(calls) == 4  # per object
