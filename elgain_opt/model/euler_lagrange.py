@@ -672,15 +672,22 @@ class EulerLagrangeModel:
         if which not in cache:
             expr = {"M": self.M, "C": self.C, "g": self.g}[which]
             args = [*self.q, *self.qd] if which == "C" else list(self.q)
-            f = lambdify_numpy(args, expr, cse=True)
+            # the entries as a flat list, evaluated on whole columns of points at once (a
+            # constant entry comes back as a scalar and is broadcast); per point, as before,
+            # only if an entry's function does not take arrays
+            f = lambdify_numpy(args, list(expr), cse=True)
             shape = expr.shape
 
             def batched(points: np.ndarray, _f=f, _shape=shape) -> np.ndarray:
                 points = np.atleast_2d(np.asarray(points, dtype=float))
-                out = np.empty((points.shape[0], *_shape))
-                for k, p in enumerate(points):
-                    out[k] = np.asarray(_f(*p), dtype=float).reshape(_shape)
-                return out
+                out = np.empty((points.shape[0], int(np.prod(_shape))))
+                try:
+                    for j, v in enumerate(_f(*points.T)):
+                        out[:, j] = v
+                except (TypeError, ValueError):
+                    for k, p in enumerate(points):
+                        out[k] = np.asarray(_f(*p), dtype=float).ravel()
+                return out.reshape(points.shape[0], *_shape)
 
             cache[which] = batched
         return cache[which]

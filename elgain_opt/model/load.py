@@ -9,7 +9,6 @@ from ..errors import ValidationError
 from .euler_lagrange import EulerLagrangeModel
 from .modelfile import load_model_file
 from .robots import BUILTIN_MODELS
-from .urdf import load_urdf
 
 __all__ = ["load_model"]
 
@@ -49,6 +48,8 @@ def load_model(name_or_path: str | Path | EulerLagrangeModel,
     path = Path(text)
     suffix = path.suffix.lower()
     if suffix == ".urdf":
+        from .urdf import load_urdf  # (and logging) only for a URDF: not a built-in's start-up
+
         return load_urdf(path, locked_joints=locked_joints, armature=armature)
     if locked_joints:
         raise ValidationError("locked_joints", "only with a URDF model", list(locked_joints))
