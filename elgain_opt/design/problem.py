@@ -9,7 +9,6 @@ of (3.3), the torque model's admissible noise levels per limit and the loop guar
 
 from __future__ import annotations
 
-import functools
 import math
 import time
 from collections.abc import Sequence
@@ -131,10 +130,17 @@ class DesignProblem:
         """Noise seed of the first validation run."""
         return self.scenarios.scenarios[0].noise_seed
 
-    @functools.cached_property
+    @property
     def loop(self) -> DesignLoop:
-        """The scenario set's plant as a compiled horizon of the gains (effects included)."""
-        return DesignLoop.of(self.scenarios)
+        """The scenario set's plant as a compiled horizon of the gains (effects included).
+
+        One per scenario set object (:meth:`DesignLoop.of` reads only the set), so the
+        problems that ``replace`` makes from this one -- the refined torque load, the
+        tracking stage's caps -- share it instead of sampling the signals again."""
+        memo = self.scenarios.__dict__
+        if "_design_loop" not in memo:
+            memo["_design_loop"] = DesignLoop.of(self.scenarios)
+        return memo["_design_loop"]
 
     @property
     def guards(self) -> LoopGuards:

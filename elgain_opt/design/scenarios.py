@@ -200,6 +200,11 @@ class ScenarioSet:
         return cls(spec, model, plant, tuple(scenarios), duration, spec.effects(),
                    reference, disturbance)
 
+    def __getstate__(self) -> dict[str, Any]:
+        # the design's compiled loop (DesignProblem.loop) is memoised in __dict__; it holds a
+        # loaded library and is rebuilt on demand, so it stays out of pickles
+        return {k: v for k, v in self.__dict__.items() if k != "_design_loop"}
+
     # ---- views --------------------------------------------------------------------------
     def parameter_rows(self) -> np.ndarray:
         """(runs, len(p)) parameter rows of the runs."""
