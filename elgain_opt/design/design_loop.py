@@ -77,6 +77,20 @@ class DesignLoop:
             args["p"] = self.nominal if parameters is None else np.asarray(parameters, float)
         return self.horizon.evaluate(**args)
 
+    def nominal_torque(self, gains: PIDGains) -> np.ndarray:
+        """tau (time-major, N x n) of the noise-free run on the nominal plant at ``gains``.
+
+        Kept on disk (:func:`~elgain_opt.design.torque_model.cached_array`) like
+        :meth:`peaks`: the run is a deterministic function of the horizon and of exactly
+        these inputs, and the torque-load refinement of every warm design repeats it."""
+        from ..certify.cache import array_key
+        from .torque_model import cached_array
+
+        parts = [*self._identity, [array_key(gains.kp), array_key(gains.ki),
+                                   float(gains.alpha).hex()], "noise-free, nominal plant"]
+        return cached_array("design_nominal_tau", parts,
+                            lambda: np.asarray(self.run(gains)["tau"], dtype=float))
+
     def peaks(self, gains: PIDGains, scenario: Scenario, velocity_std: float,
               position_std: float) -> Peaks:
         """The peaks of one scenario of the set (its plant, its noise seed).

@@ -329,7 +329,7 @@ def refine_load(p: DesignProblem, gains: PIDGains) -> DesignProblem:
     nominal scenario at the current solution puts it in. The design re-solves once with this
     load (a fixed-point step).
     """
-    return with_simulated_load(p, np.asarray(p.loop.run(gains)["tau"], dtype=float), gains)
+    return with_simulated_load(p, p.loop.nominal_torque(gains), gains)
 
 
 def with_simulated_load(p: DesignProblem, tau: np.ndarray, gains: PIDGains) -> DesignProblem:

@@ -63,7 +63,7 @@ once from a simulation by the design.
 from __future__ import annotations
 
 import math
-from collections.abc import Sequence
+from collections.abc import Callable, Sequence
 from dataclasses import dataclass
 from typing import Any
 
@@ -88,8 +88,11 @@ def _brentq():
 
 
 __all__ = [
+    "ArrayRecord",
     "NoiseLevels",
     "ReferenceLoad",
+    "array_record",
+    "cached_array",
     "log_prob_peak_within",
     "max_noise_std",
     "peak_quantile",
@@ -142,6 +145,97 @@ class ReferenceLoad:
         return float(np.linalg.norm(self.tau, axis=1).max())
 
 
+def cached_array(kind: str, parts: list[Any], compute: Callable[[], Any]) -> np.ndarray:
+    """``compute()``, a deterministic float array of exactly ``parts``, kept on disk.
+
+    For the design's long series (a torque sample per controller period over T_v: 16 000 x n
+    floats for the shipped example), which the JSON records of
+    :func:`elgain_opt.certify.cache.cached_vector` would take longer to parse than to
+    recompute. The record is ``cache_dir() / "numbers" / <key>.f64``: one JSON header line
+    (the key and the shape) and the float64 bytes. The key is the SHA-256 of ``kind``,
+    ``parts`` (JSON-able; arrays given as :func:`~elgain_opt.certify.cache.array_key`) and
+    :func:`~elgain_opt.certify.cache.code_version` (the package's sources and libraries), so
+    any other input is a miss; a record that does not read back whole is recomputed and
+    overwritten, one that cannot be written only costs the next run the computation;
+    ``ELGAIN_CERT_CACHE=0`` bypasses it. Used for nothing a certificate reads: the torque
+    model's inputs and the NLPs' IPOPT answers only.
+
+    Parameters
+    ----------
+    kind : str
+        What is kept (part of the key).
+    parts : list
+        Every input of ``compute`` (JSON-able).
+    compute : callable
+        Returns the array (any shape).
+
+    Returns
+    -------
+    numpy.ndarray
+        float64, the shape ``compute`` gave.
+    """
+    from ..certify.cache import cache_enabled
+
+    if not cache_enabled():
+        return np.asarray(compute(), dtype=float)
+    record = array_record(kind, parts)
+    found = record.read()
+    if found is not None:
+        return found
+    value = np.asarray(compute(), dtype=float)
+    record.write(value)
+    return value
+
+
+@dataclass(frozen=True)
+class ArrayRecord:
+    """Where :func:`cached_array` keeps the array of one key (see there)."""
+
+    key: str
+    path: Any
+
+    def read(self) -> np.ndarray | None:
+        """The recorded array, or None (no record, or one that does not read back whole)."""
+        import json
+
+        try:
+            head, _, body = self.path.read_bytes().partition(b"\n")
+            meta = json.loads(head)
+            shape = tuple(int(k) for k in meta["shape"])
+            if meta["key"] == self.key and len(body) == 8 * math.prod(shape):
+                return np.frombuffer(body, dtype="<f8").reshape(shape).copy()
+        except Exception:  # missing, partial or foreign: a miss
+            pass
+        return None
+
+    def write(self, value: np.ndarray) -> None:
+        """Record ``value`` (atomically; a failure to write is not an error)."""
+        import json
+        import os
+
+        value = np.asarray(value, dtype=float)
+        try:
+            self.path.parent.mkdir(parents=True, exist_ok=True)
+            tmp = self.path.with_suffix(f".{os.getpid()}.tmp")
+            tmp.write_bytes(json.dumps({"key": self.key, "shape": list(value.shape)}).encode()
+                            + b"\n" + np.ascontiguousarray(value, dtype="<f8").tobytes())
+            tmp.replace(self.path)  # a reader sees the old record or the new one
+        except OSError:
+            pass
+
+
+def array_record(kind: str, parts: list[Any]) -> ArrayRecord:
+    """The record of ``kind`` and ``parts`` under this code version (:func:`cached_array`)."""
+    import hashlib
+    import json
+
+    from ..certify.cache import code_version, record_path
+
+    key = hashlib.sha256(json.dumps([kind, code_version(), parts], sort_keys=True)
+                         .encode()).hexdigest()
+    return ArrayRecord(key, record_path("numbers", key).with_suffix(".f64"))
+
+
 def reference_load(model: EulerLagrangeModel, reference: Reference, disturbance: Signal,
                    duration: float, dt: float) -> ReferenceLoad:
     """Inverse dynamics along the reference at the controller samples, minus the disturbance.
@@ -156,11 +250,23 @@ def reference_load(model: EulerLagrangeModel, reference: Reference, disturbance:
     duration, dt : float
         Horizon and controller period; N = duration / dt samples.
     """
+    import casadi as ca  # its version is part of the key: CasADi evaluates the dynamics
+
+    from ..certify.cache import array_key
+
     steps = round(duration / dt)
     t = np.arange(steps) * dt
     q_d, qd_d, qdd_d = reference.evaluate(t)
-    nm = model.numeric()
-    tau = np.asarray(nm.inverse_dynamics(q_d, qd_d, qdd_d), dtype=float).reshape(steps, -1)
+
+    def inverse_dynamics() -> np.ndarray:
+        nm = model.numeric()
+        return np.asarray(nm.inverse_dynamics(q_d, qd_d, qdd_d), dtype=float).reshape(steps, -1)
+
+    # ~50 ms on CasADi's VM for the shipped example (and the model's numeric functions), the
+    # same every run: kept on disk under the model's content and the exact samples
+    tau = cached_array("reference_inverse_dynamics",
+                       [model.fingerprint, ca.__version__, array_key(q_d), array_key(qd_d),
+                        array_key(qdd_d)], inverse_dynamics)
     tau = tau - disturbance.evaluate(t)
     return ReferenceLoad(t=t, tau=tau, dtau=np.diff(tau, axis=0))
 
