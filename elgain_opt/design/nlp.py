@@ -188,25 +188,83 @@ class NlpResult:
 
 def solve_nlp(gv: GainVariables, f: Any, x0: Sequence[float], name: str,
               options: dict[str, Any] | None = None) -> NlpResult:
-    """Minimise f over gv's variables and constraints with IPOPT from x0 (clipped to the box)."""
+    """Minimise f over gv's variables and constraints with IPOPT from x0 (clipped to the box).
+
+    IPOPT's answer is kept on disk (:func:`~elgain_opt.design.torque_model.cached_array`)
+    under the exact problem: the serialised CasADi function of the objective and the
+    constraints (every constant by its bytes), the start, every bound, the options and
+    CasADi's version (which ships IPOPT); IPOPT is deterministic, so a warm design's two
+    ``paper`` solves neither load IPOPT nor iterate. Only a solve that succeeded is kept (a
+    failure is solved, and reported, again). Nothing downstream trusts the answer: the gains
+    are validated and certified from scratch. A kept answer reports ``time`` 0.
+    """
+    from ..certify.cache import cache_enabled
+    from .torque_model import array_record
+
     g = gv.g
     nlp = {"x": gv.x, "f": f, "g": ca.vertcat(*g.exprs)}
     opts = {"ipopt.print_level": 0, "print_time": False, "ipopt.sb": "yes",
             "ipopt.tol": 1e-9, "ipopt.max_iter": 500, "ipopt.mu_strategy": "adaptive"}
     opts.update(options or {})
-    solver = ca.nlpsol(name, "ipopt", nlp, opts)
-    t0 = time.perf_counter()
     lbx = [*gv.lbx, *[-math.inf] * int(gv.extra.numel())]
     ubx = [*gv.ubx, *[math.inf] * int(gv.extra.numel())]
     x0 = np.clip(np.asarray(x0, dtype=float), lbx, ubx)
+    record = None
+    if cache_enabled():
+        graph = ca.Function("nlp", [nlp["x"]], [nlp["f"], nlp["g"]]).serialize()
+        hexes = [[float(v).hex() for v in vec] for vec in (x0, lbx, ubx, g.lb, g.ub)]
+        record = array_record("ipopt", [ca.__version__, name, _digest(graph), hexes,
+                                        _json_options(opts)])
+        kept = _from_vector(record.read(), lbx, ubx)
+        if kept is not None:
+            return kept
+    solver = ca.nlpsol(name, "ipopt", nlp, opts)
+    t0 = time.perf_counter()
     res = solver(x0=x0, lbx=lbx, ubx=ubx, lbg=g.lb, ubg=g.ub)
     dt = time.perf_counter() - t0
     stats = solver.stats()
-    return NlpResult(x=np.asarray(res["x"]).ravel(), status=str(stats.get("return_status")),
-                     success=bool(stats.get("success")),
-                     iterations=int(stats.get("iter_count", 0)), time=dt,
-                     g=np.asarray(res["g"]).ravel(), lam_g=np.asarray(res["lam_g"]).ravel(),
-                     lam_x=np.asarray(res["lam_x"]).ravel(), lbx=lbx, ubx=ubx)
+    out = NlpResult(x=np.asarray(res["x"]).ravel(), status=str(stats.get("return_status")),
+                    success=bool(stats.get("success")),
+                    iterations=int(stats.get("iter_count", 0)), time=dt,
+                    g=np.asarray(res["g"]).ravel(), lam_g=np.asarray(res["lam_g"]).ravel(),
+                    lam_x=np.asarray(res["lam_x"]).ravel(), lbx=lbx, ubx=ubx)
+    if record is not None and out.success and out.status in _KEPT_STATUSES:
+        record.write(_to_vector(out))
+    return out
+
+
+#: IPOPT outcomes an answer is kept for (by their index in this tuple)
+_KEPT_STATUSES = ("Solve_Succeeded", "Solved_To_Acceptable_Level")
+
+
+def _digest(text: str) -> str:
+    import hashlib
+
+    return hashlib.sha256(text.encode()).hexdigest()
+
+
+def _json_options(opts: dict[str, Any]) -> list[list[Any]]:
+    """Solver options as a sorted, JSON-able key part (values by their repr)."""
+    return sorted([k, repr(v)] for k, v in opts.items())
+
+
+def _to_vector(r: NlpResult) -> np.ndarray:
+    """An answer as one float vector: status, iterations, sizes, then x, g, lam_g, lam_x."""
+    return np.concatenate([[_KEPT_STATUSES.index(r.status), r.iterations, r.x.size, r.g.size],
+                           r.x, r.g, r.lam_g, r.lam_x])
+
+
+def _from_vector(v: np.ndarray | None, lbx: list[float], ubx: list[float]) -> NlpResult | None:
+    """The answer :func:`_to_vector` wrote (None: no record, or not one of this shape)."""
+    if v is None or v.ndim != 1 or v.size < 4:
+        return None
+    status, iters, nx, ng = (int(k) for k in v[:4])
+    if not (0 <= status < len(_KEPT_STATUSES)) or v.size != 4 + 2 * nx + 2 * ng \
+            or nx != len(lbx):
+        return None
+    x, g, lam_g, lam_x = np.split(v[4:], np.cumsum([nx, ng, ng]))
+    return NlpResult(x=x, status=_KEPT_STATUSES[status], success=True, iterations=iters,
+                     time=0.0, g=g, lam_g=lam_g, lam_x=lam_x, lbx=lbx, ubx=ubx)
 
 
 #: Smallest multiplier (elasticity of the objective w.r.t. the limit) of a binding constraint.

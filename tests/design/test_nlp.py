@@ -50,3 +50,32 @@ def test_an_alpha_cap_from_a_validation_back_off_binds_under_its_own_name(proble
     assert sol.gains.alpha == pytest.approx(20.0, rel=1e-6)
     cap = [a for a in sol.active if a.kind is ConstraintKind.VALIDATION_CAP]
     assert len(cap) == 1 and cap[0].limit == 20.0 and "torque[1]" in cap[0].name
+
+
+def test_ipopt_answers_are_kept_under_the_exact_problem(problem, monkeypatch, tmp_path):
+    """A repeated solve reads IPOPT's answer back (the same x, multipliers, status), IPOPT
+    is deterministic (a bypassed cache gives the same answer), and any change of the problem
+    -- a constant of a constraint, a bound -- solves again."""
+    from dataclasses import replace
+
+    import elgain_opt.design.nlp as nlp_mod
+    from elgain_opt.design.paper_nlp import solve_paper
+
+    monkeypatch.setenv("ELGAIN_CACHE_DIR", str(tmp_path / "cache"))
+    calls = []
+    real = nlp_mod.ca.nlpsol
+    monkeypatch.setattr(nlp_mod.ca, "nlpsol", lambda *a, **k: calls.append(1) or real(*a, **k))
+    first = solve_paper(problem)
+    again = solve_paper(problem)
+    assert len(calls) == 1 and again.time == 0.0 and first.time > 0
+    assert again.gains == first.gains and again.objective == first.objective
+    assert again.active == first.active and again.status == first.status
+    monkeypatch.setenv("ELGAIN_CERT_CACHE", "0")
+    fresh = solve_paper(problem)
+    assert len(calls) == 2 and fresh.gains == first.gains
+    monkeypatch.delenv("ELGAIN_CERT_CACHE")
+    capped = replace(problem, alpha_cap=(0.9 * first.gains.alpha, "test"))
+    solve_paper(capped)  # a bound changed
+    tighter = replace(problem, S_tau=problem.S_tau * (1 - 1e-15))  # a constant, by one ulp
+    solve_paper(tighter)
+    assert len(calls) == 4
