@@ -7,8 +7,9 @@ Each figure is a fresh interpreter (what a user waits for):
 * ``elgain --help``: wall time of the process;
 * ``elgain design`` on the shipped example: the first run into an empty cache (it fills the
   compile cache and the certificate cache, :mod:`elgain_opt.certify.cache`), then with both
-  warm: wall time, best of 3, with ``--json`` and with ``--out`` (plot and files), and where
-  its imports go (the top-level packages by their own import time, from ``-X importtime``).
+  warm: wall time, best of 5 (the machine is shared: the load average is reported), with
+  ``--json`` and with ``--out`` (plot and files), and where its imports go (the top-level
+  packages by their own import time, from ``-X importtime``, and the five slowest modules).
 
 The children run with Python's bytecode cache on (``PYTHONPYCACHEPREFIX`` in the temporary
 directory, ``PYTHONDONTWRITEBYTECODE`` removed), as an installed package runs; one more row
@@ -31,8 +32,10 @@ sys.path.insert(0, str(Path(__file__).resolve().parent))
 from _table import markdown
 
 
-def _import_time(code: str, env: dict) -> tuple[float, dict[str, float]]:
-    """Total cumulative import time [s] of ``code`` and self time per top-level package."""
+def _import_time(code: str, env: dict, modules: dict[str, float] | None = None
+                 ) -> tuple[float, dict[str, float]]:
+    """Total cumulative import time [s] of ``code`` and self time per top-level package
+    (``modules``, if given, receives the self time of every module)."""
     err = subprocess.run([sys.executable, "-X", "importtime", "-c", code], env=env,
                          capture_output=True, text=True, check=True).stderr
     total, per = 0.0, {}
@@ -44,10 +47,12 @@ def _import_time(code: str, env: dict) -> tuple[float, dict[str, float]]:
             total += int(cum_us) * 1e-6
         top = name.strip().split(".")[0]
         per[top] = per.get(top, 0.0) + int(self_us) * 1e-6
+        if modules is not None:
+            modules[name.strip()] = int(self_us) * 1e-6
     return total, per
 
 
-def _wall(argv: list[str], env: dict, repeat: int = 3) -> float:
+def _wall(argv: list[str], env: dict, repeat: int = 5) -> float:
     best = float("inf")
     for _ in range(repeat):
         t0 = time.perf_counter()
@@ -73,34 +78,45 @@ def run() -> dict:
         out = str(Path(tmp) / "out")
         t_out = _wall([*design[:-1], "--out", out], env)
         t_nobc = _wall(design, {**env, "PYTHONDONTWRITEBYTECODE": "1"}, repeat=1)
+        mods: dict[str, float] = {}
         t_imp, per = _import_time("import elgain_opt.cli as c; c.main(['design', '--json'])",
-                                  env)
+                                  env, mods)
+        load = os.getloadavg()
     rows += [
         ["import elgain_opt", f"{t_pkg * 1e3:.0f} ms", "imports (-X importtime, cumulative)"],
         ["import elgain_opt.cli + build_parser()", f"{t_cli * 1e3:.0f} ms", "imports"],
-        ["elgain --help", f"{t_help * 1e3:.0f} ms", "process wall time, best of 3"],
+        ["elgain --help", f"{t_help * 1e3:.0f} ms", "process wall time, best of 5"],
         ["elgain design --json (shipped example, empty caches)", f"{t_first:.2f} s",
          "process wall time, one run (compiles the horizon, proves the closed loop)"],
         ["elgain design --json (shipped example, warm caches)", f"{t_design:.2f} s",
-         f"process wall time, best of 3 (target 1.5 s: "
+         f"process wall time, best of 5 (target 1.5 s: "
          f"{'met' if t_design <= 1.5 else 'NOT met'})"],
         ["  of which imports", f"{t_imp:.2f} s", "-X importtime of the same run"],
         ["elgain design --out DIR (warm caches)", f"{t_out:.2f} s",
-         "process wall time, best of 3 (+ 4 files; the validation plot drawn by the first "
+         "process wall time, best of 5 (+ 4 files; the validation plot drawn by the first "
          "run, copied from the figure cache by the others)"],
         ["elgain design --json, PYTHONDONTWRITEBYTECODE=1", f"{t_nobc:.2f} s",
          "one run: every module of the package compiled from source"],
     ]
     top = sorted(per.items(), key=lambda kv: -kv[1])[:8]
+    slow = sorted(mods.items(), key=lambda kv: -kv[1])[:5]
     notes = ["elgain design's imports by top-level package (own time): "
-             + ", ".join(f"{k} {v * 1e3:.0f} ms" for k, v in top) + ".",
+             + ", ".join(f"{k} {v * 1e3:.0f} ms" for k, v in top) + "; slowest modules: "
+             + ", ".join(f"{k} {v * 1e3:.0f} ms" for k, v in slow) + ".",
+             f"Load average (1, 5, 15 min) when the rows were taken: "
+             f"{load[0]:.2f}, {load[1]:.2f}, {load[2]:.2f} (2 cores).",
              "Warm, the closed-loop certificate, the reference and disturbance bounds, the SDP "
              "solver outputs (re-proved exactly), the torque model's root searches, the "
              "validation runs' peaks and the validation figure come from the disk cache "
-             "(elgain_opt.certify.cache), so neither cvxpy (with scipy.stats), scipy.optimize "
-             "nor matplotlib loads; sympy is the model stage; the facade and the CLI load a "
-             "stage only when a name or command needs it. Wall times on a shared machine vary "
-             "with its load."]
+             "(elgain_opt.certify.cache), and so do the design's torque inputs (the "
+             "reference's inverse dynamics, the refined load) and IPOPT's answers to the "
+             "exact NLPs (elgain_opt.design.torque_model.cached_array), so neither cvxpy (with "
+             "scipy.stats), scipy.optimize, IPOPT nor matplotlib loads; sympy is the model "
+             "stage (its own import, and the tensor/combinatorics modules its first sum "
+             "imports); lambdify runs without its 'from numpy import *' (which loads numpy's "
+             "f2py, testing, ma, ...); gains.yaml is written without PyYAML; the facade and "
+             "the CLI load a stage only when a name or command needs it. Wall times on a "
+             "shared machine vary with its load."]
     return {"title": "Start-up: imports and elgain design", "columns": ["what", "time", "how"],
             "rows": rows, "notes": "\n".join(notes)}
 
