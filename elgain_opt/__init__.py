@@ -13,7 +13,6 @@ and installs the numeric stage behind the model stage's
 from __future__ import annotations
 
 import importlib
-from importlib import resources
 from pathlib import Path
 from typing import Any
 
@@ -109,7 +108,9 @@ def example_path(name: str) -> Path:
     ValidationError
         Naming the shipped files when ``name`` is none of them.
     """
-    data = Path(str(resources.files(__name__) / "data"))
+    # the package's own directory (as resources.files gives for an installed package);
+    # importlib.resources (with tempfile, shutil, zipfile...) was ~10 ms of every start-up
+    data = Path(__file__).parent / "data"
     shipped = sorted(p.name for p in data.iterdir() if p.suffix in (".toml", ".urdf"))
     if name not in shipped:
         raise ValidationError("name", f"one of the shipped examples {shipped}", name)

@@ -57,7 +57,6 @@ import json
 import math
 from collections.abc import Mapping
 from dataclasses import dataclass, field, replace
-from importlib import resources
 from pathlib import Path
 from typing import Any
 
@@ -213,7 +212,9 @@ _DEFAULT_GAIN_BOX = {"kp": (0.5, 200.0), "ki": (0.05, 2000.0), "alpha1": (0.05, 
 
 def default_spec_path() -> Path:
     """The shipped example specification (the paper's robot and reference)."""
-    return Path(str(resources.files("elgain_opt") / "data" / "paper_2dof.toml"))
+    # beside the package's modules, as resources.files finds it (without importing
+    # importlib.resources and its readers at every start-up)
+    return Path(__file__).parents[1] / "data" / "paper_2dof.toml"
 
 
 @dataclass(frozen=True)
