@@ -117,7 +117,7 @@ horizon; the result then holds with the stated probability).
 
 Exact re-proof
 --------------
-The SDP (Clarabel; posed directly in the vertex form, through cvxpy in the decoupled one) only
+The SDP (Clarabel, posed directly; through cvxpy only in the tests' comparison) only
 proposes multipliers: a solution reported solved or almost solved is a candidate, and
 everything is rebuilt in rational arithmetic (:mod:`elgain_opt.certify.exact`): the
 multipliers (Pi, S, W, Y, the Finsler slack L, sigma, tau) taken exactly, every LMI block at
@@ -197,7 +197,7 @@ _GROW = 0.03
 #: fixed point one iteration earlier at a cost below 0.1 % of the bound.
 _GROW_VERTEX = 0.10
 _ITERATIONS = 25
-#: Pose the vertex SDP through cvxpy instead of directly (the tests compare the two).
+#: Pose the SDPs through cvxpy instead of directly (the tests compare the two).
 _VIA_CVXPY = False
 _VERBOSE = False
 
@@ -1181,12 +1181,124 @@ def _solve_vertex(pb: _Problem) -> dict[str, Any]:
             "ntau": ntau, "nfin": nfin, "nblocks": 1}
 
 
+def _solve_decoupled(pb: _Problem) -> dict[str, Any]:
+    """The decoupled-form SDP of one (lambda, region), posed to Clarabel directly.
+
+    The same problem as the cvxpy form of :func:`_solve_sdp` (minimise t, the largest squared
+    component bound at c = 1, over every joint's block with the shared Pi, sigma, tau), laid
+    out like :func:`_solve_vertex`: variables z = (theta, t, D), every constraint G0 +
+    sum_k z_k G_k in a cone. At n = 7 cvxpy's compilation of the 7 blocks, 21 Schur cones and
+    the V(0) rows cost about 5 times Clarabel's own solve.
+    """
+    import clarabel
+    from scipy import sparse
+
+    n = len(pb.kp)
+    ns = 3  # S of one joint: 2 x 2 over (eps~, e)
+    built = list(_blocks_of(pb, exact=False))
+    groups0 = built[0][1]
+    ntau, nsig = len(groups0["tau"]), len(groups0["sig"])
+    s0 = 6 + ns * n
+    n_theta = s0 + nsig + ntau
+    it = n_theta
+    use_d = bool(np.any(pb.phi0 > 0))
+    nz = n_theta + 1 + (n if use_d else 0)
+    d0 = n_theta + 1
+    eps = _MARGIN * max(1.0, pb.alpha * float(np.max(pb.kp)))
+    U = np.array([float(u) for u in _input_bounds(pb.co, True)])
+    jts = None if pb.joint is None else _joint_terms(pb.joint, float, pb.co.m_lo)
+    rows_A: list[np.ndarray] = []
+    rows_b: list[np.ndarray] = []
+    cones: list[Any] = []
+
+    def psd(G0: np.ndarray, Gk: np.ndarray) -> None:
+        """G0 + Gk @ z >= 0 (Gk: (N, N, nz)); Clarabel's s = b - A z in the cone."""
+        rows_b.append(_svec(G0))
+        rows_A.append(-_svec(np.moveaxis(Gk, -1, 0)).T)
+        cones.append(clarabel.PSDTriangleConeT(G0.shape[0]))
+
+    # sigma >= 0, tau >= 0, lam - sigma . U^2 >= 0 (a zero-bound input keeps a free
+    # multiplier here: its block rows stay, as in the cvxpy form)
+    nn = nsig + ntau
+    Nn = np.zeros((nn + 1 + (n + 1 + n if use_d else 0), nz))
+    g0 = np.zeros(len(Nn))
+    Nn[np.arange(nn), s0 + np.arange(nn)] = 1.0
+    Nn[nn, s0: s0 + nsig] = -U ** 2
+    g0[nn] = float(pb.co.lam)
+    if use_d:  # D >= 0, D_j >= S_j,00 + mu_up,j Pi_00 (V(0) per joint), phi0^T D phi0 <= 2
+        ups = [pb.co.m_hi] * n if jts is None else [t["mu_up"] for t in jts]
+        r = nn + 1
+        Nn[r + np.arange(n), d0 + np.arange(n)] = 1.0
+        r += n
+        for j in range(n):
+            Nn[r + j, d0 + j] = 1.0
+            Nn[r + j, 6 + ns * j] = -1.0
+            Nn[r + j, 0] = -float(ups[j])
+        r += n
+        Nn[r, d0:] = -pb.phi0 ** 2
+        g0[r] = 2.0
+    rows_b.append(g0)
+    rows_A.append(-Nn)
+    cones.append(clarabel.NonnegativeConeT(len(g0)))
+    # Pi >= eps I: the Mdot bound kappa Pi (x) I and P_lo need it
+    Pi_map = np.zeros((3, 3, nz))
+    for k, (a, b) in enumerate(_PI):
+        Pi_map[a, b, k] = Pi_map[b, a, k] = 1.0
+    psd(-eps * np.eye(3), Pi_map)
+    S_map = np.zeros((2, 2, ns))
+    for k, (a, b) in enumerate(((0, 0), (0, 1), (1, 1))):  # the order of _s_matrix
+        S_map[a, b, k] = S_map[b, a, k] = 1.0
+    shared = np.arange(s0, n_theta)
+    for blk, groups, N in built:
+        # -F(theta) - eps I >= 0, F's columns: Pi, the joint's own S, sigma, tau
+        cols = np.r_[np.arange(6), 6 + ns * blk + np.arange(ns), shared]
+        mats = np.array(_theta_groups(groups), dtype=float)
+        Fk = np.zeros((N, N, nz))
+        Fk[:, :, cols] = -np.moveaxis((mats + np.swapaxes(mats, 1, 2)) / 2, 0, -1)
+        psd(-eps * np.eye(N), Fk)
+        # P_lo,j = S_j (+) 0 + floor_j Pi: [[P_lo, e_k], [e_k^T, t / 2]] >= 0 per component
+        floor = pb.co.m_lo if jts is None else jts[blk]["floor"]
+        G = np.zeros((4, 4, nz))
+        G[:3, :3] = float(floor) * Pi_map
+        G[:2, :2, 6 + ns * blk: 6 + ns * (blk + 1)] += S_map
+        G[3, 3, it] = 0.5
+        for k in range(3):
+            G0 = np.zeros((4, 4))
+            G0[k, 3] = G0[3, k] = 1.0
+            psd(G0, G)
+    A = sparse.csc_matrix(np.vstack(rows_A))
+    b = np.concatenate(rows_b)
+    q = np.zeros(nz)
+    q[it] = 1.0
+    settings = clarabel.DefaultSettings()
+    settings.verbose = _VERBOSE
+    # Clarabel's defaults otherwise (cvxpy's): the tolerances of the vertex form cost 30-50 %
+    # of the bound here, no iterative refinement 5-10 %. Without the Ruiz equilibration the
+    # optimum is reached more closely (the multipliers span 1e-1 .. 1e4 and the equilibrated
+    # iterates stall about 1 % above it): on the 7-joint chain of test_closed_loop_chain
+    # every solve's t is at or below cvxpy's, and each solve is 10-20 % faster
+    settings.equilibrate_enable = False
+    solver = clarabel.DefaultSolver(sparse.csc_matrix((nz, nz)), q, A, b, cones, settings)
+    out = solver.solve()
+    status = str(out.status)
+    if status not in ("Solved", "AlmostSolved"):
+        return {"failed": status}
+    z = np.array(out.x, dtype=float)
+    th = z[:n_theta].copy()
+    th[s0:] = np.maximum(th[s0:], 0.0)
+    return {"theta": th, "Pi": np.array(_pi_matrix(th[:6]), dtype=float),
+            "S": [np.array(_s_matrix(th[6 + ns * j: 6 + ns * (j + 1)], 2), dtype=float)
+                  for j in range(n)],
+            "sig": th[s0: s0 + nsig], "tau": th[s0 + nsig:], "t": float(z[it]), "ns": ns,
+            "nsig": nsig, "ntau": ntau, "nfin": 0, "nblocks": n}
+
+
 def _solve_sdp(pb: _Problem) -> dict[str, Any] | None:
     """The SDP of one (lambda, region): minimise the largest component bound (c = 1)."""
     import cvxpy as cp
 
-    if not pb.decoupled and not _VIA_CVXPY:
-        return _solve_vertex(pb)
+    if not _VIA_CVXPY:
+        return _solve_decoupled(pb) if pb.decoupled else _solve_vertex(pb)
 
     n = len(pb.kp)
     nb = 1 if pb.decoupled else n
