@@ -125,3 +125,40 @@ def test_gravity_free_chain_bounds_are_smaller(heavy7, proved7):
     c0 = closed_loop_certificate(g, free, reference=ExpressionReference(REFERENCE),
                                  disturbance_bound=0.5, dt=1e-3, horizon=8.0)
     assert c0.proved and max(c0.bounds.eps) < max(c.bounds.eps)
+
+
+def test_direct_clarabel_matches_the_cvxpy_form_decoupled(heavy7, monkeypatch):
+    """The decoupled SDP posed to Clarabel directly (svec layout, cones) is the cvxpy problem:
+    the same optimum up to the solvers' tolerance, and the direct solution satisfies every
+    joint's block, Pi > 0 and the Schur rows of t in floating point."""
+    import elgain_opt.certify.closed_loop as cl
+    from elgain_opt.certify.reference import NoiseBound
+
+    lm = cl._loop_model(heavy7)
+    rb = cl._ref_bounds(heavy7, ExpressionReference(REFERENCE), lm, 8.0)
+    g = eo.PIDGains([20] * 7, [20] * 7, 1, 60)
+    kp, ki, alpha = np.array(g.kp, float), np.array(g.ki, float), float(g.alpha)
+    region = cl._Region(0.33, 0.06, 0.49)
+    qbox = np.array(rb.box) + np.array([-1.0, 1.0]) * region.Ee
+    lc = lm.constants(qbox)
+    m_lo, m_hi, _ = lm.inertia(None)
+    co, _ = cl._coeffs(float, lam=0.3, lc=lc, rb=rb, reg=region, kp=kp, ki=ki, alpha=alpha,
+                       D=0.5, dt=1e-3, noise=NoiseBound(), m_lo=m_lo, m_hi=m_hi,
+                       k_vertex=False, n=7)
+    pb = cl._Problem(kp, ki, alpha, True, None, co, np.array(rb.ID0) / (alpha * ki),
+                     lc if cl._per_joint_tighter(lc, co) else None)
+    assert pb.joint is not None and np.any(pb.phi0 > 0)  # the per-joint terms and V(0) rows
+    direct = cl._solve_decoupled(pb)
+    monkeypatch.setattr(cl, "_VIA_CVXPY", True)
+    via_cvxpy = cl._solve_sdp(pb)
+    assert "failed" not in direct and "failed" not in via_cvxpy
+    assert 0.95 * via_cvxpy["t"] <= direct["t"] <= via_cvxpy["t"] * (1 + 1e-2)
+    th = direct["theta"]
+    assert np.linalg.eigvalsh(direct["Pi"]).min() > 0
+    s0 = 6 + 3 * 7
+    for blk, groups, _ in cl._blocks_of(pb, exact=False):
+        cols = np.r_[0:6, 6 + 3 * blk: 9 + 3 * blk, s0: len(th)]
+        F = np.tensordot(th[cols], np.array(cl._theta_groups(groups), float), 1)
+        assert np.linalg.eigvalsh((F + F.T) / 2).max() < 0
+        Pinv = np.linalg.inv(cl._p_lo(pb, direct["Pi"], direct["S"], blk))
+        assert np.all(2 * np.diag(Pinv) <= direct["t"] * (1 + 1e-6))
