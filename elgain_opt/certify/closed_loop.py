@@ -908,6 +908,16 @@ def _joint_terms(lc: Any, conv: Callable[[Any], Any], m_lo: Any) -> list[dict[st
     return out
 
 
+def _problem_joint_terms(pb: _Problem, exact: bool) -> list[dict[str, Any]]:
+    """:func:`_joint_terms` of ``pb.joint`` in float or exact arithmetic, formed once per
+    problem (the solve, its blocks, the region and the re-proof's blocks, V(0) and P_lo all
+    use them; in Fractions each formation costs about 10 ms at n = 7)."""
+    key = "_joint_terms_exact" if exact else "_joint_terms_float"
+    if key not in pb.__dict__:  # replace() builds a new problem, so a new co gets new terms
+        pb.__dict__[key] = _joint_terms(pb.joint, fraction if exact else float, pb.co.m_lo)
+    return pb.__dict__[key]
+
+
 def _blocks_of(pb: _Problem, exact: bool):
     """Yield (block index, groups, N) for every LMI block (vertex or joint)."""
     n = len(pb.kp)
@@ -919,8 +929,7 @@ def _blocks_of(pb: _Problem, exact: bool):
         kp, ki, alpha = [float(v) for v in pb.kp], [float(v) for v in pb.ki], pb.alpha
     if pb.decoupled:
         mc = (pb.co.m_hi + pb.co.m_lo) / 2
-        jts = None if pb.joint is None else \
-            _joint_terms(pb.joint, fraction if exact else float, pb.co.m_lo)
+        jts = None if pb.joint is None else _problem_joint_terms(pb, exact)
         for j in range(n):
             jt = None if jts is None else jts[j]
             g, N = _block([kp[j]], [ki[j]], alpha, [[mc if jt is None else jt["m_c"]]], None,
@@ -989,7 +998,7 @@ def _p_lo(pb: _Problem, Pi, S_list, block: int, exact: bool = False):
     nb = 1 if pb.decoupled else len(pb.kp)
     m_lo = pb.co.m_lo
     if pb.decoupled and pb.joint is not None:
-        m_lo = _joint_terms(pb.joint, fraction if exact else float, m_lo)[block]["floor"]
+        m_lo = _problem_joint_terms(pb, exact)[block]["floor"]
     if exact:
         P = [[Fraction(0)] * (3 * nb) for _ in range(3 * nb)]
         for a in range(3):
@@ -1206,7 +1215,7 @@ def _solve_decoupled(pb: _Problem) -> dict[str, Any]:
     d0 = n_theta + 1
     eps = _MARGIN * max(1.0, pb.alpha * float(np.max(pb.kp)))
     U = np.array([float(u) for u in _input_bounds(pb.co, True)])
-    jts = None if pb.joint is None else _joint_terms(pb.joint, float, pb.co.m_lo)
+    jts = None if pb.joint is None else _problem_joint_terms(pb, False)
     rows_A: list[np.ndarray] = []
     rows_b: list[np.ndarray] = []
     cones: list[Any] = []
@@ -1340,7 +1349,7 @@ def _solve_sdp(pb: _Problem) -> dict[str, Any] | None:
         D = cp.Variable(n, nonneg=True)
         if pb.decoupled:
             ups = [pb.co.m_hi] * n if pb.joint is None else \
-                [t["mu_up"] for t in _joint_terms(pb.joint, float, pb.co.m_lo)]
+                [t["mu_up"] for t in _problem_joint_terms(pb, False)]
             for j in range(n):
                 cons.append(S_blocks[j][0, 0] + ups[j] * Pi[0, 0] <= D[j])
         else:
@@ -1349,7 +1358,7 @@ def _solve_sdp(pb: _Problem) -> dict[str, Any] | None:
         cons.append(D @ (pb.phi0 ** 2) <= 2)
     Z1 = np.zeros((2 * nb, nb))
     floors = [pb.co.m_lo] * nblocks if not (pb.decoupled and pb.joint is not None) else \
-        [t["floor"] for t in _joint_terms(pb.joint, float, pb.co.m_lo)]
+        [t["floor"] for t in _problem_joint_terms(pb, False)]
     forms = _forms(pb)
     f0 = s0 + nsig + ntau
     for blk in range(nblocks):
@@ -1527,7 +1536,7 @@ def _exact_proof(pb_float: _Problem, sol: dict[str, Any], reg: _Region, num_inpu
     if any(phi0):
         if pb.decoupled:
             ups = [co.m_hi] * n if pb.joint is None else \
-                [t["mu_up"] for t in _joint_terms(pb.joint, fraction, co.m_lo)]
+                [t["mu_up"] for t in _problem_joint_terms(pb, True)]
             v0 = sum(abs(S[j][0][0] + ups[j] * Pi[0][0]) * phi0[j] ** 2 for j in range(n)) / 2
         else:
             m0 = co.m_hi if Pi[0][0] >= 0 else co.m_lo  # Pi_00 M <= m0 Pi_00 I
