@@ -911,7 +911,20 @@ def _joint_terms(lc: Any, conv: Callable[[Any], Any], m_lo: Any) -> list[dict[st
 def _problem_joint_terms(pb: _Problem, exact: bool) -> list[dict[str, Any]]:
     """:func:`_joint_terms` of ``pb.joint`` in float or exact arithmetic, formed once per
     problem (the solve, its blocks, the region and the re-proof's blocks, V(0) and P_lo all
-    use them; in Fractions each formation costs about 10 ms at n = 7)."""
+    use them; in Fractions each formation costs about 10 ms at n = 7).
+
+    Parameters
+    ----------
+    pb : _Problem
+        A decoupled problem with per-joint data (``pb.joint`` not None).
+    exact : bool
+        Fractions (the re-proof, with ``pb.co`` exact) or floats.
+
+    Returns
+    -------
+    list of dict
+        One dict of terms per joint (:func:`_joint_terms`).
+    """
     key = "_joint_terms_exact" if exact else "_joint_terms_float"
     if key not in pb.__dict__:  # replace() builds a new problem, so a new co gets new terms
         pb.__dict__[key] = _joint_terms(pb.joint, fraction if exact else float, pb.co.m_lo)
@@ -1198,6 +1211,18 @@ def _solve_decoupled(pb: _Problem) -> dict[str, Any]:
     out like :func:`_solve_vertex`: variables z = (theta, t, D), every constraint G0 +
     sum_k z_k G_k in a cone. At n = 7 cvxpy's compilation of the 7 blocks, 21 Schur cones and
     the V(0) rows cost about 5 times Clarabel's own solve.
+
+    Parameters
+    ----------
+    pb : _Problem
+        A decoupled problem (``pb.decoupled``); ``pb.joint`` selects the per-joint terms.
+
+    Returns
+    -------
+    dict
+        ``{"failed": status}``, or the candidate multipliers in the layout of
+        :func:`_solve_sdp`'s (theta, Pi, one 2 x 2 S per joint, sigma, tau, t, sizes); only a
+        candidate: :func:`_exact_proof` decides.
     """
     import clarabel
     from scipy import sparse
