@@ -189,8 +189,12 @@ def closed_loop_table() -> str:
 
     Tightness = the a priori ||x||_inf bound / the simulated peak of a noise-free run (16 s,
     the README disturbance (0.5 sin t, 0.5 sin 2t), sup|d|_2 <= 0.7072, 1 ms zero-order hold)
-    on the paper's reference; the n = 7 rows certify regulation anywhere in the ranges with
-    |d|_2 <= 0.5.
+    on the paper's reference; the n = 7 regulation rows certify regulation anywhere in the
+    ranges with |d|_2 <= 0.5; the 7-joint chain row is the proved case of
+    tests/certify/test_closed_loop_chain.py (arm7.urdf with 3 kg m^2 armature as a numeric-only
+    chain, a slow sinusoid about a bent pose, |d|_2 <= 0.5, 8 s horizon). Run with
+    ELGAIN_CERT_CACHE=0 (the disk cache of certificates would answer "again"); CPU is
+    ``time.process_time`` (the machine is shared: wall includes waiting for a core).
     """
     import math
 
@@ -204,6 +208,13 @@ def closed_loop_table() -> str:
     arm7 = eo.load_model(str(Path(__file__).resolve().parents[1] / "examples" / "arm7.urdf"),
                          armature=0.3)
     planar7 = eo.robots.planar_arm([1.0] * 7, [0.3] * 7, rotor_inertias=[5.0] * 7)
+    from elgain_opt.model.chain import chain_model
+    from elgain_opt.simulate.signals import ExpressionReference
+
+    chain7 = chain_model(eo.load_model(str(Path(__file__).resolve().parents[1] / "examples"
+                                           / "arm7.urdf"), armature=[3.0] * 7).chain,
+                         lazy=True)
+    chain_ref = ExpressionReference(["0.1*sin(0.5*t)", "0.6", "0", "-1.0", "0", "0.5", "0"])
     cases = [
         ("paper_2dof (2), paper gains alpha1 = 32", paper, ([15, 15], [15, 15], 2, 32),
          PAPER_REFERENCE, D),
@@ -213,28 +224,34 @@ def closed_loop_table() -> str:
          0.5),
         ("planar_7link (7), rotor 5, regulation", planar7, ([20] * 7, [5] * 7, 2, 60), None,
          0.5),
+        ("arm7.urdf chain (7), armature 3, sinusoid, 8 s", chain7, ([20] * 7, [20] * 7, 1, 60),
+         chain_ref, 0.5),
     ]
-    lines = ["| case | status | method | first call (s) | again (s) | a priori x_inf | "
-             "simulated x_inf | bound / simulated |", "|---|---|---|---|---|---|---|---|"]
+    lines = ["| case | status | method | first call (s) | again (s) | again, CPU (s) | "
+             "a priori x_inf | simulated x_inf | bound / simulated |",
+             "|---|---|---|---|---|---|---|---|---|"]
     for label, model, gains, ref, dbound in cases:
         g = eo.PIDGains(*gains)
         clear_cache(memory=True, disk=False)
         t0 = time.perf_counter()
-        c = closed_loop_certificate(g, model, reference=ref, disturbance_bound=dbound, dt=1e-3)
+        kw = dict(reference=ref, disturbance_bound=dbound, dt=1e-3)
+        if model is chain7:
+            kw["horizon"] = 8.0
+        c = closed_loop_certificate(g, model, **kw)
         first = time.perf_counter() - t0
-        t0 = time.perf_counter()
-        closed_loop_certificate(g, model, reference=ref, disturbance_bound=dbound, dt=1e-3)
-        again = time.perf_counter() - t0
+        t0, c0 = time.perf_counter(), time.process_time()
+        closed_loop_certificate(g, model, **kw)
+        again, again_cpu = time.perf_counter() - t0, time.process_time() - c0
         sim = ratio = "-"
-        if c.bounds is not None and ref is not None:
+        if c.bounds is not None and ref is not None and model is not chain7:
             run = eo.simulate(model, g, "paper", duration=16.0, dt=1e-3,
                               disturbance=["0.5*sin(t)", "0.5*sin(2*t)"], bounds=False)
             sim = f"{run.metrics['x_inf']:.4f}"
             ratio = f"{c.bounds.x_inf / run.metrics['x_inf']:.1f}"
         xb = "-" if c.bounds is None else f"{c.bounds.x_inf:.4f}"
         status = c.status.value + ("" if c.bounds is not None else f" ({c.failed[:60]})")
-        lines.append(f"| {label} | {status} | {c.method} | {first:.2f} | {again:.2f} | {xb} | "
-                     f"{sim} | {ratio} |")
+        lines.append(f"| {label} | {status} | {c.method} | {first:.2f} | {again:.2f} | "
+                     f"{again_cpu:.2f} | {xb} | {sim} | {ratio} |")
     return ("Closed-loop certificate (issue 13): time at n = 2 and n = 7 and tightness "
             "(targets: under 2 s at n = 7; a priori bound within 10x of the simulated peak on "
             "the noise-free paper scenario at alpha1 = 32). 'first call' builds the model's "

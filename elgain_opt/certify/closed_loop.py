@@ -1329,10 +1329,9 @@ def _solve_decoupled(pb: _Problem) -> dict[str, Any]:
 
 def _solve_sdp(pb: _Problem) -> dict[str, Any] | None:
     """The SDP of one (lambda, region): minimise the largest component bound (c = 1)."""
-    import cvxpy as cp
-
     if not _VIA_CVXPY:
         return _solve_decoupled(pb) if pb.decoupled else _solve_vertex(pb)
+    import cvxpy as cp  # only here: importing it costs about 1.3 s of a first certificate
 
     n = len(pb.kp)
     nb = 1 if pb.decoupled else n
