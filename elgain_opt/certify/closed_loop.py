@@ -1071,6 +1071,31 @@ def _svec(G: np.ndarray) -> np.ndarray:
     return G[..., r, c] * w
 
 
+def _clarabel_min_t(rows_A: list, rows_b: list, cones: list, nz: int, it: int,
+                    **settings: Any) -> np.ndarray | str:
+    """Minimise z[it] subject to b - A z in the cones; the solution, or the status string.
+
+    Only ``Solved`` and ``AlmostSolved`` give a solution: either is a candidate that the exact
+    re-proof accepts or rejects. ``settings`` are Clarabel's (each form's are argued there).
+    """
+    import clarabel
+    from scipy import sparse
+
+    opts = clarabel.DefaultSettings()
+    opts.verbose = _VERBOSE
+    for key, value in settings.items():
+        setattr(opts, key, value)
+    q = np.zeros(nz)
+    q[it] = 1.0
+    out = clarabel.DefaultSolver(sparse.csc_matrix((nz, nz)), q,
+                                 sparse.csc_matrix(np.vstack(rows_A)),
+                                 np.concatenate(rows_b), cones, opts).solve()
+    status = str(out.status)
+    if status not in ("Solved", "AlmostSolved"):
+        return status
+    return np.array(out.x, dtype=float)
+
+
 def _solve_vertex(pb: _Problem) -> dict[str, Any]:
     """The vertex-form SDP of one (lambda, region), posed to Clarabel directly.
 
@@ -1079,7 +1104,6 @@ def _solve_vertex(pb: _Problem) -> dict[str, Any]:
     Variables z = (theta, t, D); every constraint is G0 + sum_k z_k G_k in a cone.
     """
     import clarabel
-    from scipy import sparse
 
     n = len(pb.kp)
     ns = (2 * n) * (2 * n + 1) // 2
@@ -1167,30 +1191,16 @@ def _solve_vertex(pb: _Problem) -> dict[str, Any]:
             G0 = np.zeros((size + 1, size + 1))
             G0[k, size] = G0[size, k] = 1.0
             add("psd", G0, G)
-    A = sparse.csc_matrix(np.vstack(rows_A))
-    b = np.concatenate(rows_b)
-    q = np.zeros(nz)
-    q[it] = 1.0
-    settings = clarabel.DefaultSettings()
-    settings.verbose = _VERBOSE
     # measured on the paper's arm: without the chordal decomposition of the small Schur
-    # cones and with the single-threaded QDLDL, each solve is about 30 % faster
-    settings.chordal_decomposition_enable = False
-    settings.direct_solve_method = "qdldl"
-    # the solution only proposes multipliers (the exact re-proof decides), and t is a bound
-    # wanted to a few digits: the default 1e-8 gap costs about a third more iterations
-    settings.tol_gap_abs = 1e-7
-    settings.tol_gap_rel = 1e-4
-    settings.tol_feas = 1e-7
-    # iterative refinement of each KKT solve: about a quarter of the solve's time here, and
-    # a less polished candidate only has to pass the same exact re-proof
-    settings.iterative_refinement_enable = False
-    solver = clarabel.DefaultSolver(sparse.csc_matrix((nz, nz)), q, A, b, cones, settings)
-    out = solver.solve()
-    status = str(out.status)
-    if status not in ("Solved", "AlmostSolved"):
-        return {"failed": status}
-    z = np.array(out.x, dtype=float)
+    # cones and with the single-threaded QDLDL, each solve is about 30 % faster; the
+    # solution only proposes multipliers (the exact re-proof decides), and t is a bound
+    # wanted to a few digits: the default 1e-8 gap costs about a third more iterations, and
+    # iterative refinement of each KKT solve about a quarter of the solve's time
+    z = _clarabel_min_t(rows_A, rows_b, cones, nz, it, chordal_decomposition_enable=False,
+                        direct_solve_method="qdldl", tol_gap_abs=1e-7, tol_gap_rel=1e-4,
+                        tol_feas=1e-7, iterative_refinement_enable=False)
+    if isinstance(z, str):
+        return {"failed": z}
     th = z[:n_theta].copy()
     th[s0: f0] = np.maximum(th[s0: f0], 0.0)
     Pi_v = np.array(_pi_matrix(th[:6]), dtype=float)
@@ -1225,7 +1235,6 @@ def _solve_decoupled(pb: _Problem) -> dict[str, Any]:
         candidate: :func:`_exact_proof` decides.
     """
     import clarabel
-    from scipy import sparse
 
     n = len(pb.kp)
     ns = 3  # S of one joint: 2 x 2 over (eps~, e)
@@ -1300,24 +1309,14 @@ def _solve_decoupled(pb: _Problem) -> dict[str, Any]:
             G0 = np.zeros((4, 4))
             G0[k, 3] = G0[3, k] = 1.0
             psd(G0, G)
-    A = sparse.csc_matrix(np.vstack(rows_A))
-    b = np.concatenate(rows_b)
-    q = np.zeros(nz)
-    q[it] = 1.0
-    settings = clarabel.DefaultSettings()
-    settings.verbose = _VERBOSE
     # Clarabel's defaults otherwise (cvxpy's): the tolerances of the vertex form cost 30-50 %
     # of the bound here, no iterative refinement 5-10 %. Without the Ruiz equilibration the
     # optimum is reached more closely (the multipliers span 1e-1 .. 1e4 and the equilibrated
     # iterates stall about 1 % above it): on the 7-joint chain of test_closed_loop_chain
     # every solve's t is at or below cvxpy's, and each solve is 10-20 % faster
-    settings.equilibrate_enable = False
-    solver = clarabel.DefaultSolver(sparse.csc_matrix((nz, nz)), q, A, b, cones, settings)
-    out = solver.solve()
-    status = str(out.status)
-    if status not in ("Solved", "AlmostSolved"):
-        return {"failed": status}
-    z = np.array(out.x, dtype=float)
+    z = _clarabel_min_t(rows_A, rows_b, cones, nz, it, equilibrate_enable=False)
+    if isinstance(z, str):
+        return {"failed": z}
     th = z[:n_theta].copy()
     th[s0:] = np.maximum(th[s0:], 0.0)
     return {"theta": th, "Pi": np.array(_pi_matrix(th[:6]), dtype=float),
