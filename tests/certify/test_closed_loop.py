@@ -104,7 +104,9 @@ def test_diverging_gains_are_disproved(paper, gains):
 
 
 def test_not_proved_names_the_failed_inequality(paper):
-    c = _cert(paper, ([15, 15], [15, 15], 2, 16))
+    # Table 1's alpha1 = 8: regulation is stable everywhere (not disproved), but with the
+    # README disturbance and 1 ms sampling the sufficient certificate does not close
+    c = _cert(paper, ([15, 15], [15, 15], 2, 8))
     assert c.status is Status.NOT_PROVED and c.failed and c.bounds is None
 
 
