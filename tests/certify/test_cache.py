@@ -79,9 +79,18 @@ def test_certify_hit_across_processes_is_the_same_certificate(paper, monkeypatch
     _same(first.closed_loop, again.closed_loop)
     assert set(again.closed_loop.timings) == {"cache_load"}
     assert again.holds == first.holds
-    # another controller period is another scenario
-    eo.certify(GAINS, paper, reference="regulation", dt=2e-3, sdp=False)
-    assert len(calls) == 2
+    # another controller period is another scenario: certify() asks for a new certificate
+    # (stopped there: computing it would only repeat the first one's cost)
+    def recompute(*a, **k):
+        raise _Recomputed
+
+    monkeypatch.setattr(certificate, "closed_loop_certificate", recompute)
+    with pytest.raises(_Recomputed):
+        eo.certify(GAINS, paper, reference="regulation", dt=2e-3, sdp=False)
+
+
+class _Recomputed(Exception):
+    """Raised by a stand-in certificate: the cache missed."""
 
 
 def test_changed_gain_model_reference_or_scenario_misses(paper, regulation_result):
