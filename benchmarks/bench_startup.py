@@ -114,7 +114,7 @@ def run() -> dict:
              "scipy.stats), scipy.optimize, IPOPT nor matplotlib loads; sympy is the model "
              "stage (its own import, and the tensor/combinatorics modules its first sum "
              "imports); lambdify runs without its 'from numpy import *' (which loads numpy's "
-             "f2py, testing, ma, ...); gains.yaml is written without PyYAML; the facade and "
+             "f2py, testing, ma, ...); PyYAML loads only to write gains.yaml; the facade and "
              "the CLI load a stage only when a name or command needs it. Wall times on a "
              "shared machine vary with its load."]
     return {"title": "Start-up: imports and elgain design", "columns": ["what", "time", "how"],

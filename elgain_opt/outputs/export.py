@@ -29,7 +29,6 @@ from __future__ import annotations
 
 import json
 import math
-import re
 from pathlib import Path
 from typing import Any
 
@@ -37,7 +36,7 @@ from .._version import __version__
 from ..errors import ValidationError
 from ..gains import PIDGains
 
-__all__ = ["gains_document", "to_yaml", "write_gains"]
+__all__ = ["gains_document", "write_gains"]
 
 LAW = ("tau_i = p_i e_i + i_i eps_i + d_i edot_i, eps_i' = e_i, e = q_d - q, edot = qd_d - qd "
        "(parallel PID; eps the integral of the position error)")
@@ -96,109 +95,13 @@ def write_gains(design: Any, out_dir: str | Path) -> list[Path]:
         out.mkdir(parents=True, exist_ok=True)
         pj = out / "gains.json"
         pj.write_text(json.dumps(doc, indent=2) + "\n", encoding="utf-8")
+        import yaml  # only here: its import is ~50 ms of a warm `elgain design --out`
+
         py = out / "gains.yaml"
         py.write_text("# elgain_opt gains file: per-joint p, i, d under 'joints' (see 'law')\n"
-                      + to_yaml(doc),
+                      + yaml.safe_dump(doc, sort_keys=False),
                       encoding="utf-8")
     except OSError as exc:
         raise ValidationError("--out", "a writable directory", str(out),
                               hint=exc.strerror) from None
     return [pj, py]
-
-
-# ---- YAML ----------------------------------------------------------------------------------
-# The gains document is plain data (mappings with string keys, lists, strings, numbers,
-# booleans, None). Writing it needs no YAML library: PyYAML's import alone is ~50 ms of a warm
-# ``elgain design --out``, more than the rest of the files. The output is block-style YAML
-# that any YAML 1.1 or 1.2 reader (PyYAML's safe_load among them) reads back to the same data.
-
-_PLAIN_KEY = re.compile(r"[A-Za-z_][A-Za-z0-9_]*")
-# words a YAML 1.1 reader takes for booleans or null when unquoted
-_RESERVED = {"y", "n", "yes", "no", "true", "false", "on", "off", "null"}
-
-
-def _quoted(text: str) -> str:
-    """A double-quoted YAML scalar: printable ASCII as is, everything else escaped (so the
-    file is ASCII and no reader can object to a character)."""
-    out = ['"']
-    for ch in text:
-        o = ord(ch)
-        if ch in '"\\':
-            out.append("\\" + ch)
-        elif 0x20 <= o <= 0x7E:
-            out.append(ch)
-        elif o <= 0xFFFF:
-            out.append(f"\\u{o:04x}")
-        else:
-            out.append(f"\\U{o:08x}")
-    out.append('"')
-    return "".join(out)
-
-
-def _scalar(value: Any) -> str:
-    if value is None:
-        return "null"
-    if isinstance(value, bool):
-        return "true" if value else "false"
-    if isinstance(value, int):
-        return str(int(value))
-    if isinstance(value, float):
-        if math.isnan(value):
-            return ".nan"
-        if math.isinf(value):
-            return ".inf" if value > 0 else "-.inf"
-        text = repr(float(value))  # (numpy 2's repr of np.float64 is "np.float64(...)")
-        # YAML 1.1 reads "1e-05" as a string: a float needs its point (PyYAML's own rule)
-        return text.replace("e", ".0e", 1) if "." not in text and "e" in text else text
-    if isinstance(value, str):
-        return _quoted(value)
-    raise TypeError(f"not plain data: {type(value).__name__}")
-
-
-def _key(key: Any) -> str:
-    if not isinstance(key, str):
-        raise TypeError(f"mapping keys must be strings, not {type(key).__name__}")
-    plain = _PLAIN_KEY.fullmatch(key) and key.lower() not in _RESERVED
-    return key if plain else _quoted(key)
-
-
-def _lines(value: Any, indent: int) -> list[str]:
-    """The block lines of a mapping or list at ``indent`` spaces."""
-    pad = " " * indent
-    out: list[str] = []
-    items = value.items() if isinstance(value, dict) else ((None, v) for v in value)
-    for key, v in items:
-        head = pad + ("- " if key is None else _key(key) + ":")
-        if isinstance(v, (dict, list, tuple)) and len(v):
-            out.append(head.rstrip())
-            out += _lines(v, indent + 2)
-        else:
-            body = ("{}" if isinstance(v, dict) else "[]") if isinstance(v, (dict, list, tuple)) \
-                else _scalar(v)
-            out.append(head + ("" if key is None else " ") + body)
-    return out
-
-
-def to_yaml(doc: dict[str, Any]) -> str:
-    """``doc`` (plain data: string-keyed mappings, lists, strings, numbers, booleans, None) as
-    block-style YAML.
-
-    Parameters
-    ----------
-    doc : dict
-        The document (e.g. :func:`gains_document`), keys in the order written.
-
-    Returns
-    -------
-    str
-        YAML text ending with a newline; ``yaml.safe_load`` of it equals ``doc`` (tuples read
-        back as lists).
-
-    Raises
-    ------
-    TypeError
-        For anything that is not plain data (a non-string key, an object).
-    """
-    if not isinstance(doc, dict):
-        raise TypeError("a YAML document here is a mapping")
-    return "\n".join(_lines(doc, 0)) + "\n" if doc else "{}\n"

@@ -76,33 +76,3 @@ def test_yaml_is_plain_data(files):
     assert "!!" not in text  # safe_dump: no python tags
     assert text.startswith("# elgain_opt gains file")
     assert np.isfinite(yaml.safe_load(text)["paper_form"]["alpha"])
-
-
-@pytest.mark.parametrize("doc", [
-    {"floats": [1e-05, -2.5e300, 0.1, 100.0, float("inf"), -float("inf"), 5e-324, 1e16],
-     "ints": [0, -7, 2**70], "flags": [True, False, None], "empty": {}, "none": []},
-    {"yes": "no", "null": "~", "on": "off", "123": "0x1F", "a b": "a: b # c",
-     "quote\"s": "back\\slash 'single' \"double\"", "": "", "multi": "line\nbreak\ttab"},
-    {"unicode": "λ_min(T) ≤ 1 ✓ 😀 \x85 \u2028 \x7f \ufffe",
-     "q1": {"nested": {"deep": [1, [2, 3], {"k": "v"}]}}},
-    {"np": np.float64(2.5), "t": (1.0, 2.0)},
-])
-def test_to_yaml_reads_back_as_the_same_data(doc):
-    """The gains file's YAML writer (no PyYAML at run time): safe_load gives the document
-    back, for the awkward scalars of YAML 1.1 too."""
-    from elgain_opt.outputs.export import to_yaml
-
-    text = to_yaml(doc)
-    assert text.isascii()
-    back = yaml.safe_load(text)
-    assert back == json.loads(json.dumps(doc))  # tuples as lists, numpy floats as floats
-
-
-def test_to_yaml_reads_nan_and_rejects_objects():
-    from elgain_opt.outputs.export import to_yaml
-
-    assert np.isnan(yaml.safe_load(to_yaml({"x": float("nan")}))["x"])
-    with pytest.raises(TypeError):
-        to_yaml({"x": object()})
-    with pytest.raises(TypeError):
-        to_yaml({1: 2})
