@@ -108,12 +108,34 @@ The controller applies tau = alpha h_meas(t_k) over [t_k, t_k + dt) and integrat
 eps^c_{k+1} = eps^c_k + dt e_meas(t_k). With eps^c(t) the linear interpolation between samples
 (the state certified here; it differs from the true integral of e by a rounding that grows
 like t dt^2 sup|eddot| / 12), eps^c' = e + delta with |delta| <= dt E_v + sqrt(n) N_q, and
-nu = alpha (h_meas(t_k) - h(t)) obeys |nu| <= alpha dt sup|hdot| + alpha sqrt(n)
-(max K_P N_q + N_v), with |hdot| <= max K_I (E_e + sqrt(n) N_q) + max K_P E_v +
-(alpha H + |Drho| + D + |nu|) / m_* inside the region; solving for sup |nu| needs
-alpha dt < m_* (checked). N_q, N_v bound the position and velocity noise per joint and sample
-(:func:`gaussian_noise_bound`: a Gaussian quantile with a union bound over the samples of a
-horizon; the result then holds with the stated probability).
+nu = alpha (h_meas(t_k) - h(t)) = nu_s + nu_n: the hold's error nu_s = alpha (h(t_k) - h(t))
+and the noise's nu_n, |nu_n| <= alpha sqrt(n) (max K_P N_q + N_v). N_q, N_v bound the
+position and velocity noise per joint and sample (:func:`gaussian_noise_bound`: a Gaussian
+quantile with a union bound over the samples of a horizon; the result then holds with the
+stated probability).
+
+* ``vertex`` form: nu_s is a variable of the LMI, tied to the state by a Krasovskii term
+  (the input-delay approach to sampled-data control, Fridman 2010; tau(t) = alpha
+  h(t - eta(t)), 0 <= eta < dt). With R >= 0 diagonal,
+
+      W(t) = int_{t-dt}^t (s - t + dt) e^{-lambda (t - s)} hdot(s)^T R hdot(s) ds >= 0,
+      W' + lambda W = dt hdot^T R hdot - int_{t-dt}^t e^{-lambda (t-s)} hdot^T R hdot ds
+                    <= dt hdot^T R hdot - (1 - lambda dt) / (dt alpha^2) nu_s^T R nu_s,
+
+  since the integral covers [t_k, t], e^{-x} >= 1 - x, and by Jensen's inequality
+  |int_{t_k}^t R^{1/2} hdot|^2 <= (t - t_k) int_{t_k}^t |R^{1/2} hdot|^2 with
+  int_{t_k}^t hdot = -nu_s / alpha. hdot = K_I (e + delta) + K_P edot + eddot is linear in
+  the LMI's variables (eddot = a, Finsler's) up to K_I delta, which Young's inequality sends
+  to the level (:func:`_lk_level`). The LMI then bounds d/dt (V + W) + lambda (V + W), and
+  V <= V + W <= c as before: W(0) = 0 (hdot := 0 before t = 0 in W's definition), W >= 0.
+  No alpha dt < m_* condition, and no sup |eddot| (which costs 1 / m_*).
+* ``decoupled`` form (no eddot variable): nu_s as a bounded input, |nu_s| <= alpha dt
+  sup|hdot| with |hdot| <= max K_I (E_e + sqrt(n) N_q) + max K_P E_v + (alpha H + |Drho| +
+  D + |nu|) / m_* inside the region; solving for sup |nu| needs alpha dt < m_* (checked).
+
+On the paper's arm with the README's disturbance and 1 ms, alpha1 = 32's bound is 0.2454
+this way, 0.2658 with nu_s as a bounded input and 0.2379 for the continuous law; alpha1 =
+16 (no disturbance) is proved at 1 ms (2.45), which the bounded input could not do.
 
 Exact re-proof
 --------------
@@ -199,6 +221,12 @@ _GROW_VERTEX = 0.10
 _ITERATIONS = 25
 #: Pose the SDPs through cvxpy instead of directly (the tests compare the two).
 _VIA_CVXPY = False
+#: The vertex form covers the controller's hold by a Krasovskii term (module docstring,
+#: "Sampling and noise"); False: by the bounded input nu (the decoupled form's way).
+_KRASOVSKII = True
+#: Young's weight Y of the Krasovskii term: (x + K_I delta)^2 <= (1 + 1/Y) x^2 + (1 + Y)
+#: (K_I delta)^2; delta (dt E_v) is about 1e-3 of e, so a small weight on x's side.
+_LK_YOUNG = 100
 _VERBOSE = False
 
 
@@ -613,6 +641,7 @@ class _Coeffs:
     m_hi: Any
     U: tuple        # bounds of p, d, nu, delta
     U_pj: tuple | None = None   # sup |p_i| per joint (vertex form: one multiplier per joint)
+    dt_lk: Any = 0  # the period when sampling is a Krasovskii term (vertex form), else 0
 
 
 Rows = list  # a linear map: one dict {column: coefficient} per row
@@ -682,8 +711,11 @@ def _block(kp, ki, alpha, Mv, Gv, Kv, co: _Coeffs, decoupled: bool, exact: bool,
     # multiplier for the sum, bounded by the sum of the bounds, loses nothing); the PSD
     # cones then have 4 fewer rows, which is what the interior point's cost grows with
     merged = not decoupled
+    # sampling as a Krasovskii term (vertex form, module docstring): nu_s = alpha (h(t_k) -
+    # h(t)) is a variable of the form
+    lk = not decoupled and bool(co.dt_lk)
     names = ["eps", "e", "ed", "p", "d"] + ([] if merged else ["nu", "de"]) + ["d1"] \
-        + (["u0", "u1"] if skew else ["d2"])
+        + (["u0", "u1"] if skew else ["d2"]) + (["ns"] if lk else [])
     fin = not decoupled  # the constant edot part of V, eddot = a bound by Finsler's slack
     if fin:
         names.append("a")
@@ -703,6 +735,8 @@ def _block(kp, ki, alpha, Mv, Gv, Kv, co: _Coeffs, decoupled: bool, exact: bool,
              (1, V["d1"]), (-1, V["d"]))
     if not merged:
         R = _lin((1, R), (-1, V["nu"]))
+    if lk:
+        R = _lin((1, R), (-1, V["ns"]))
     R = _lin((1, R), (1, V["dg"]) if Gv is None else (-1, _mat(Gv, V["e"])))
     if jt is not None and jt["g_c"]:  # the joint's own gravity stiffness, centre of G_jj
         R = _lin((1, R), (-jt["g_c"], V["e"]))
@@ -781,6 +815,16 @@ def _block(kp, ki, alpha, Mv, Gv, Kv, co: _Coeffs, decoupled: bool, exact: bool,
             tb = _quad(y[b], y[b], N, zero, None, r2)
             _quad(V[nm], V[nm], N, zero, tb, -1)
             taus.append(tb)
+    if lk:  # W' + lam W <= dt hdot^T R hdot - (1 - lam dt) / (dt alpha^2) nu_s^T R nu_s,
+        # hdot_i = x_i + K_I,i delta_i with x = K_I e + K_P edot + eddot: (x + y)^2 <=
+        # (1 + 1/_LK_YOUNG) x^2 + (1 + _LK_YOUNG) y^2, the y part to the level (_lk_level)
+        dtk = co.dt_lk
+        c_lk = max(1 - co.lam * dtk, zero) / (dtk * alpha * alpha)
+        grow = 1 + 1 / _lk_young(zero)
+        for i in range(nb):
+            x = _lin((ki[i], [V["e"][i]]), (kp[i], [V["ed"][i]]), (1, [V["a"][i]]))
+            Q = _quad(x, x, N, zero, None, dtk * grow)
+            taus.append(_quad([V["ns"][i]], [V["ns"][i]], N, zero, Q, -c_lk))
     groups["tau"] = taus
     if decoupled:
         return groups, N
@@ -824,11 +868,27 @@ def _per_joint_p(co: _Coeffs, decoupled: bool) -> bool:
     return not decoupled and co.U_pj is not None
 
 
+def _lk_young(zero: Any) -> Any:
+    """Young's weight of the Krasovskii term's delta part, exact (Fraction) or float."""
+    return Fraction(_LK_YOUNG) if isinstance(zero, Fraction) else float(_LK_YOUNG)
+
+
+def _lk_level(co: _Coeffs, ki: Sequence[Any], zero: Any) -> list:
+    """Per joint, what R_i adds to lambda c: dt (1 + Y) K_I,i^2 U_delta^2 (|delta_i| <=
+    U_delta, Young's weight Y = _LK_YOUNG); empty without the Krasovskii term. The R_i are
+    the last len(ki) multipliers of the tau group."""
+    if not co.dt_lk:
+        return []
+    w = co.dt_lk * (1 + _lk_young(zero)) * co.U[3] * co.U[3]
+    return [w * k * k for k in ki]
+
+
 def _input_bounds(co: _Coeffs, decoupled: bool) -> list:
     """The bounds U_k of the multipliers' inputs, in the order of ``groups["sig"]``.
 
     Vertex form: the inputs are p - delta (|.| <= U_p + U_delta, per joint U_p,i + U_delta)
-    and d + nu (|.| <= D + U_nu); the slots of nu and delta are empty (bound 0).
+    and d + nu (|.| <= D + U_nu); the slots of nu and delta are empty (bound 0). With
+    sampling as a Krasovskii term (``co.dt_lk``) U_nu is the noise's part of nu only.
     """
     if decoupled:
         return list(co.U)
@@ -1142,10 +1202,13 @@ def _solve_vertex(pb: _Problem) -> dict[str, Any]:
         for r, k in enumerate(zero_sig):
             Z[r, s0 + k] = 1.0
         add("zero", np.zeros(len(zero_sig)), Z)
-    # sigma >= 0, tau >= 0, lam - sigma . U^2 >= 0
+    # sigma >= 0, tau >= 0, lam - sigma . U^2 (- the Krasovskii R's share) >= 0
     Nn = np.zeros((nsig + ntau + 1, nz))
     Nn[np.arange(nsig + ntau), s0 + np.arange(nsig + ntau)] = 1.0
     Nn[-1, s0: s0 + nsig] = -np.array(U) ** 2
+    lk = np.array([float(v) for v in _lk_level(pb.co, [float(k) for k in pb.ki], 0.0)])
+    if lk.size:
+        Nn[-1, s0 + nsig + ntau - lk.size: s0 + nsig + ntau] = -lk
     g0 = np.zeros(nsig + ntau + 1)
     g0[-1] = float(pb.co.lam)
     add("nonneg", g0, Nn)
@@ -1350,7 +1413,11 @@ def _solve_sdp(pb: _Problem) -> dict[str, Any] | None:
     scale = max(1.0, pb.alpha * float(np.max(pb.kp)))
     eps = _MARGIN * scale
     U = _input_bounds(pb.co, pb.decoupled)
-    cons = [sig >= 0, tau >= 0, sig @ np.array([float(u) ** 2 for u in U]) <= pb.co.lam]
+    lk = [float(v) for v in _lk_level(pb.co, [float(k) for k in pb.ki], 0.0)]
+    budget = sig @ np.array([float(u) ** 2 for u in U])
+    if lk:  # the Krasovskii R's share of the level
+        budget = budget + tau[ntau - len(lk):] @ np.array(lk)
+    cons = [sig >= 0, tau >= 0, budget <= pb.co.lam]
     if not pb.decoupled:  # a vanished input (dropped from the vertex blocks, see _block)
         cons += [sig[k] == 0 for k, u in enumerate(U) if not u]
     Pi = cp.bmat(_pi_matrix([theta[k] for k in range(6)]))
@@ -1440,11 +1507,14 @@ class _Region:
 
 def _coeffs(num: Callable[[Any], Any], lam, lc: LoopConstants, rb: ReferenceBounds,
             reg: _Region, kp, ki, alpha, D, dt, noise: NoiseBound, m_lo, m_hi,
-            k_vertex: bool, n: int) -> tuple[_Coeffs, Any]:
+            k_vertex: bool, n: int, krasovskii: bool = False) -> tuple[_Coeffs, Any]:
     """The LMI's scalars and (1 - alpha dt / m_*), in the number type ``num`` (float or exact).
 
     Every input is an upper bound (or a gain); the formulas only add, multiply and divide by
-    positive numbers, so evaluated exactly they give upper bounds.
+    positive numbers, so evaluated exactly they give upper bounds. ``krasovskii`` (vertex
+    form, dt > 0): the hold's error is a term of the LMI, so nu's bound is the noise's part
+    alone and alpha dt < m_* is not needed (the second value is then 1); delta keeps its
+    bound (it also enters the Krasovskii term, :func:`_lk_level`).
     """
     f = num
     sq_n = f(sqrt_up(Fraction(n)))
@@ -1471,6 +1541,9 @@ def _coeffs(num: Callable[[Any], Any], lam, lc: LoopConstants, rb: ReferenceBoun
     base = a * dtf * (kim * (Ee + sq_n * Nq) + kpm * Ev + (a * H + A_D + Df) / mlo) \
         + a * sq_n * (kpm * Nq + Nv)
     U_nu = base / room if room > 0 else f(math.inf) if num is float else None
+    if krasovskii and dt > 0:
+        return _Coeffs(f(lam), kappa, a_e, b, L_g, mlo, mhi,
+                       (U_p, Df, a * sq_n * (kpm * Nq + Nv), U_de), U_pj, dtf), f(1)
     return _Coeffs(f(lam), kappa, a_e, b, L_g, mlo, mhi, (U_p, Df, U_nu, U_de), U_pj), room
 
 
@@ -1552,8 +1625,12 @@ def _exact_proof(pb_float: _Problem, sol: dict[str, Any], reg: _Region, num_inpu
             return False, f"LMI block {blk} not negative semidefinite in exact arithmetic " \
                           f"({proof.reason})", margins, {}
     # the level c = max(sum sigma U^2 / lambda, V(0))
-    level = sum(s_ * u * u for s_, u in zip(sig, _input_bounds(co, pb.decoupled), strict=True)
-                ) / co.lam
+    tau = theta[s0 + len(sig): s0 + len(sig) + sol["ntau"]]
+    if any(v < 0 for v in [*sig, *tau]):
+        return False, "a multiplier sigma or tau is negative", margins, {}
+    lk = _lk_level(co, [fraction(v) for v in pb_float.ki], Fraction(0))
+    level = (sum(s_ * u * u for s_, u in zip(sig, _input_bounds(co, pb.decoupled), strict=True))
+             + sum(r * w for r, w in zip(tau[len(tau) - len(lk):], lk, strict=True))) / co.lam
     phi0 = [fraction(v) for v in pb_float.phi0]
     v0 = Fraction(0)
     if any(phi0):
@@ -1828,7 +1905,8 @@ def closed_loop_certificate(gains: Any, model: EulerLagrangeModel, *, reference:
         inputs = dict(lam=1.0, lc=lc, rb=rb_it, reg=region, kp=kp, ki=ki, alpha=alpha, D=D,
                       dt=0.0 if dt is None else dt, noise=noise, m_lo=m_lo, m_hi=m_hi,
                       k_vertex=bool(verts is not None and (verts.K is not None
-                                                            or verts.CK is not None)), n=n)
+                                                            or verts.CK is not None)), n=n,
+                      krasovskii=bool(_KRASOVSKII and verts is not None and dt is not None))
         co, room = _coeffs(float, **inputs)
         if room <= 0:
             return _not_proved("sampling: alpha dt < m_* fails", -room, method, reg,
@@ -1864,6 +1942,13 @@ def closed_loop_certificate(gains: Any, model: EulerLagrangeModel, *, reference:
                                    timings, margins)
             return _proved(g, pb, ex, rb_it, region, achieved, qbox, lam, it + 1, method,
                            m_how, lc, margins, reg, assumptions, timings, slack)
+        if achieved.Ee >= math.pi:
+            # every joint that passed the box check turns fully: an error bound of half a turn
+            # says nothing, and the sectors only grow from here (on the paper's arm at alpha1
+            # = 8 the next solve is infeasible after a minute of tube vertices at E_e = 160)
+            last_fail = (f"the region's e bound reached half a turn (E_e = {achieved.Ee:.4g} "
+                         f">= pi): no useful bound", achieved.Ee - math.pi)
+            break
         region = region.grown(achieved, _GROW if dec else _GROW_VERTEX)
         last_fail = (f"the region's fixed point did not close in {_ITERATIONS} iterations "
                      f"(E_v = {region.Ev:.4g})", None)
@@ -1924,7 +2009,10 @@ def _proved(g: PIDGains, pb: _Problem, ex: dict, rb: ReferenceBounds, region: _R
                "m_lo": float(co.m_lo), "m_hi": float(co.m_hi), "inertia": m_how,
                "constants": lc.to_dict(),
                "inputs": {"p": float(co.U[0]), "d": float(co.U[1]), "nu": float(co.U[2]),
-                          "delta": float(co.U[3])}}
+                          "delta": float(co.U[3])},
+               "sampling": ("Krasovskii term (input delay < dt); nu bounds the noise's part"
+                            if co.dt_lk else "nu bounds the hold's error and the noise"
+                            if assumptions.get("dt") else "continuous law")}
     return ClosedLoopResult(Status.PROVED, method,
                             ClosedLoopBounds(tuple(eps_b), tuple(e_b), tuple(ed_b),
                                              tuple(tau_b)),

@@ -82,18 +82,19 @@ def test_shipped_design_gains_are_proved(shipped):
     assert shipped.status is Status.PROVED and shipped.exact_verified
 
 
-def test_paper_alpha1_16_is_proved_without_disturbance_and_a_long_run_stays_inside(paper):
-    """Table 1's alpha1 = 16 (continuous law, D = 0): proved, and 96 s of the paper's scenario
-    stay inside the a priori bounds (simulated at 1 ms, zero-order hold: close to the continuous
-    law the certificate covers, and far inside its bounds); the bound is within 10x of that
-    run's peak."""
-    c = _cert(paper, ([15, 15], [15, 15], 2, 16), disturbance_bound=0.0, dt=None)
+def test_paper_alpha1_16_is_proved_at_1ms_with_the_readme_disturbance(paper):
+    """Table 1's alpha1 = 16 in the README's scenario (sup|d|_2 = 0.707, 1 ms hold): proved
+    (the hold is a Krasovskii term of the vertex form; as a bounded input it was not), and
+    96 s of that scenario, simulated at 1 ms with the hold, stay inside the a priori bounds."""
+    g = ([15, 15], [15, 15], 2, 16)
+    c = _cert(paper, g)
     assert c.status is Status.PROVED and c.exact_verified and c.method == "vertex"
-    run = eo.simulate(paper, eo.PIDGains([15, 15], [15, 15], 2, 16), "paper", duration=96.0,
-                      dt=DT, bounds=False)
+    assert c.region["sampling"].startswith("Krasovskii")
+    run = eo.simulate(paper, eo.PIDGains(*g), "paper", duration=96.0, dt=DT,
+                      disturbance=D_README, bounds=False)
     assert not run.diverged
     _inside(run, c.bounds)
-    assert c.bounds.x_inf <= 10 * run.x_inf     # today 1.36 against 0.156
+    assert c.bounds.x_inf <= 20 * run.x_inf     # today 2.39 against 0.156 noise-free
 
 
 @pytest.mark.parametrize("gains", [([15, 15], [15, 15], 2, 4), ([50, 50], [400, 400], 2, 32)])
@@ -110,9 +111,13 @@ def test_not_proved_names_the_failed_inequality(paper):
     assert c.status is Status.NOT_PROVED and c.failed and c.bounds is None
 
 
-def test_sampling_needs_alpha_dt_below_m_lo(paper):
-    # alpha dt / m_* >= 1: the sampling argument has no room; said so, not "proved"
+def test_a_slow_hold_is_not_proved_and_the_bounded_input_says_why(paper):
+    # a 0.2 s hold at alpha1 = 32: the Krasovskii term does not close (the LMI has no
+    # solution), and the decoupled form, which bounds the hold's error as an input, names its
+    # condition alpha dt < m_*, which fails
     c = _cert(paper, ([15, 15], [15, 15], 2, 32), dt=0.2)
+    assert c.status is Status.NOT_PROVED and c.bounds is None and c.method == "vertex"
+    c = _cert(paper, ([15, 15], [15, 15], 2, 32), dt=0.2, decoupled=True)
     assert c.status is Status.NOT_PROVED and "alpha dt" in c.failed
 
 
