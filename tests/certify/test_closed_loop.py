@@ -111,6 +111,20 @@ def test_not_proved_names_the_failed_inequality(paper):
     assert c.status is Status.NOT_PROVED and c.failed and c.bounds is None
 
 
+def test_a_20ms_hold_is_proved_and_its_runs_stay_inside(paper):
+    """The Krasovskii term where the hold matters: alpha1 = 32 at dt = 20 ms (alpha dt is
+    above m_*, so the bounded-input argument cannot even start) is proved, and runs with that
+    hold -- the README disturbance and bang-bang disturbances on each joint -- stay inside."""
+    g = ([15, 15], [15, 15], 2, 32)
+    c = _cert(paper, g, dt=0.02)
+    assert c.status is Status.PROVED and c.exact_verified
+    for dist in (D_README, ["0.7071*tanh(50*sin(3*t))", "0"], ["0", "0.7071*tanh(50*sin(7*t))"]):
+        run = eo.simulate(paper, eo.PIDGains(*g), "paper", duration=48.0, dt=0.02,
+                          disturbance=dist, bounds=False)
+        assert not run.diverged
+        _inside(run, c.bounds)
+
+
 def test_a_slow_hold_is_not_proved_and_the_bounded_input_says_why(paper):
     # a 0.2 s hold at alpha1 = 32: the Krasovskii term does not close (the LMI has no
     # solution), and the decoupled form, which bounds the hold's error as an input, names its
