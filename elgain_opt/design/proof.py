@@ -7,9 +7,11 @@ says which inequality failed. The design certifies its gains for the spec's own 
 its disturbance, and the controller period (zero-order hold). What the proof does not cover is
 said in :meth:`ProofScenario.uncovered` -- the validation runs cover it:
 
-* measurement noise: as a bounded input (its Gaussian bound at 99 % over the horizon) the
-  certificate's LMI is infeasible on the shipped example (0.35 rad/s per sample of velocity
-  noise against a loop whose proof holds without it), so the proof is of the noise-free loop;
+* measurement noise: the proof is of the noise-free loop. As a bounded input (its Gaussian
+  bound at 99 % over the horizon, 0.35 rad/s per sample of velocity noise on the shipped
+  example) the shipped design is proved too, with probability 0.99, but its a priori
+  ||x||_inf bound grows from 0.26 to 2.26 (``elgain certify ... --noise-std 0.0707``), too
+  loose to judge a design by; the validation runs cover the noise;
 * actuator delay, saturation, encoder rounding, friction (not in the certificate's loop);
 * the plants of an uncertainty set other than the nominal model.
 """
