@@ -155,21 +155,21 @@ def _noise_free_peak(model, gains, duration=16.0, **kw):
 def test_tightness_paper_alpha1_32(paper, proved32):
     run = _noise_free_peak(paper, ([15, 15], [15, 15], 2, 32))
     ratio = proved32.bounds.x_inf / run.metrics["x_inf"]
-    # today 4.24 (0.2688 / 0.0634; 9.0 before the skew form, the Finsler slack and the tube;
-    # issue 13's target: within 10x)
-    assert ratio <= 4.24 * 1.25, ratio
+    # today 3.87 (0.2454 / 0.0634; 9.0 before the skew form, the Finsler slack and the tube,
+    # 4.24 with the hold as a bounded input; issue 13's target: within 10x)
+    assert ratio <= 3.87 * 1.25, ratio
     b = proved32.bounds
-    assert max(b.eps) <= 0.1016 * 1.25 and max(b.e) <= 0.0819 * 1.25
-    assert max(b.edot) <= 0.2688 * 1.25 and max(b.tau) <= 38.92 * 1.25
+    assert max(b.eps) <= 0.0953 * 1.25 and max(b.e) <= 0.0748 * 1.25
+    assert max(b.edot) <= 0.2454 * 1.25 and max(b.tau) <= 36.84 * 1.25
 
 
 def test_tightness_shipped_design(paper, shipped):
     run = _noise_free_peak(paper, SHIPPED)
     ratio = shipped.bounds.x_inf / run.metrics["x_inf"]
-    assert ratio <= 65.0, ratio          # today about 50 (its simulated peak is small)
+    assert ratio <= 12.2 * 1.25, ratio   # today 12.2 (0.2508 / 0.0206: a small peak)
     b = shipped.bounds
-    assert max(b.eps) <= 0.390 * 1.25 and max(b.e) <= 0.0915 * 1.25
-    assert max(b.edot) <= 0.712 * 1.25 and max(b.tau) <= 110.8 * 1.25
+    assert max(b.eps) <= 0.2508 * 1.25 and max(b.e) <= 0.0538 * 1.25
+    assert max(b.edot) <= 0.2238 * 1.25 and max(b.tau) <= 57.33 * 1.25
 
 
 # ---- adversarial runs against the a priori bounds --------------------------------------------
