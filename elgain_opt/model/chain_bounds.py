@@ -249,6 +249,8 @@ class ChainBoxBounds:
         Entrywise hull of G(q) = dg/dq = d^2 V / dq^2.
     g_abs : array (n,)
         sup |g_i(q)|.
+    g : (lo, hi) arrays (n,)
+        Entrywise hull of the signed g(q) = dV/dq.
     c_star, L_M, L_C, L_g : float
         The Frobenius forms of :class:`elgain_opt.model.properties.LoopConstants`, each the
         largest over the sub-boxes of the Frobenius norm of the entrywise magnitudes.
@@ -259,6 +261,7 @@ class ChainBoxBounds:
     M: tuple[np.ndarray, np.ndarray]
     G: tuple[np.ndarray, np.ndarray]
     g_abs: np.ndarray
+    g: tuple[np.ndarray, np.ndarray]
     c_star: float
     L_M: float
     L_C: float
@@ -531,9 +534,11 @@ def chain_box_bounds(chain: Any, box: np.ndarray, *, max_boxes: int = 32,
         dM = _stack([[level(Mx[i][j], 1, min(i, j)) for j in range(n)] for i in range(n)])
         # dM: (B, k, i, j) = dM_ij/dq_k;  d2M: (B, l, k, i, j) = d^2 M_ij / dq_l dq_k
         lo, hi = Mv.bounds()
+        g = level(V, 1, n)
+        g_lo, g_hi = g.bounds()
         res = {"M_lo": lo.min(axis=0), "M_hi": hi.max(axis=0),
-               "g": level(V, 1, n).mag().max(axis=0), "c_star": _frob(_christoffel(dM, 0)),
-               "L_M": _frob(dM), "boxes": B}
+               "g": g.mag().max(axis=0), "g_lo": g_lo.min(axis=0), "g_hi": g_hi.max(axis=0),
+               "c_star": _frob(_christoffel(dM, 0)), "L_M": _frob(dM), "boxes": B}
         if second:
             d2M = _stack([[level(Mx[i][j], 2, min(i, j)) for j in range(n)]
                           for i in range(n)])
@@ -546,6 +551,7 @@ def chain_box_bounds(chain: Any, box: np.ndarray, *, max_boxes: int = 32,
     return ChainBoxBounds(
         M=(np.maximum(a["M_lo"], b["M_lo"]), np.minimum(a["M_hi"], b["M_hi"])),
         G=(b["G_lo"], b["G_hi"]), g_abs=np.minimum(a["g"], b["g"]),
+        g=(np.maximum(a["g_lo"], b["g_lo"]), np.minimum(a["g_hi"], b["g_hi"])),
         c_star=min(a["c_star"], b["c_star"]), L_M=min(a["L_M"], b["L_M"]), L_C=b["L_C"],
         L_g=b["L_g"], boxes=a["boxes"] + b["boxes"])
 
@@ -574,4 +580,5 @@ def box_loop_constants(chain: Any, box: np.ndarray, *, max_boxes: int = 16,
         M_floor=floor,
         G_diag=tuple((float(b.G[0][i, i]), float(b.G[1][i, i])) for i in range(n)),
         G_off=tuple(tuple(float(v) for v in row) for row in Goff),
-        box=tuple((float(lo), float(hi)) for lo, hi in np.asarray(box, float)))
+        box=tuple((float(lo), float(hi)) for lo, hi in np.asarray(box, float)),
+        g_range=tuple((float(lo), float(hi)) for lo, hi in zip(*b.g, strict=True)))

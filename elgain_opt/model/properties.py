@@ -508,6 +508,11 @@ class LoopConstants:
     G_diag, G_off : like M_diag, M_off, for G = dg/dq, or None
     box : tuple of (lo, hi) or None
         The box of q the constants hold on (None: the joint ranges, or everywhere).
+    g_range : tuple of (lo, hi) or None
+        Per joint, an interval containing the signed g_i(q) over the box (None: not
+        computed). Tighter than [-g_joint_i, g_joint_i] where g keeps one sign, e.g. for the
+        range of the inverse dynamics M(q_d) qdd_d + C qd_d + g(q_d) along a reference.
+        Not part of :meth:`to_dict` (the certificate records the constants it uses).
 
     The per-joint fields (None when not computed) let the decoupled LMI of the closed-loop
     certificate treat each joint with its own inertia and gravity stiffness instead of one
@@ -528,6 +533,7 @@ class LoopConstants:
     G_diag: tuple[tuple[float, float], ...] | None = None
     G_off: tuple[tuple[float, ...], ...] | None = None
     box: tuple[tuple[float, float], ...] | None = None
+    g_range: tuple[tuple[float, float], ...] | None = None
 
     @property
     def per_joint(self) -> bool:

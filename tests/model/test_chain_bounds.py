@@ -70,6 +70,7 @@ def _check_box(chain, box, points, rng, **kw):
         assert np.all(M >= b.M[0] - 1e-12) and np.all(M <= b.M[1] + 1e-12)
         assert np.all(G >= b.G[0] - 1e-11) and np.all(G <= b.G[1] + 1e-11)
         assert np.all(np.abs(g.ravel()) <= b.g_abs + 1e-11)
+        assert np.all(g.ravel() >= b.g[0] - 1e-11) and np.all(g.ravel() <= b.g[1] + 1e-11)
         vals = [np.linalg.norm(Cs), np.linalg.norm(dM), np.linalg.norm(dCs), np.linalg.norm(G)]
         worst = np.maximum(worst, vals)
     assert worst[0] <= b.c_star and worst[1] <= b.L_M
@@ -124,6 +125,22 @@ def test_loop_constants_of_a_chain_over_a_box_take_the_smaller_bound(arm7):
     assert all(a <= b for a, b in zip(lc.g_joint, st_.g_joint, strict=True))
     both = tighter_constants(st_, lc)
     assert both.c_star == min(lc.c_star, st_.c_star) and both.M_diag == lc.M_diag
+    assert both.g_range == lc.g_range and st_.g_range is None
+
+
+def test_the_signed_g_range_is_inside_the_magnitude_bound_and_keeps_the_sign(arm7):
+    """g_range (the signed hull of g) lies within [-g_joint, g_joint]; on the reference box
+    g_2 (the shoulder holding the bent arm up) keeps one sign, which |g| cannot say."""
+    box = REF_BOX + np.array([-0.05, 0.05])
+    lc = box_loop_constants(arm7.chain, box)
+    assert lc.g_range is not None and len(lc.g_range) == 7
+    for (lo, hi), m in zip(lc.g_range, lc.g_joint, strict=True):
+        assert -m <= lo <= hi <= m
+    at = _sampler(arm7.chain)
+    g = at(box.mean(axis=1))[5].ravel()
+    assert all(lo <= x <= hi for (lo, hi), x in zip(lc.g_range, g, strict=True))
+    lo2, hi2 = lc.g_range[1]
+    assert lo2 > 0 or hi2 < 0
 
 
 @given(c=st.lists(st.floats(-3, 3), min_size=2, max_size=2),
