@@ -5,10 +5,12 @@ every q but are 5-100x above the values a 7-joint arm attains (they multiply wor
 arms). The closed-loop certificate only needs them over the region's box B of q (the
 reference's box widened by the region's e bound). This module bounds them there by evaluating
 the chain's Jacobian formula (the identities of :func:`elgain_opt.model.chain.
-_jacobian_formula`, levers summed link by link, :func:`_relative_formula`) in *Taylor-model
+_jacobian_formula`, levers summed link by link, :func:`_evaluate`) in *Taylor-model
 arithmetic* with *second-order forward-mode automatic differentiation* carried along, so one
 vectorised evaluation encloses M(q), dM/dq, d^2M/dq^2, V(q), g = dV/dq and G = d^2V/dq^2 for
-every q in each sub-box.
+every q in each sub-box. The evaluation works on stacked models: one numpy operation does a
+3x3 product, or the dot products of all (joint, joint, body) triples, for every sub-box at
+once (a few hundred operations on arrays instead of tens of thousands on scalars).
 
 Why the bounds are sound
 ------------------------
@@ -18,6 +20,14 @@ Why the bounds are sound
   other remainders (each bounded by sup |a.L . delta| = sum |L_k| rho_k), and the float
   rounding of c and L (IEEE 754 + and * are correctly rounded: at most half an ulp, counted
   as 2 ulp). Remainders are rounded up (a factor 1 + 1e-12 and 1e-300 per operation).
+  Products by a constant that is exactly 0 or +-1 are exact and charged no rounding.
+* Stacked models (:meth:`_AF.map`, broadcasting): indexing, inserting or permuting value
+  axes only rearranges entries, and an elementwise operation on broadcast arrays is the same
+  scalar operation on each entry, so the enclosures are those of the scalar formula. A sum
+  of k models (the m in a matrix or dot product, :meth:`_AF.sum`, :meth:`_AF.segsum`) is
+  exact in its linear parts and remainders; the float sums of k terms, in any order, are
+  within (k - 1) u sum |terms| of the exact ones (Higham, Accuracy and Stability of
+  Numerical Algorithms, 2nd ed., (4.4)), charged as (k - 1) * 2 ulp to the remainder.
 * The inputs: cos q_k = cos c_k - sin c_k delta_k + R with |R| <= rho_k^2 / 2 (Taylor with
   Lagrange remainder, |cos''| <= 1), likewise sin, and their derivatives (cos' = -sin,
   cos'' = -cos); libm's cos and sin (< 1 ulp) are widened by 4 ulp. Prismatic q_k = c_k +
@@ -31,7 +41,10 @@ Why the bounds are sound
   q_1 (a rigid motion of the whole moving chain), more generally M_ij does not depend on q_k
   for k <= min(i, j) (every vector of its formula moves rigidly with joint k), and V does not
   depend on q_1 when joint 1 is revolute about the vertical. Those coordinates are collapsed to
-  a point for the entries concerned, their linear terms dropped.
+  a point for the entries concerned, their linear terms dropped. Each entry M_jk is formed
+  only on the rows of its level (the sub-boxes with q_1 .. q_{j+1} collapsed), from the
+  pairs (joint, body) evaluated on those rows: every model carries the radii of the rows it
+  was evaluated on (rho of shape (B, C, n)), so each remainder is that of its own sub-box.
 * The box is split into sub-boxes; a bound over the box is the worst over its sub-boxes (every
   q lies in one of them).
 
@@ -49,9 +62,6 @@ from fractions import Fraction
 from typing import Any
 
 import numpy as np
-
-from .chain import add_body_inertia
-from .vec3 import add, cross, dot, mm, mv, rotation, scale, transpose
 
 __all__ = ["ChainBoxBounds", "box_loop_constants", "chain_box_bounds", "sub_boxes"]
 
@@ -94,21 +104,34 @@ class _AF:
         self._lin = lin
 
     def _rho(self, ndim: int) -> np.ndarray:
-        B, n = self.rho.shape
-        return self.rho.reshape((B,) + (1,) * (ndim - 1) + (n,))
+        """rho shaped to broadcast against L (value ndim ``ndim``): (B, n), or (B, C, n) for
+        models whose entries along value axis 1 come from different sub-boxes."""
+        pre = self.rho.shape[:-1]
+        return self.rho.reshape(pre + (1,) * (ndim - len(pre)) + self.rho.shape[-1:])
 
     def lin(self) -> np.ndarray:
-        """sup |L . delta| = sum_k |L_k| rho_k (rounded up; computed once)."""
+        """sup |L . delta| = sum_k |L_k| rho_k (rounded up; computed once).
+
+        A matrix product when L's leading axes match rho's (one pass over L); the float dot
+        product of n nonnegative terms is within n u of the exact one, covered by the factor
+        1 + 1e-12."""
         if self._lin is None:
-            L = self.L
-            self._lin = np.sum(np.abs(L) * self._rho(L.ndim - 1), axis=-1) * (1 + 1e-12) \
-                + _TINY
+            L, rho = self.L, self.rho
+            pre = rho.shape[:-1]
+            if L.shape[:len(pre)] == pre:
+                s = np.matmul(np.abs(L).reshape((*pre, -1, L.shape[-1])), rho[..., None])
+                s = s.reshape(L.shape[:-1])
+            else:
+                s = np.sum(np.abs(L) * self._rho(L.ndim - 1), axis=-1)
+            self._lin = s * (1 + 1e-12) + _TINY
         return self._lin
 
-    def _round(self, r: np.ndarray, c: np.ndarray, L: np.ndarray, lin_err: np.ndarray) -> _AF:
+    def _round(self, r: np.ndarray, c: np.ndarray, L: np.ndarray, lin_err: np.ndarray,
+               inexact: Any = 1.0) -> _AF:
         """A new model with the rounding of c (|c| _EPS) and of L (``lin_err`` >= sum_k |L_k|
-        rho_k of the exact products before rounding, times _EPS) added to the remainder."""
-        r = (r + np.abs(c) * _EPS + lin_err * _EPS) * (1 + 1e-12) + _TINY
+        rho_k of the exact products before rounding, times _EPS) added to the remainder
+        (only where ``inexact``: 0 marks products by exactly 0 or +-1, which do not round)."""
+        r = (r + (np.abs(c) * _EPS + lin_err * _EPS) * inexact) * (1 + 1e-12) + _TINY
         return _AF(c, L, r, self.rho)
 
     def __add__(self, o: Any) -> _AF:
@@ -155,15 +178,83 @@ class _AF:
     def expand(self, axis: int) -> _AF:
         """A new axis of length 1 in the value shape (axis counted from the end, < 0)."""
         return _AF(np.expand_dims(self.c, axis), np.expand_dims(self.L, axis - 1),
-                   np.expand_dims(self.r, axis), self.rho)
+                   np.expand_dims(self.r, axis), self.rho,
+                   None if self._lin is None else np.expand_dims(self._lin, axis))
 
     def swap(self) -> _AF:
         """Transpose of the last two value axes."""
         return _AF(np.swapaxes(self.c, -1, -2), np.swapaxes(self.L, -2, -3),
-                   np.swapaxes(self.r, -1, -2), self.rho)
+                   np.swapaxes(self.r, -1, -2), self.rho,
+                   None if self._lin is None else np.swapaxes(self._lin, -1, -2))
 
     def take(self, rows: slice) -> _AF:
         return _AF(self.c[rows], self.L[rows], self.r[rows], self.rho[rows])
+
+    def map(self, f: Any) -> _AF:
+        """``f`` applied to c, L and r alike: an operation on the leading (box and value)
+        axes only -- indexing, inserting or permuting value axes -- which L's trailing delta
+        axis follows unchanged, so the result models the rearranged values exactly."""
+        return _AF(f(self.c), f(self.L), f(self.r), self.rho,
+                   None if self._lin is None else f(self._lin))
+
+    def kmul(self, k: _K) -> _AF:
+        """Product with a constant k = k.c + [-k.r, k.r] (broadcast over the value axes):
+        x k = a.c k.c + k.c a.L . delta + k.c e_a + e_k (a.c + a.L . delta + e_a), so the
+        remainder is a.r (|k.c| + k.r) + k.r (|a.c| + lin(a)) plus the rounding of c and L
+        where k.c is not exactly 0 or +-1 (``k.ix``)."""
+        kc = k.c
+        c = self.c * kc
+        L = self.L * kc[..., None]
+        la = self.lin()
+        akc = np.abs(kc)
+        r = self.r * (akc + k.r) + (np.abs(self.c) + la) * k.r
+        return self._round(r, c, L, akc * la, k.ix)
+
+    def kadd(self, k: _K) -> _AF:
+        """Sum with a constant: L unchanged; rounding of c where k.c is nonzero (x + 0 is
+        exact in floats)."""
+        c = self.c + k.c
+        r = self.r + k.r
+        r = (r + np.abs(c) * _EPS * (k.c != 0)) * (1 + 1e-12) + _TINY
+        L = np.broadcast_to(self.L, c.shape + self.L.shape[-1:])
+        return _AF(c, L, r, self.rho, None if self._lin is None
+                   else np.broadcast_to(self._lin, c.shape))
+
+    def sum(self, axis: int) -> _AF:
+        """Sum over value axis ``axis`` (a numpy axis of c, counted from the front, >= 1).
+
+        The exact sum of the models is sum c + (sum L) . delta + [-sum r, sum r]; the float
+        sums of k terms, in whatever order numpy adds them, are within (k - 1) u sum |terms|
+        of the exact ones (u = 2^-53 < _EPS / 4; Higham, Accuracy and Stability, (4.4)), for c
+        and for each L_k (weighted by rho_k: (k - 1) _EPS sum lin)."""
+        k = self.c.shape[axis]
+        la = self.lin()
+        c = self.c.sum(axis)
+        L = self.L.sum(axis)
+        err = (k - 1) * _EPS * (np.abs(self.c).sum(axis) + la.sum(axis)) if k > 1 else 0.0
+        r = (self.r.sum(axis) + err) * (1 + 1e-12) + _TINY
+        return _AF(c, L, r, self.rho)
+
+    def segsum(self, starts: np.ndarray, counts: np.ndarray) -> _AF:
+        """Sums over consecutive groups of value axis 1 (group g: ``counts[g]`` entries from
+        ``starts[g]``), each bounded as in :meth:`sum`."""
+        la = self.lin()
+
+        def red(x: np.ndarray) -> np.ndarray:
+            return np.add.reduceat(x, starts, axis=1)
+
+        m = (np.maximum(counts - 1, 0) * _EPS).reshape((1, -1) + (1,) * (self.c.ndim - 2))
+        r = (red(self.r) + m * (red(np.abs(self.c)) + red(la))) * (1 + 1e-12) + _TINY
+        # per-entry radii: a group's entries share their sub-boxes (those of its first)
+        rho = self.rho[:, starts] if self.rho.ndim == 3 else self.rho
+        return _AF(red(self.c), red(self.L), r, rho)
+
+    def items(self, index: np.ndarray) -> _AF:
+        """Entries ``index`` of value axis 1 (with their radii when they have their own)."""
+        rho = np.take(self.rho, index, axis=1) if self.rho.ndim == 3 else self.rho
+        return _AF(np.take(self.c, index, axis=1), np.take(self.L, index, axis=1),
+                   np.take(self.r, index, axis=1), rho,
+                   None if self._lin is None else np.take(self._lin, index, axis=1))
 
 
 class _HD:
@@ -236,6 +327,34 @@ class _HD:
 
     __rmul__ = __mul__
 
+    def _each(self, f: Any) -> _HD:
+        return _HD(f(self.v), None if self.d is None else f(self.d),
+                   None if self.h is None else f(self.h), self.first)
+
+    def map(self, f: Any) -> _HD:
+        """``f`` (an operation on the leading axes, see :meth:`_AF.map`) on every
+        component: the gradient's and Hessian's axes trail the value axes."""
+        return self._each(lambda a: a.map(f))
+
+    def kmul(self, k: _K) -> _HD:
+        """Product with a constant: each derivative scaled by it (exact rule)."""
+        return _HD(self.v.kmul(k), None if self.d is None else self.d.kmul(k.trail(1)),
+                   None if self.h is None else self.h.kmul(k.trail(2)), self.first)
+
+    def kadd(self, k: _K) -> _HD:
+        return _HD(self.v.kadd(k), self.d, self.h, self.first)
+
+    def sum(self, axis: int) -> _HD:
+        """Sum over a value axis (numpy axis of the value, >= 1): the derivatives of a sum
+        are the sums of the derivatives."""
+        return self._each(lambda a: a.sum(axis))
+
+    def segsum(self, starts: np.ndarray, counts: np.ndarray) -> _HD:
+        return self._each(lambda a: a.segsum(starts, counts))
+
+    def items(self, index: np.ndarray) -> _HD:
+        return self._each(lambda a: a.items(index))
+
 
 @dataclass(frozen=True)
 class ChainBoxBounds:
@@ -276,6 +395,66 @@ def _exact_fraction(v: Any) -> Fraction:
         return Fraction(v)
 
 
+class _K:
+    """A constant array of the chain's data: float c with |exact - c| <= r entrywise.
+
+    ``c`` has a leading axis of length 1 (it broadcasts against the box axis of the models).
+    ``ix`` is 0 where c is exactly 0 or +-1 (r = 0): products with those entries are exact in
+    floats, so no rounding is charged for them (as the scalar code, which kept such entries as
+    Python floats, charged none).
+    """
+
+    __slots__ = ("c", "ix", "r")
+
+    def __init__(self, c: np.ndarray, r: np.ndarray, ix: np.ndarray | None = None):
+        self.c, self.r = c, r
+        self.ix = ((r != 0) | ((c != 0) & (np.abs(c) != 1))).astype(float) if ix is None \
+            else ix
+
+    @staticmethod
+    def of(values: Any) -> _K:
+        """From a nested list of exact numbers (SymPy rationals, ints, Fractions): the
+        nearest floats, with one ulp of error where the float is not exact."""
+        fr = np.array(values, dtype=object)
+        flat = [_exact_fraction(v) for v in fr.ravel()]
+        c = np.array([float(f) for f in flat]).reshape(fr.shape)
+        r = np.array([0.0 if Fraction(float(f)) == f else float(np.spacing(abs(float(f))))
+                      for f in flat]).reshape(fr.shape)
+        return _K(c[None], r[None])
+
+    def __mul__(self, o: _K) -> _K:
+        c = self.c * o.c
+        r = np.abs(self.c) * o.r + np.abs(o.c) * self.r + self.r * o.r
+        r = (r + np.abs(c) * _EPS * (self.ix * o.ix)) * (1 + 1e-12) + _TINY * (r > 0)
+        return _K(c, r)
+
+    def __add__(self, o: _K) -> _K:
+        c = self.c + o.c
+        r = (self.r + o.r + np.abs(c) * _EPS * ((self.c != 0) & (o.c != 0))) * (1 + 1e-12)
+        return _K(c, r)
+
+    def __neg__(self) -> _K:
+        return _K(-self.c, self.r, self.ix)
+
+    def __sub__(self, o: _K) -> _K:
+        return self + (-o)
+
+    def map(self, f: Any) -> _K:
+        return _K(f(self.c), f(self.r), f(self.ix))
+
+    def sum(self, axis: int) -> _K:
+        k = self.c.shape[axis]
+        c = self.c.sum(axis)
+        err = (k - 1) * _EPS * np.abs(self.c).sum(axis) if k > 1 else 0.0
+        r = (self.r.sum(axis) + err) * (1 + 1e-12)
+        return _K(c, r)
+
+    def trail(self, m: int) -> _K:
+        """m trailing axes of length 1 (to scale a gradient or Hessian component)."""
+        shape = self.c.shape + (1,) * m
+        return _K(self.c.reshape(shape), self.r.reshape(shape), self.ix.reshape(shape))
+
+
 def sub_boxes(box: np.ndarray, used: list[int], count: int) -> np.ndarray:
     """Split ``box`` (n, 2) into at most ``count`` sub-boxes by halving the widest of the
     ``used`` coordinates repeatedly; returns (B, n, 2). Their union is the box."""
@@ -311,26 +490,159 @@ def _centre_radius(boxes: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
     return c, np.where(hi > lo, rho, np.maximum(np.abs(hi - c), np.abs(c - lo)))
 
 
-def _evaluate(chain: Any, boxes: np.ndarray, second: bool = True
-              ) -> tuple[list[list[_HD]], _HD]:
-    """M (n x n of _HD, armature included) and V over each sub-box (vectorised); with
-    ``second=False`` values and gradients only (no Hessians: much cheaper)."""
+# ---- the Jacobian formula on stacked models ------------------------------------------------
+# Values are _K (constants) or _HD (models with derivatives) whose value axes after the box
+# axis hold 3-vector / 3x3 components, joints or bodies. Every elementwise operation below is
+# the scalar operation the formula would do on each entry (the same expression tree as the
+# formula written on scalars), so broadcasting changes no enclosure; the sums of a matrix
+# product or of a dot product are bounded by _AF.sum.
+
+
+def _mul(a: Any, b: Any) -> Any:
+    if isinstance(a, _K):
+        return a * b if isinstance(b, _K) else b.kmul(a)
+    return a.kmul(b) if isinstance(b, _K) else a * b
+
+
+def _add(a: Any, b: Any) -> Any:
+    if isinstance(a, _K):
+        return a + b if isinstance(b, _K) else b.kadd(a)
+    return a.kadd(b) if isinstance(b, _K) else a + b
+
+
+def _neg(a: Any) -> Any:
+    return -a
+
+
+def _ins(a: Any, axis: int) -> Any:
+    return a.map(lambda x: np.expand_dims(x, axis))
+
+
+def _nd(a: Any) -> int:
+    return (a.c if isinstance(a, _K) else a.v.c).ndim
+
+
+def _take(a: Any, index: Any, axis: int) -> Any:
+    return a.map(lambda x: np.take(x, index, axis=axis))
+
+
+def _mm(A: Any, Bm: Any) -> Any:
+    """A Bm over the last two value axes: sum_m A[.., r, m] Bm[.., m, c]."""
+    N = _nd(A)
+    return _mul(_ins(A, N), _ins(Bm, N - 2)).sum(N - 1)
+
+
+def _mv(A: Any, v: Any) -> Any:
+    """A v: sum_m A[.., r, m] v[.., m]."""
+    N = _nd(A)
+    return _mul(A, _ins(v, N - 2)).sum(N - 1)
+
+
+def _dot(u: Any, v: Any) -> Any:
+    return _mul(u, v).sum(_nd(u) - 1)
+
+
+def _cross(u: Any, v: Any) -> Any:
+    """u x v = u[1 2 0] v[2 0 1] - u[2 0 1] v[1 2 0] (each component u_i v_j - u_j v_i)."""
+    a = _nd(u) - 1
+    p, m = [1, 2, 0], [2, 0, 1]
+    return _add(_mul(_take(u, p, a), _take(v, m, a)), _neg(_mul(_take(u, m, a), _take(v, p, a))))
+
+
+def _swap_last(a: Any) -> Any:
+    N = _nd(a)
+    return a.map(lambda x: np.swapaxes(x, N - 2, N - 1))
+
+
+def _promote(a: Any, rho: np.ndarray, first: bool) -> _HD:
+    """A constant as a model over the sub-boxes of radius ``rho`` (no derivatives)."""
+    if isinstance(a, _HD):
+        return a
+    B, n = rho.shape
+    c = np.broadcast_to(a.c, (B, *a.c.shape[1:]))
+    return _HD(_AF(c, np.zeros((*c.shape, n)), np.broadcast_to(a.r, c.shape), rho),
+               None, None, first)
+
+
+def _dense(x: _HD, order: int) -> _AF:
+    """Derivative ``order`` of x as an _AF (zeros for an identically zero derivative)."""
+    p = [x.v, x.d, x.h][order]
+    if p is not None:
+        return p
+    shape = x.v.c.shape + (x.v.L.shape[-1],) * order
+    return _AF(np.zeros(shape), np.zeros(shape + x.v.L.shape[-1:]), np.zeros(shape), x.v.rho)
+
+
+def _concat(items: list[_HD], axis: int) -> _HD:
+    """Models of equal shape but ``axis`` joined (identically zero derivatives filled)."""
+    comps = []
+    for order in range(3):
+        if all([x.v, x.d, x.h][order] is None for x in items):
+            comps.append(None)
+            continue
+        parts = [_dense(x, order) for x in items]
+        comps.append(_AF(np.concatenate([p.c for p in parts], axis),
+                         np.concatenate([p.L for p in parts], axis),
+                         np.concatenate([p.r for p in parts], axis), items[0].v.rho))
+    return _HD(*comps, items[0].first)
+
+
+def _stack(items: list[Any], rho: np.ndarray, first: bool) -> _HD:
+    """Models (or constants) of equal value shape stacked on a new value axis 1."""
+    return _concat([_ins(_promote(x, rho, first), 1) for x in items], 1)
+
+
+def _where(mask: np.ndarray, a: _HD, b: _HD) -> _HD:
+    """Entry i of value axis 1 from a where mask[i], else from b (same shapes)."""
+    def pick(x: _AF, y: _AF) -> _AF:
+        def w(p: np.ndarray, q: np.ndarray) -> np.ndarray:
+            return np.where(mask.reshape((1, -1) + (1,) * (p.ndim - 2)), p, q)
+        return _AF(w(x.c, y.c), w(x.L, y.L), w(x.r, y.r), x.rho)
+    comps = [None if pa is None and pb is None else pick(_dense(a, o), _dense(b, o))
+             for o, pa, pb in ((0, a.v, b.v), (1, a.d, b.d), (2, a.h, b.h))]
+    return _HD(*comps, a.first)
+
+
+def _combos(X: _HD, level: np.ndarray, item: np.ndarray, Bp: int) -> _HD:
+    """From X of value shape (levels * Bp, P, ...) (rows: level-major sub-boxes) the models
+    of shape (Bp, C, ...) whose entry c is item ``item[c]`` of axis 1 on the rows of level
+    ``level[c]``, each with its own radii (rho of shape (Bp, C, n)): a pure rearrangement."""
+    def g(a: np.ndarray) -> np.ndarray:
+        return np.moveaxis(a.reshape((-1, Bp, *a.shape[1:]))[level, :, item], 0, 1)
+
+    def one(a: _AF) -> _AF:
+        n = a.rho.shape[-1]
+        rho = np.moveaxis(a.rho.reshape(-1, Bp, n)[level], 0, 1)
+        return _AF(g(a.c), g(a.L), g(a.r), rho)
+    return X._each(one)
+
+
+def _evaluate(chain: Any, boxes: np.ndarray, second: bool = True, Bp: int | None = None
+              ) -> tuple[_HD, _HD]:
+    """M (value shape (Bp, n, n), armature included) and V (Bp,) with gradients, and
+    Hessians when ``second``, over ``boxes``: n + 1 levels of ``Bp`` sub-boxes each (level
+    major, see :func:`_levels`); entry M_ij only on the rows of level min(i, j) (with those
+    rows' radii: rho of shape (Bp, n, n, n)), V on those of level n.
+
+    The Jacobian formula of :func:`elgain_opt.model.chain._jacobian_formula` with each lever
+    c_b - o_j summed from the link offsets between joint j and body b instead of taken as a
+    difference of world positions (equal in exact arithmetic; in Taylor-model arithmetic the
+    difference of two long world-position sums keeps the error of their common part twice,
+    the direct sum not at all, so the levers of distal bodies about proximal joints come out
+    much tighter). Each step is one operation on stacked models: the 3-vector and 3x3 axes,
+    all pairs (joint j, body b >= j) and all triples j <= k <= b at once; the pairs and
+    triples only on the levels whose entries of M use them.
+    """
     n = chain.n
     B = len(boxes)
+    Bp = B // (n + 1) if Bp is None else Bp
+    first = not second
     c, rho = _centre_radius(boxes)
-    zB, zBn, zBnn = np.zeros(B), np.zeros((B, n)), np.zeros((B, n, n))
+    zBn, zBnn = np.zeros((B, n)), np.zeros((B, n, n))
     zBnnn = np.zeros((B, n, n, n)) if second else None
 
     def af(cv, L, r):
         return _AF(cv, L, r, rho)
-
-    def const(v: Any) -> Any:
-        fr = _exact_fraction(v)
-        f = float(fr)
-        if Fraction(f) == fr and f in (0.0, 1.0, -1.0):
-            return f  # products of these are exact in floats
-        err = 0.0 if Fraction(f) == fr else float(np.spacing(abs(f)))
-        return _HD(af(np.full(B, f), zBn, np.full(B, err)))
 
     motion = []
     for k, joint in enumerate(chain.joints):
@@ -349,68 +661,90 @@ def _evaluate(chain: Any, boxes: np.ndarray, second: bool = True
                 h = af(_put(zBnn, (slice(None), k, k), -val),
                        _put(zBnnn, (slice(None), k, k, k), -der),
                        _put(zBnn, (slice(None), k, k), rem + lib)) if second else None
-                out.append(_HD(v, d, h, not second))
+                out.append(_HD(v, d, h, first))
             motion.append(tuple(out))
         else:
             e = _put(zBn, (slice(None), k), 1.0)
-            motion.append(_HD(af(ck, e, zB), af(e, zBnn, zBn), None, not second))
-    data = chain._numbers(const)
-    M, V = _relative_formula(data, motion, const(chain.gravity), 0.0, 1.0)
-    for i, j in enumerate(chain.joints):
-        if j.armature:
-            M[i][i] = M[i][i] + const(j.armature)
-    return M, V
+            motion.append(_HD(af(ck, e, np.zeros(B)), af(e, zBnn, zBn), None, first))
+    data = chain._numbers(_exact_fraction)
 
-
-def _relative_formula(data: list[dict[str, Any]], motion: list[Any], g0: Any, zero: Any,
-                      one: Any) -> tuple[list[list[Any]], Any]:
-    """M and V by the Jacobian formula of :func:`elgain_opt.model.chain._jacobian_formula`
-    (the same identities), with each lever c_b - o_j summed from the link offsets between
-    joint j and body b instead of taken as a difference of world positions.
-
-    Equal in exact arithmetic; in interval (Taylor-model) arithmetic the difference of two
-    long world-position sums keeps the error of their common part twice, the direct sum not
-    at all, so the levers of distal bodies about proximal joints (M_1j) come out much tighter.
-    """
-    n = len(data)
-    R = [[one if r == c else zero for c in range(3)] for r in range(3)]
-    p = [zero, zero, zero]
+    # kinematics, joint by joint (each step on 3-vectors / 3x3 matrices at once)
+    R = p = slide = None        # R = identity, p = 0 before the first joint: exact
     axes, offsets, tails, rotations, origins = [], [], [], [], []
-    slide = None
     for d, mo in zip(data, motion, strict=True):
-        R0 = mm(R, d["rot"])
-        lever = mv(R, d["trans"])                      # o_k - p_{k-1}
-        offsets.append(lever if slide is None else add(slide, lever))   # o_k - o_{k-1}
-        o = add(p, lever)
-        z = mv(R0, d["axis"])
+        rot, trans, axis = _K.of(d["rot"]), _K.of(d["trans"]), _K.of(d["axis"])
+        R0 = rot if R is None else _mm(R, rot)
+        lever = trans if R is None else _mv(R, trans)            # o_k - p_{k-1}
+        offsets.append(lever if slide is None else _add(slide, lever))   # o_k - o_{k-1}
+        o = lever if p is None else _add(p, lever)
+        z = _mv(R0, axis)
         if d["revolute"]:
-            R, p, slide = mm(R0, rotation(d["axis"], mo[0], mo[1])), o, None
+            # Rodrigues as vec3.rotation writes it: a a^T + (E - a a^T) cos + [a]x sin
+            aa = _K.of([[d["axis"][r] * d["axis"][q] for q in range(3)] for r in range(3)])
+            coef = _K.of([[int(r == q) - d["axis"][r] * d["axis"][q] for q in range(3)]
+                          for r in range(3)])
+            A = d["axis"]
+            ax = _K.of([[0, -A[2], A[1]], [A[2], 0, -A[0]], [-A[1], A[0], 0]])
+            cs, sn = (_ins(_ins(m, 1), 1) for m in mo)
+            Rq = _add(_add(cs.kmul(coef), aa), sn.kmul(ax))
+            R, p, slide = _mm(R0, Rq), o, None
         else:
-            slide = scale(mo, z)
-            R, p = R0, add(o, slide)
-        com = mv(R, d["com"])                          # c_k - p_k
-        tails.append(com if slide is None else add(slide, com))        # c_k - o_k
+            slide = _mul(_ins(mo, 1), z)
+            R, p = R0, _add(o, slide)
+        com = _mv(R, _K.of(d["com"]))                           # c_k - p_k
+        tails.append(com if slide is None else _add(slide, com))        # c_k - o_k
         axes.append(z)
         rotations.append(R)
         origins.append(o)
-    # r[j][b] = c_b - o_j = tail_b + sum_{j < k <= b} (o_k - o_{k-1})
-    r = [[None] * n for _ in range(n)]
-    for b in range(n):
-        r[b][b] = tails[b]
-        for j in range(b - 1, -1, -1):
-            r[j][b] = add(offsets[j + 1], r[j + 1][b])
-    M = [[zero] * n for _ in range(n)]
-    V = zero
-    for b, d in enumerate(data):
-        inertia = mm(mm(rotations[b], d["inertia"]), transpose(rotations[b]))
-        Jv = [cross(axes[j], r[j][b]) if data[j]["revolute"] else axes[j] for j in range(b + 1)]
-        Jw = [axes[j] if data[j]["revolute"] else None for j in range(b + 1)]
-        IJw = [None if w is None else mv(inertia, w) for w in Jw]
-        add_body_inertia(M, d["mass"], Jv, Jw, IJw, dot)
-        V = V + g0 * d["mass"] * add(origins[b], tails[b])[2]
-    for j in range(n):
-        for k in range(j):
-            M[j][k] = M[k][j]
+    Z, Off, T = (_stack(x, rho, first) for x in (axes, offsets, tails))   # (B, n, 3)
+    Rot = _stack(rotations, rho, first)                                   # (B, n, 3, 3)
+    Org = _stack(origins, rho, first)
+
+    # levers r[j][b] = c_b - o_j = tail_b + sum_{j < k <= b} (o_k - o_{k-1}), b = j .. n-1
+    lev = [None] * n
+    lev[n - 1] = _take(T, [n - 1], 1)
+    for j in range(n - 2, -1, -1):
+        lev[j] = _concat([_take(T, [j], 1), _add(_take(Off, [j + 1], 1), lev[j + 1])], 1)
+    pairs = [(j, b) for j in range(n) for b in range(j, n)]       # order of _concat(lev)
+    rev = np.array([bool(x["revolute"]) for x in data])
+    inertia = _mm(_mm(Rot, _K.of([x["inertia"] for x in data])), _swap_last(Rot))
+    # pair (k, b) enters M_jk for j <= k, which lives on level j: only levels <= k needed
+    combos = [(lv, i) for i, (k, _) in enumerate(pairs) for lv in range(k + 1)]
+    cl = np.array([lv for lv, _ in combos])
+    cp = np.array([i for _, i in combos])
+    cj = np.array([pairs[i][0] for _, i in combos])
+    cb = np.array([pairs[i][1] for _, i in combos])
+    Zj = _combos(Z, cl, cj, Bp)                                    # (Bp, C, 3)
+    lever = _combos(_concat(lev, 1), cl, cp, Bp)
+    Jv = _where(rev[cj], _cross(Zj, lever), Zj)             # prismatic: the axis itself
+    IJw = _mv(_combos(inertia, cl, cb, Bp), Zj)                    # I_b z_j
+
+    # M_jk = sum_{b >= k} m_b Jv_jb . Jv_kb + Jw_j . I_b Jw_k (j <= k; Jw of prismatic: 0),
+    # on level j's rows
+    index = {pr: i for i, pr in enumerate(combos)}
+    pair = {pr: i for i, pr in enumerate(pairs)}
+    triples = [(j, k, b) for j in range(n) for k in range(j, n) for b in range(k, n)]
+    tj = np.array([index[(j, pair[(j, b)])] for j, _, b in triples])
+    tk = np.array([index[(j, pair[(k, b)])] for j, k, b in triples])
+    mass = _K.of([data[b]["mass"] for _, _, b in triples])
+    e = _dot(Jv.items(tj), Jv.items(tk)).kmul(mass)
+    both = np.array([rev[j] and rev[k] for j, k, _ in triples])
+    e = _where(both, e + _dot(Zj.items(tj), IJw.items(tk)), e)
+    groups = [(j, k) for j in range(n) for k in range(j, n)]
+    counts = np.array([n - k for _, k in groups])
+    starts = np.concatenate([[0], np.cumsum(counts)[:-1]])
+    upper = e.segsum(starts, counts)                               # (Bp, G)
+    gi = {g: i for i, g in enumerate(groups)}
+    full = np.array([gi[(min(i, j), max(i, j))] for i in range(n) for j in range(n)])
+    M = upper.items(full).map(lambda x: x.reshape((Bp, n, n, *x.shape[2:])))
+    M = M._each(lambda a: _AF(a.c, a.L, a.r, a.rho.reshape(Bp, n, n, n)))
+    arm = [[data[i]["armature"] if i == j else 0 for j in range(n)] for i in range(n)]
+    M = M.kadd(_K.of(arm))
+    # V = sum_b g0 m_b (o_b + tail_b)_z, on level n's rows
+    gm = _K.of([chain.gravity]) * _K.of([x["mass"] for x in data])
+    rows = slice(n * Bp, (n + 1) * Bp)
+    height = _take(_add(Org, T), 2, 2)._each(lambda a: a.take(rows))   # (Bp, n)
+    V = height.kmul(gm).sum(1)
     return M, V
 
 
@@ -418,27 +752,6 @@ def _put(zeros: np.ndarray, index: tuple, values: Any) -> np.ndarray:
     out = zeros.copy()
     out[index] = values
     return out
-
-
-def _part(x: Any, order: int, B: int, n: int, rho: np.ndarray) -> _AF:
-    """Value (0), gradient (1) or Hessian (2) of an _HD or constant as a dense _AF."""
-    shape = [(B,), (B, n), (B, n, n)][order]
-    if isinstance(x, _HD):
-        p = [x.v, x.d, x.h][order]
-        if p is not None:
-            return _AF(np.broadcast_to(p.c, shape), np.broadcast_to(p.L, (*shape, n)),
-                       np.broadcast_to(p.r, shape), rho)
-        x = 0.0
-    v = float(x) if order == 0 else 0.0
-    return _AF(np.full(shape, v), np.zeros((*shape, n)), np.zeros(shape), rho)
-
-
-def _stack(items: list[list[_AF]]) -> _AF:
-    """[i][j] models of value shape (B, *s) into one of shape (B, *s, i, j)."""
-    c = np.stack([np.stack([a.c for a in row], -1) for row in items], -2)
-    L = np.stack([np.stack([a.L for a in row], -2) for row in items], -3)
-    r = np.stack([np.stack([a.r for a in row], -1) for row in items], -2)
-    return _AF(c, L, r, items[0][0].rho)
 
 
 def _transpose(x: _AF, perm: tuple[int, ...]) -> _AF:
@@ -452,8 +765,8 @@ def _levels(chain: Any, box: np.ndarray, max_boxes: int, second: bool):
     """One evaluation over a partition of ``box``: per entry of M its models on the level that
     entry lives on, and V's, all aligned on the same sub-boxes (see :func:`chain_box_bounds`).
 
-    Returns ``level(x, order, m)`` (the models of derivative ``order`` of ``x`` on level m's
-    rows), M's and V's _HD, the number of sub-boxes and their radius.
+    Returns ``level_M(order)`` and ``level_V(order)`` (the models of derivative ``order`` of
+    M and V, each entry from its level's rows) and the number of sub-boxes.
     """
     n = chain.n
     vertical = _vertical_first_joint(chain)
@@ -472,22 +785,29 @@ def _levels(chain: Any, box: np.ndarray, max_boxes: int, second: bool):
         lv[:, :upto, 1] = mid
         levels.append((lv, upto))
     allb = np.concatenate([lv for lv, _ in levels])
-    Mx, V = _evaluate(chain, allb, second)
-    rho_all = _centre_radius(allb)[1]
+    M, V = _evaluate(chain, allb, second, B)
     rho = _centre_radius(part_boxes)[1]
+    lv_ij = np.minimum.outer(np.arange(n), np.arange(n))      # M_ij lives on level min(i, j)
 
-    def level(x: Any, order: int, m: int) -> _AF:
-        """Rows of level m of one derivative of an entry, its linear terms in the collapsed
-        coordinates dropped: the function does not depend on them, and on its level they had
-        radius 0, so c + L . delta + r with those L_k = 0 encloses it over the whole sub-box
-        (the same delta as every other level's model: they can be combined)."""
-        full = _part(x, order, B * (n + 1), n, rho_all)
-        rows = slice(m * B, (m + 1) * B)
-        L = np.array(full.L[rows])
-        L[..., :levels[m][1]] = 0.0
-        return _AF(full.c[rows], L, full.r[rows], rho)
+    def level_M(order: int) -> _AF:
+        """Derivative ``order`` of M, each entry from its level's rows, value shape
+        (B, i, j, *derivative axes), its linear terms in the collapsed coordinates dropped:
+        the function does not depend on them, and on its level they had radius 0, so
+        c + L . delta + r with those L_k = 0 encloses it over the whole sub-box (the same
+        delta as every other level's model: they can be combined)."""
+        x = _dense(M, order)
+        keep = np.arange(n)[None, None, :] > lv_ij[:, :, None]   # coordinate k > min(i, j)
+        L = x.L * keep.reshape((1, n, n) + (1,) * order + (n,))
+        return _AF(x.c, L, x.r, rho)
 
-    return level, Mx, V, B
+    def level_V(order: int) -> _AF:
+        """Derivative ``order`` of V on its level (q_1 collapsed when vertical), as above."""
+        x = _dense(V, order)
+        L = np.array(x.L)
+        L[..., :levels[n][1]] = 0.0
+        return _AF(x.c, L, x.r, rho)
+
+    return level_M, level_V, B
 
 
 def _christoffel(D: _AF, lead: int) -> _AF:
@@ -529,20 +849,19 @@ def chain_box_bounds(chain: Any, box: np.ndarray, *, max_boxes: int = 32,
         raise ValueError(f"box must be ({n}, 2) with lo <= hi, got {box.tolist()}")
     out = {}
     for key, boxes, second in (("one", max_boxes, False), ("two", max_boxes_second, True)):
-        level, Mx, V, B = _levels(chain, box, boxes, second)
-        Mv = _stack([[level(Mx[i][j], 0, min(i, j)) for j in range(n)] for i in range(n)])
-        dM = _stack([[level(Mx[i][j], 1, min(i, j)) for j in range(n)] for i in range(n)])
+        level_M, level_V, B = _levels(chain, box, boxes, second)
+        Mv = level_M(0)
         # dM: (B, k, i, j) = dM_ij/dq_k;  d2M: (B, l, k, i, j) = d^2 M_ij / dq_l dq_k
+        dM = _transpose(level_M(1), (2, 0, 1))
         lo, hi = Mv.bounds()
-        g = level(V, 1, n)
+        g = level_V(1)
         g_lo, g_hi = g.bounds()
         res = {"M_lo": lo.min(axis=0), "M_hi": hi.max(axis=0),
                "g": g.mag().max(axis=0), "g_lo": g_lo.min(axis=0), "g_hi": g_hi.max(axis=0),
                "c_star": _frob(_christoffel(dM, 0)), "L_M": _frob(dM), "boxes": B}
         if second:
-            d2M = _stack([[level(Mx[i][j], 2, min(i, j)) for j in range(n)]
-                          for i in range(n)])
-            G = level(V, 2, n)             # (B, n, n)
+            d2M = _transpose(level_M(2), (2, 3, 0, 1))
+            G = level_V(2)                 # (B, n, n)
             glo, ghi = G.bounds()
             res.update({"L_C": _frob(_christoffel(d2M, 1)), "L_g": _frob(G),
                         "G_lo": glo.min(axis=0), "G_hi": ghi.max(axis=0)})

@@ -4,6 +4,8 @@ tilted first axes included), and much tighter than the structural constants."""
 
 from __future__ import annotations
 
+from fractions import Fraction
+
 import casadi as ca
 import numpy as np
 import pytest
@@ -13,7 +15,7 @@ from scipy.spatial.transform import Rotation
 
 import elgain_opt as eo
 from elgain_opt.model.chain import Body, Joint, SerialChain
-from elgain_opt.model.chain_bounds import _AF, box_loop_constants, chain_box_bounds
+from elgain_opt.model.chain_bounds import _AF, _K, box_loop_constants, chain_box_bounds
 from elgain_opt.model.properties import loop_constants, tighter_constants
 from elgain_opt.numeric.recursions import ChainDynamics
 
@@ -28,11 +30,11 @@ def arm7():
     return eo.load_model(eo.example_path("arm7.urdf"), armature=ARMATURE)
 
 
-def _random_chain(seed: int, n: int) -> SerialChain:
+def _random_chain(seed: int, n: int, first: str = "revolute") -> SerialChain:
     rng = np.random.default_rng(seed)
     joints, bodies = [], []
     for i in range(n):
-        kind = ["revolute", "prismatic"][int(rng.integers(2))] if i else "revolute"
+        kind = ["revolute", "prismatic"][int(rng.integers(2))] if i else first
         rot = Rotation.from_euler("xyz", rng.uniform(-np.pi, np.pi, 3)).as_matrix()
         joints.append(Joint.create(f"j{i}", kind, rng.normal(size=3), rotation=rot,
                                    translation=rng.uniform(-0.4, 0.4, 3), lower=-1.5,
@@ -100,6 +102,48 @@ def test_random_chain_box_bounds_are_never_below_samples(seed, n, width):
     c = rng.uniform(-0.6, 0.6, n)
     box = np.column_stack([c - width / 2, c + width / 2])
     _check_box(chain, box, 40, rng, max_boxes=4, max_boxes_second=2)
+
+
+@given(seed=st.integers(0, 10_000), n=st.integers(5, 7),
+       first=st.sampled_from(["revolute", "prismatic"]), width=st.floats(0.05, 0.6))
+@settings(max_examples=4, deadline=None)
+def test_long_random_chains_at_the_default_partition_are_never_below_samples(seed, n, first,
+                                                                             width):
+    """The stacked evaluation (pairs and triples of joints and bodies on their levels' rows)
+    at the partition box_loop_constants uses, on chains as long as the shipped arm with a
+    prismatic first joint allowed: a wrong row, level or lever would show as a sample
+    outside the bounds."""
+    chain = _random_chain(seed, n, first)
+    rng = np.random.default_rng(seed + 1)
+    c = rng.uniform(-0.6, 0.6, n)
+    box = np.column_stack([c - width / 2, c + width / 2])
+    b, worst = _check_box(chain, box, 25, rng, max_boxes=16, max_boxes_second=2)
+    assert b.boxes == 18 and worst[1] > 0
+
+
+@given(c=st.lists(st.floats(-3, 3), min_size=6, max_size=6),
+       L=st.lists(st.floats(-2, 2), min_size=12, max_size=12),
+       rho=st.lists(st.floats(0, 0.5), min_size=2, max_size=2),
+       t=st.lists(st.floats(-1, 1), min_size=2, max_size=2))
+@settings(max_examples=60, deadline=None)
+def test_stacked_sums_and_constant_products_contain_the_exact_values(c, L, rho, t):
+    """Six entries x_i = c_i + L_i . delta: (1/3) x_i (an inexact constant), the sum of all
+    six and the sums of groups (2, 4), evaluated exactly in rationals at one delta, lie in the
+    models' bounds (the float sums' rounding is charged to the remainder)."""
+    r = np.array([rho])
+    x = _AF(np.array([c]), np.array(L).reshape(1, 6, 2), np.zeros((1, 6)), r)
+    third = _K.of([Fraction(1, 3)] * 6)
+    delta = [Fraction(ti) * Fraction(ri) for ti, ri in zip(t, rho, strict=True)]
+    vals = [Fraction(ci) + sum(Fraction(a) * d for a, d in zip(L[2 * i:2 * i + 2], delta,
+                                                              strict=True))
+            for i, ci in enumerate(c)]
+    for model, exact in ((x.kmul(third), [v / 3 for v in vals]), (x.sum(1), [sum(vals)]),
+                         (x.segsum(np.array([0, 2]), np.array([2, 4])),
+                          [sum(vals[:2]), sum(vals[2:])])):
+        lo, hi = model.bounds()
+        # Fraction vs float compares exactly
+        assert all(a <= v <= b for a, b, v in zip(lo.ravel(), hi.ravel(), exact, strict=True))
+        assert model.c.size == len(exact)
 
 
 def test_the_box_bounds_are_much_tighter_than_the_structural_ones(arm7):
