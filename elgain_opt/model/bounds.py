@@ -82,8 +82,23 @@ _IV_MODULES = {"sin": iv.sin, "cos": iv.cos, "tan": iv.tan, "exp": iv.exp, "log"
 
 def interval_function(exprs: Sequence[sp.Expr], args: Sequence[sp.Symbol]
                       ) -> Callable[..., list]:
-    """Compile expressions for evaluation on mpmath intervals (outward-rounded)."""
-    return sp.lambdify(list(args), list(exprs), modules=[_IV_MODULES, "mpmath"])
+    """Compile expressions for evaluation on mpmath intervals (outward-rounded).
+
+    Printed with ``order='none'``: the terms of each sum and the factors of each product in
+    SymPy's stored order instead of sorted (sorting was most of the compile time of a 7-link
+    planar arm's derivatives, ~2 of 5 s). The printed expression tree is the same up to the
+    order of the operands of each n-ary + and *, and interval + and * are commutative and
+    associative, so the enclosure is the same up to the outward rounding of the partial
+    results (each evaluation is sound whatever the order).
+    """
+    from sympy.printing.pycode import MpmathPrinter
+
+    # the settings lambdify gives its own MpmathPrinter for these modules, plus the order
+    printer = MpmathPrinter({"fully_qualified_modules": False, "inline": True,
+                             "allow_unknown_functions": True,
+                             "user_functions": {k: k for k in _IV_MODULES}, "order": "none"})
+    return sp.lambdify(list(args), list(exprs), modules=[_IV_MODULES, "mpmath"],
+                       printer=printer)
 
 
 def _atom_key(f: sp.Expr) -> str:
