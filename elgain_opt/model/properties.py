@@ -317,6 +317,26 @@ def _floor_bound(model: EulerLagrangeModel) -> float | None:
     return float(eig[0] - 1e-12 * max(1.0, float(np.abs(eig).max())))
 
 
+def _distinct(exprs: list[sp.Expr], weights: list[int] | None = None
+              ) -> tuple[list[sp.Expr], np.ndarray]:
+    """The nonzero expressions, one per class of structurally equal ones up to sign, and each
+    class's total weight (default 1 per expression): sum_i w_i |e_i|^2 is sum over the classes
+    of weight |e|^2, since |-e| = |e|."""
+    weights = [1] * len(exprs) if weights is None else weights
+    count: dict[sp.Expr, int] = {}
+    for e, w in zip(exprs, weights, strict=True):
+        if e != 0:
+            count[e] = count.get(e, 0) + w
+    out: dict[sp.Expr, int] = {}
+    for e, w in count.items():
+        ne = -e
+        if ne in out:
+            out[ne] += w
+        else:
+            out[e] = w
+    return list(out), np.array(list(out.values()), dtype=float)
+
+
 def _coriolis_slices(model: EulerLagrangeModel) -> list[sp.ImmutableMatrix]:
     return [model.C.diff(v) for v in model.qd]
 
@@ -571,17 +591,24 @@ class LoopConstantsEvaluator:
         slices = _coriolis_slices(model)
         dM = [sp.Matrix(model.M).diff(k) for k in q]
         Gx = sp.Matrix(model.g).jacobian(q)
+        # Each constant is the Frobenius norm of a list of entries; entries that are the same
+        # expression up to sign have the same magnitude, so each distinct one is compiled and
+        # bounded once and counted with its multiplicity (a 7-link planar arm: 294 nonzero
+        # Christoffel entries are 21 distinct ones, their 1134 q-derivatives 56): the
+        # compile and the interval evaluations shrink by that factor, the bounds do not move.
+        cs, cs_n = _distinct([e for Ck in slices for e in Ck])
         groups = {
-            "c_star": [e for Ck in slices for e in Ck],
-            "L_M": [e for D in dM for e in D],
-            "L_C": [e for Ck in slices for k in q for e in sp.Matrix(Ck).diff(k)],
-            "L_g": list(Gx),
+            "c_star": (cs, cs_n),
+            "L_M": _distinct([e for D in dM for e in D]),
+            # d(-e)/dq = -de/dq: the derivatives of the distinct entries, with their counts
+            "L_C": _distinct([e.diff(k) for e in cs for k in q],
+                             [m for m in cs_n for _ in q]),
+            "L_g": _distinct(list(Gx)),
         }
         self._fn = {}
-        for name, exprs in groups.items():
-            exprs = [e for e in exprs if e != 0]
+        for name, (exprs, counts) in groups.items():
             used = [i for i, s in enumerate(q) if any(s in e.free_symbols for e in exprs)]
-            self._fn[name] = (interval_function(exprs, q) if exprs else None, used)
+            self._fn[name] = (interval_function(exprs, q) if exprs else None, used, counts)
         g = [e for e in model.g]
         used_g = [i for i, s in enumerate(q) if any(s in e.free_symbols for e in g)]
         self._g = (interval_function(g, q), used_g)
@@ -614,12 +641,12 @@ class LoopConstantsEvaluator:
     def __call__(self, box: Any = None) -> LoopConstants:
         box = self.model.ranges_float if box is None else np.asarray(box, dtype=float)
         out = {}
-        for name, (f, used) in self._fn.items():
+        for name, (f, used, counts) in self._fn.items():
             if f is None:
                 out[name] = 0.0
                 continue
             mags = self._sup(f, used, box)
-            out[name] = float(np.sqrt(np.sum(mags ** 2))) * (1 + 1e-12)
+            out[name] = float(np.sqrt(np.sum(counts * mags ** 2))) * (1 + 1e-12)
         fg, used_g = self._g
         gj = tuple(float(v) * (1 + 1e-12) for v in self._sup(fg, used_g, box))
         return LoopConstants(out["c_star"], out["L_M"], out["L_C"], out["L_g"], gj,

@@ -133,3 +133,31 @@ def test_vacuous_m_lo_says_so():
     from elgain_opt.model.properties import VACUOUS_M_LO
 
     assert "could not be proved positive" in VACUOUS_M_LO
+
+
+@pytest.mark.parametrize("which", ["paper", "planar4"])
+def test_distinct_entries_give_the_constants_of_every_entry(which):
+    """LoopConstantsEvaluator bounds each distinct entry (up to sign) once, weighted by its
+    count: the same constants as bounding every entry of the lists (one box, no split)."""
+    from mpmath import iv
+
+    from elgain_opt.model.properties import LoopConstantsEvaluator
+
+    model = (eo.load_model("paper_2dof") if which == "paper" else
+             eo.robots.planar_arm([1, 2, 1, 0.5], [0.5, 0.4, 0.3, 0.2],
+                                  rotor_inertias=[0.1] * 4))
+    q = list(model.q)
+    Ck = [sp.Matrix(model.C).diff(v) for v in model.qd]
+    lists = {"c_star": [e for C in Ck for e in C],
+             "L_M": [e for k in q for e in sp.Matrix(model.M).diff(k)],
+             "L_C": [e for C in Ck for k in q for e in C.diff(k)],
+             "L_g": list(sp.Matrix(model.g).jacobian(q))}
+    box = model.ranges_float
+    args = [iv.mpf([float(lo), float(hi)]) for lo, hi in box]
+    lc = LoopConstantsEvaluator(model, splits=1)(box)
+    for name, exprs in lists.items():
+        vals = interval_function(exprs, q)(*args)
+        mags = [float(abs(v).b) if hasattr(v, "b") else abs(float(v)) for v in vals]
+        full = math.sqrt(sum(m * m for m in mags))
+        assert getattr(lc, name) == pytest.approx(full, rel=1e-9)
+        assert getattr(lc, name) >= full * (1 - 1e-12)
