@@ -41,8 +41,8 @@ if TYPE_CHECKING:  # pragma: no cover
     from .euler_lagrange import EulerLagrangeModel
     from .lyapunov import LyapunovCheck
 
-__all__ = ["Bound", "LoopConstants", "PropertyReport", "check", "inertia_bounds",
-           "inertia_vertices", "loop_constants", "tighter_constants"]
+__all__ = ["Bound", "LoopConstants", "PropertyReport", "check", "coriolis_slices",
+           "inertia_bounds", "inertia_vertices", "loop_constants", "tighter_constants"]
 
 #: Expressions larger than this (operation count) skip interval arithmetic, which would be
 #: slow, and report sampled estimates only.
@@ -337,8 +337,26 @@ def _distinct(exprs: list[sp.Expr], weights: list[int] | None = None
     return list(out), np.array(list(out.values()), dtype=float)
 
 
-def _coriolis_slices(model: EulerLagrangeModel) -> list[sp.ImmutableMatrix]:
-    return [model.C.diff(v) for v in model.qd]
+def coriolis_slices(model: EulerLagrangeModel) -> list[sp.ImmutableMatrix]:
+    """C_k = dC/dqd_k, k = 1..n (C is linear in qd: C(q, x) = sum_k x_k C_k(q)).
+
+    Memoised per model content (its fingerprint; the last 16 models) for the life of the
+    process: a 7-link planar arm's take ~0.65 s of SymPy, and the loop constants, the
+    Coriolis bound and the closed-loop certificate's forms all start from them (e.g.
+    d(C(q, v) v)/dv = C(q, v) + [C_1 v, ..., C_n v] needs no further differentiation).
+    The model stage keeps its own small cache (it may not import the numeric stage's)."""
+    key = model.fingerprint
+    if key not in _SLICES:
+        if len(_SLICES) >= 16:
+            _SLICES.pop(next(iter(_SLICES)))
+        _SLICES[key] = [sp.ImmutableMatrix(model.C.diff(v)) for v in model.qd]
+    return list(_SLICES[key])
+
+
+_SLICES: dict[str, list[sp.ImmutableMatrix]] = {}
+
+
+_coriolis_slices = coriolis_slices
 
 
 def coriolis_bound(model: EulerLagrangeModel, *, samples: int = 400, seed: int = 0,
