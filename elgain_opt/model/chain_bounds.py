@@ -24,10 +24,13 @@ Why the bounds are sound
 * Stacked models (:meth:`_AF.map`, broadcasting): indexing, inserting or permuting value
   axes only rearranges entries, and an elementwise operation on broadcast arrays is the same
   scalar operation on each entry, so the enclosures are those of the scalar formula. A sum
-  of k models (the m in a matrix or dot product, :meth:`_AF.sum`, :meth:`_AF.segsum`) is
-  exact in its linear parts and remainders; the float sums of k terms, in any order, are
-  within (k - 1) u sum |terms| of the exact ones (Higham, Accuracy and Stability of
-  Numerical Algorithms, 2nd ed., (4.4)), charged as (k - 1) * 2 ulp to the remainder.
+  of k models (:meth:`_AF.sum`, :meth:`_AF.segsum`) is exact in its linear parts and
+  remainders; the float sums of k terms, in any order, are within (k - 1) u sum |terms| of
+  the exact ones (Higham, Accuracy and Stability of Numerical Algorithms, 2nd ed., (4.4)),
+  charged as (k - 1) * 2 ulp to the remainder. Matrix and dot products
+  (:func:`_contract`) form the k products and their sum in one einsum: the same linear
+  parts and remainders as products then sum, and k * 2 ulp of the k-term sums charged for
+  the einsums' rounding (within (k + 1) u).
 * The inputs: cos q_k = cos c_k - sin c_k delta_k + R with |R| <= rho_k^2 / 2 (Taylor with
   Lagrange remainder, |cos''| <= 1), likewise sin, and their derivatives (cos' = -sin,
   cos'' = -cos); libm's cos and sin (< 1 ulp) are widened by 4 ulp. Prismatic q_k = c_k +
@@ -56,6 +59,7 @@ values of the independent CasADi recursions sampled in the box.
 
 from __future__ import annotations
 
+import functools
 import math
 from dataclasses import dataclass
 from fractions import Fraction
@@ -442,13 +446,6 @@ class _K:
     def map(self, f: Any) -> _K:
         return _K(f(self.c), f(self.r), f(self.ix))
 
-    def sum(self, axis: int) -> _K:
-        k = self.c.shape[axis]
-        c = self.c.sum(axis)
-        err = (k - 1) * _EPS * np.abs(self.c).sum(axis) if k > 1 else 0.0
-        r = (self.r.sum(axis) + err) * (1 + 1e-12)
-        return _K(c, r)
-
     def trail(self, m: int) -> _K:
         """m trailing axes of length 1 (to scale a gradient or Hessian component)."""
         shape = self.c.shape + (1,) * m
@@ -526,20 +523,103 @@ def _take(a: Any, index: Any, axis: int) -> Any:
     return a.map(lambda x: np.take(x, index, axis=axis))
 
 
+def _csize(a: np.ndarray, sa: str, b: np.ndarray, sb: str, so: str) -> int:
+    """Number of terms of each sum of a contraction (the summed indices' sizes)."""
+    size = dict(zip(sa, a.shape[a.ndim - len(sa):], strict=True))
+    size.update(zip(sb, b.shape[b.ndim - len(sb):], strict=True))
+    return int(np.prod([size[i] for i in set(sa) | set(sb) if i not in so], dtype=int))
+
+
+def _contract(a: _AF, b: _AF | _K, sa: str, sb: str, so: str) -> _AF:
+    """The model of sum over the summed indices of a[sa] b[sb] (einsum notation over the last
+    value axes; the leading ones broadcast), formed in one pass instead of as products and a
+    sum.
+
+    The same enclosure as :meth:`_AF.__mul__` (:meth:`_AF.kmul` for a constant) of every term
+    followed by :meth:`_AF.sum`: the linear parts and the remainders of the terms are added
+    exactly (the remainders' sums as einsums of nonnegative arrays, rounded up by the final
+    1 + 1e-12), and the rounding charged is that of the k products and of summing k terms:
+    k _EPS (sum |a||b| + sum (|a| lin b + lin a |b|)). That covers the float einsums of c and
+    of the two halves of L and their addition: within (k + 1) u of those sums (Higham,
+    (3.4)-(4.4)), and k _EPS >= 4 k u.
+    """
+    E = functools.partial(np.einsum, f"...{sa},...{sb}->...{so}")
+    EL1 = functools.partial(np.einsum, f"...{sa}Z,...{sb}->...{so}Z")
+    k = _csize(a.c, sa, b.c, sb, so)
+    la, aa = a.lin(), np.abs(a.c)
+    if isinstance(b, _K):
+        kc = np.abs(b.c)
+        c = E(a.c, b.c)
+        L = EL1(a.L, b.c)
+        r = E(a.r, kc + b.r) + E(aa + la, b.r)
+        # products by exact 0 or +-1 (ix = 0) do not round; the sums of k terms do
+        rnd = E(aa + la, kc * b.ix) + (k - 1) * E(aa + la, kc)
+        r = (r + _EPS * rnd) * (1 + 1e-12) + _TINY
+        return _AF(c, L, r, a.rho)
+    EL2 = functools.partial(np.einsum, f"...{sa},...{sb}Z->...{so}Z")
+    lb, ab = b.lin(), np.abs(b.c)
+    c = E(a.c, b.c)
+    L = EL1(a.L, b.c) + EL2(a.c, b.L)
+    r = E(la, lb) + E(aa + la, b.r) + E(a.r, ab + lb) + E(a.r, b.r)
+    rnd = k * (E(aa, ab) + E(aa, lb) + E(la, ab))
+    r = (r + _EPS * rnd) * (1 + 1e-12) + _TINY
+    return _AF(c, L, r, a.rho)
+
+
+def _contract_hd(a: Any, b: Any, sa: str, sb: str, so: str) -> Any:
+    """Contraction of models with derivatives (or constants): the product rule term by term,
+    each a :func:`_contract` (P, Q: the derivative indices)."""
+    if isinstance(a, _K):
+        if isinstance(b, _K):
+            return _ksum(a, b, sa, sb, so)
+        return _contract_hd(b, a, sb, sa, so)
+    if isinstance(b, _K):
+        return _HD(_contract(a.v, b, sa, sb, so),
+                   None if a.d is None else _contract(a.d, b, sa + "P", sb, so + "P"),
+                   None if a.h is None else _contract(a.h, b, sa + "PQ", sb, so + "PQ"),
+                   a.first)
+    first = a.first or b.first
+    v = _contract(a.v, b.v, sa, sb, so)
+    d = None
+    if a.d is not None:
+        d = _contract(a.d, b.v, sa + "P", sb, so + "P")
+    if b.d is not None:
+        d = _HD._plus(d, _contract(b.d, a.v, sb + "P", sa, so + "P"))
+    h = None
+    if a.h is not None:
+        h = _contract(a.h, b.v, sa + "PQ", sb, so + "PQ")
+    if b.h is not None:
+        h = _HD._plus(h, _contract(b.h, a.v, sb + "PQ", sa, so + "PQ"))
+    if a.d is not None and b.d is not None and not first:
+        outer = _contract(a.d, b.d, sa + "P", sb + "Q", so + "PQ")
+        h = _HD._plus(h, outer + outer.swap())
+    return _HD(v, d, h, first)
+
+
+def _ksum(a: _K, b: _K, sa: str, sb: str, so: str) -> _K:
+    """Contraction of two constants: the terms' errors |a| r_b + r_a |b| + r_a r_b, and the
+    float einsum's rounding, within k u sum |a||b| (k terms), charged as k _EPS."""
+    E = functools.partial(np.einsum, f"...{sa},...{sb}->...{so}")
+    k = _csize(a.c, sa, b.c, sb, so)
+    aa, ab = np.abs(a.c), np.abs(b.c)
+    c = E(a.c, b.c)
+    r = E(aa, b.r) + E(a.r, ab) + E(a.r, b.r)
+    r = (r + _EPS * k * E(aa, ab)) * (1 + 1e-12) + _TINY
+    return _K(c, r)
+
+
 def _mm(A: Any, Bm: Any) -> Any:
     """A Bm over the last two value axes: sum_m A[.., r, m] Bm[.., m, c]."""
-    N = _nd(A)
-    return _mul(_ins(A, N), _ins(Bm, N - 2)).sum(N - 1)
+    return _contract_hd(A, Bm, "rm", "mc", "rc")
 
 
 def _mv(A: Any, v: Any) -> Any:
     """A v: sum_m A[.., r, m] v[.., m]."""
-    N = _nd(A)
-    return _mul(A, _ins(v, N - 2)).sum(N - 1)
+    return _contract_hd(A, v, "rm", "m", "r")
 
 
 def _dot(u: Any, v: Any) -> Any:
-    return _mul(u, v).sum(_nd(u) - 1)
+    return _contract_hd(u, v, "m", "m", "")
 
 
 def _cross(u: Any, v: Any) -> Any:
