@@ -161,3 +161,23 @@ def test_distinct_entries_give_the_constants_of_every_entry(which):
         full = math.sqrt(sum(m * m for m in mags))
         assert getattr(lc, name) == pytest.approx(full, rel=1e-9)
         assert getattr(lc, name) >= full * (1 - 1e-12)
+
+
+def test_coriolis_slices_read_off_the_terms_equal_the_derivatives():
+    """The slices read off C's coefficient * qd_k terms equal SymPy's dC/dqd_k (planar arm:
+    read off; the paper's model: differentiated), and a C not of that form falls back."""
+    from elgain_opt.model.properties import _linear_slices, coriolis_slices
+
+    for model in (eo.robots.planar_arm([1, 2, 1], [0.5, 0.4, 0.3], rotor_inertias=[0.1] * 3),
+                  eo.load_model("paper_2dof")):
+        got = coriolis_slices(model)
+        want = [model.C.diff(v) for v in model.qd]
+        assert all(sp.expand(a - b) == sp.zeros(*a.shape) for a, b in zip(got, want,
+                                                                         strict=True))
+    planar = eo.robots.planar_arm([1, 2, 1], [0.5, 0.4, 0.3], rotor_inertias=[0.1] * 3)
+    assert _linear_slices(sp.ImmutableMatrix(planar.C), list(planar.qd)) is not None
+    q, qd = sp.symbols("q1 q2"), sp.symbols("qd1 qd2")
+    for C in (sp.ImmutableMatrix([[qd[0] ** 2, 0], [0, 0]]),          # not linear
+              sp.ImmutableMatrix([[qd[0] * qd[1], 0], [0, 0]]),       # coefficient has qd
+              sp.ImmutableMatrix([[sp.sin(q[0]), 0], [0, 0]])):       # no qd at all
+        assert _linear_slices(C, list(qd)) is None
