@@ -648,8 +648,8 @@ def add_body_inertia(M: list, mass: Any, Jv: list, Jw: list, IJw: list,
     """Add one body's m Jv^T Jv + Jw^T I Jw to the upper triangle of M, in place.
 
     ``Jw[j]`` is None for a prismatic joint; ``IJw[k]`` = I Jw[k] in world axes. The arithmetic
-    is whatever ``dot`` and the entries support (SymPy here, Taylor models in
-    :mod:`elgain_opt.model.chain_bounds`), so both build M by the same Jacobian formula.
+    is whatever ``dot`` and the entries support (SymPy here; :mod:`elgain_opt.model.chain_bounds`
+    evaluates the same sums on stacked Taylor models, all bodies and joint pairs at once).
     """
     for j in range(len(Jv)):
         for k in range(j, len(Jv)):
