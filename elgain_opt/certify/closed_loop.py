@@ -390,15 +390,18 @@ class _LoopModel:
             self._v = v
             G = sp.Matrix(model.g).jacobian(q)
             self._G = (G + G.T) / 2
-            Cv = sp.Matrix(model.C).xreplace(dict(zip(model.qd, v, strict=True))) * sp.Matrix(v)
-            self._K = Cv.jacobian(v)
+            # C is linear in qd, C(q, v) = sum_k v_k C_k: d(C(q, v) v)/dv = C(q, v) +
+            # [C_1 v, ..., C_n v] and d(C(q, w) v)/dw = [C_1 v, ..., C_n v], from the slices
+            # the loop constants already took (no differentiation of C v)
+            from ..model.properties import coriolis_slices
+
+            Cq = sp.Matrix(model.C).xreplace(dict(zip(model.qd, v, strict=True)))
+            Sv = sp.Matrix.hstack(*[sp.Matrix(Sk) * sp.Matrix(v) for Sk in coriolis_slices(model)])
+            self._K = Cq + Sv
             self._M = sp.Matrix(trig_reduced(model.M, q))
             # the skew form needs (iv), Mdot = C + C^T, proved symbolically for this C
             self.skew = skew_property(model)[0]
-            w = sp.symbols(f"_w1:{model.n + 1}", real=True)
-            Cw = sp.Matrix(model.C).xreplace(dict(zip(model.qd, w, strict=True)))
-            self._CK = sp.Matrix(model.C).xreplace(dict(zip(model.qd, v, strict=True))
-                                                   ).row_join((Cw * sp.Matrix(v)).jacobian(w))
+            self._CK = Cq.row_join(Sv)
             self.periodic = [self._trig_only(s) for s in q]
         else:
             self._lc = None
