@@ -26,6 +26,7 @@ best of repeated calls (the machine is shared; load is printed in the notes).
 from __future__ import annotations
 
 import os
+import subprocess
 import sys
 import time
 from fractions import Fraction
@@ -184,6 +185,55 @@ def run() -> dict:
     }
 
 
+def closed_loop_cases(names: list[str] | None = None) -> list[tuple]:
+    """(label, model, gains, reference, disturbance bound, extra keywords) of the table's rows
+    (``names``: only the rows whose key is listed: paper32, shipped, arm7, planar7, chain7)."""
+    import math
+
+    import elgain_opt as eo
+    from elgain_opt.certify.certificate import PAPER_REFERENCE
+    from elgain_opt.model.chain import chain_model
+    from elgain_opt.simulate.signals import ExpressionReference
+
+    examples = Path(__file__).resolve().parents[1] / "examples"
+    D = 0.5 * math.sqrt(2) * (1 + 1e-12)
+    rows = {
+        "paper32": lambda: ("paper_2dof (2), paper gains alpha1 = 32", eo.load_model("paper_2dof"),
+                            ([15, 15], [15, 15], 2, 32), PAPER_REFERENCE, D, {}),
+        "shipped": lambda: ("paper_2dof (2), shipped design gains", eo.load_model("paper_2dof"),
+                            ([100, 100], [23.67, 23.67], 2, 27.16), PAPER_REFERENCE, D, {}),
+        "arm7": lambda: ("arm7.urdf (7), armature 0.3, regulation",
+                         eo.load_model(str(examples / "arm7.urdf"), armature=0.3),
+                         ([20] * 7, [5] * 7, 2, 60), None, 0.5, {}),
+        "planar7": lambda: ("planar_7link (7), rotor 5, regulation",
+                            eo.robots.planar_arm([1.0] * 7, [0.3] * 7, rotor_inertias=[5.0] * 7),
+                            ([20] * 7, [5] * 7, 2, 60), None, 0.5, {}),
+        "chain7": lambda: ("arm7.urdf chain (7), armature 3, sinusoid, 8 s",
+                           chain_model(eo.load_model(str(examples / "arm7.urdf"),
+                                                     armature=[3.0] * 7).chain, lazy=True),
+                           ([20] * 7, [20] * 7, 1, 60),
+                           ExpressionReference(["0.1*sin(0.5*t)", "0.6", "0", "-1.0", "0",
+                                                "0.5", "0"]), 0.5, {"horizon": 8.0}),
+    }
+    return [(key, *rows[key]()) for key in (names or list(rows))]
+
+
+def _fresh_first_call(key: str) -> float:
+    """The row's first certificate in a fresh interpreter (model built before the clock)."""
+    code = ("import os, sys, time; os.environ['ELGAIN_CERT_CACHE'] = '0'; "
+            f"sys.path.insert(0, {str(Path(__file__).resolve().parent)!r}); "
+            "import bench_certify as b; "
+            "from elgain_opt.certify.closed_loop import closed_loop_certificate; "
+            "import elgain_opt as eo; "
+            f"_, _, m, g, ref, db, kw = b.closed_loop_cases([{key!r}])[0]; "
+            "t0 = time.perf_counter(); "
+            "closed_loop_certificate(eo.PIDGains(*g), m, reference=ref, disturbance_bound=db, "
+            "dt=1e-3, **kw); print(time.perf_counter() - t0)")
+    out = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True,
+                         check=True, env={**os.environ, "ELGAIN_CERT_CACHE": "0"})
+    return float(out.stdout.strip().splitlines()[-1])
+
+
 def closed_loop_table() -> str:
     """The closed-loop certificate: time (first call / again) and tightness.
 
@@ -194,68 +244,45 @@ def closed_loop_table() -> str:
     tests/certify/test_closed_loop_chain.py (arm7.urdf with 3 kg m^2 armature as a numeric-only
     chain, a slow sinusoid about a bent pose, |d|_2 <= 0.5, 8 s horizon). Run with
     ELGAIN_CERT_CACHE=0 (the disk cache of certificates would answer "again"); CPU is
-    ``time.process_time`` (the machine is shared: wall includes waiting for a core).
+    ``time.process_time`` (the machine is shared: wall includes waiting for a core). For the
+    n = 7 rows also the first call in a fresh interpreter (the model built before the clock
+    starts; imports excluded), what issue 13's 2 s target is about.
     """
-    import math
-
     import elgain_opt as eo
-    from elgain_opt.certify.certificate import PAPER_REFERENCE
     from elgain_opt.certify.closed_loop import closed_loop_certificate
     from elgain_opt.numeric.cache import clear_cache
 
-    D = 0.5 * math.sqrt(2) * (1 + 1e-12)
-    paper = eo.load_model("paper_2dof")
-    arm7 = eo.load_model(str(Path(__file__).resolve().parents[1] / "examples" / "arm7.urdf"),
-                         armature=0.3)
-    planar7 = eo.robots.planar_arm([1.0] * 7, [0.3] * 7, rotor_inertias=[5.0] * 7)
-    from elgain_opt.model.chain import chain_model
-    from elgain_opt.simulate.signals import ExpressionReference
-
-    chain7 = chain_model(eo.load_model(str(Path(__file__).resolve().parents[1] / "examples"
-                                           / "arm7.urdf"), armature=[3.0] * 7).chain,
-                         lazy=True)
-    chain_ref = ExpressionReference(["0.1*sin(0.5*t)", "0.6", "0", "-1.0", "0", "0.5", "0"])
-    cases = [
-        ("paper_2dof (2), paper gains alpha1 = 32", paper, ([15, 15], [15, 15], 2, 32),
-         PAPER_REFERENCE, D),
-        ("paper_2dof (2), shipped design gains", paper, ([100, 100], [23.67, 23.67], 2, 27.16),
-         PAPER_REFERENCE, D),
-        ("arm7.urdf (7), armature 0.3, regulation", arm7, ([20] * 7, [5] * 7, 2, 60), None,
-         0.5),
-        ("planar_7link (7), rotor 5, regulation", planar7, ([20] * 7, [5] * 7, 2, 60), None,
-         0.5),
-        ("arm7.urdf chain (7), armature 3, sinusoid, 8 s", chain7, ([20] * 7, [20] * 7, 1, 60),
-         chain_ref, 0.5),
-    ]
-    lines = ["| case | status | method | first call (s) | again (s) | again, CPU (s) | "
-             "a priori x_inf | simulated x_inf | bound / simulated |",
-             "|---|---|---|---|---|---|---|---|---|"]
-    for label, model, gains, ref, dbound in cases:
+    lines = ["| case | status | method | first call (s) | first call, fresh process (s) | "
+             "again (s) | again, CPU (s) | a priori x_inf | simulated x_inf | "
+             "bound / simulated |",
+             "|---|---|---|---|---|---|---|---|---|---|"]
+    for key, label, model, gains, ref, dbound, extra in closed_loop_cases():
         g = eo.PIDGains(*gains)
         clear_cache(memory=True, disk=False)
         t0 = time.perf_counter()
-        kw = dict(reference=ref, disturbance_bound=dbound, dt=1e-3)
-        if model is chain7:
-            kw["horizon"] = 8.0
+        kw = dict(reference=ref, disturbance_bound=dbound, dt=1e-3, **extra)
         c = closed_loop_certificate(g, model, **kw)
         first = time.perf_counter() - t0
         t0, c0 = time.perf_counter(), time.process_time()
         closed_loop_certificate(g, model, **kw)
         again, again_cpu = time.perf_counter() - t0, time.process_time() - c0
+        fresh = f"{_fresh_first_call(key):.2f}" if model.n == 7 else "-"
         sim = ratio = "-"
-        if c.bounds is not None and ref is not None and model is not chain7:
+        if c.bounds is not None and ref is not None and key != "chain7":
             run = eo.simulate(model, g, "paper", duration=16.0, dt=1e-3,
                               disturbance=["0.5*sin(t)", "0.5*sin(2*t)"], bounds=False)
             sim = f"{run.metrics['x_inf']:.4f}"
             ratio = f"{c.bounds.x_inf / run.metrics['x_inf']:.1f}"
         xb = "-" if c.bounds is None else f"{c.bounds.x_inf:.4f}"
         status = c.status.value + ("" if c.bounds is not None else f" ({c.failed[:60]})")
-        lines.append(f"| {label} | {status} | {c.method} | {first:.2f} | {again:.2f} | "
-                     f"{again_cpu:.2f} | {xb} | {sim} | {ratio} |")
+        lines.append(f"| {label} | {status} | {c.method} | {first:.2f} | {fresh} | "
+                     f"{again:.2f} | {again_cpu:.2f} | {xb} | {sim} | {ratio} |")
     return ("Closed-loop certificate (issue 13): time at n = 2 and n = 7 and tightness "
             "(targets: under 2 s at n = 7; a priori bound within 10x of the simulated peak on "
             "the noise-free paper scenario at alpha1 = 32). 'first call' builds the model's "
-            "interval forms and the reference's bounds; 'again' is the same call with those "
+            "interval forms and the reference's bounds in this process (after the rows "
+            "before it); 'fresh process' is the same call as the first thing a new "
+            "interpreter does after building the model; 'again' is the same call with those "
             "cached.\n\n" + "\n".join(lines))
 
 
