@@ -19,6 +19,7 @@ import sympy as sp
 
 from ..errors import ValidationError
 from ..model.euler_lagrange import EulerLagrangeModel
+from ..model.identities import lambdify_numpy
 from ..model.properties import LoopConstants, inertia_bounds, loop_constants, numeric_only
 
 __all__ = ["NoiseBound", "ReferenceBounds", "SympyReference", "gaussian_noise_bound",
@@ -143,7 +144,7 @@ def _piece_sup(exprs: list[sp.Expr], t: sp.Symbol, lo: float, hi: float,
     exprs = [e for e in exprs]
     if all(not e.free_symbols for e in exprs):
         return float(combine(np.abs(np.array([float(e) for e in exprs]))))
-    f = sp.lambdify([t], exprs, "numpy")
+    f = lambdify_numpy([t], exprs)
     ts = np.linspace(lo, hi, 401)
     vals = np.array([np.broadcast_to(np.asarray(v, float), ts.shape) for v in f(ts)])
     est = max(combine(np.abs(vals[:, i])) for i in range(len(ts)))

@@ -43,6 +43,7 @@ import numpy as np
 import sympy as sp
 
 from ..model.euler_lagrange import EulerLagrangeModel
+from ..model.identities import lambdify_numpy
 from ..model.properties import numeric_only
 
 __all__ = [
@@ -217,8 +218,8 @@ def numeric_terms(model: EulerLagrangeModel) -> tuple[Callable, Callable]:
         return (lambda Q: np.asarray(nm.M(np.asarray(Q, float)), dtype=float).reshape(-1, n, n)), G
     q = list(model.q)
     Gx = sp.Matrix(model.g).jacobian(q)
-    fM = sp.lambdify(q, model.M, "numpy")
-    fG = sp.lambdify(q, Gx, "numpy")
+    fM = lambdify_numpy(q, model.M)
+    fG = lambdify_numpy(q, Gx)
 
     def batch(f: Callable) -> Callable:
         def run(Q: np.ndarray) -> np.ndarray:

@@ -48,6 +48,7 @@ import sympy as sp
 from ..errors import ValidationError
 from ..model.chain import SerialChain, trace_bound
 from ..model.euler_lagrange import EulerLagrangeModel
+from ..model.identities import lambdify_numpy
 from ..numeric.cache import memoized
 
 __all__ = ["InertiaBounds", "ParameterGroup", "ParameterKind", "PayloadSite", "Plant",
@@ -391,8 +392,8 @@ def population_inertia_bounds(model: EulerLagrangeModel, P: np.ndarray
         for atom in atoms:
             val = interval_function([atom], model.q)(*box)[0]
             ranges.append((float(val.a), float(val.b)))
-        f0 = sp.lambdify(syms, M0, modules="numpy")
-        fA = [sp.lambdify(syms, a, modules="numpy") for a in A]
+        f0 = lambdify_numpy(syms, M0)
+        fA = [lambdify_numpy(syms, a) for a in A]
         corners = np.array(list(itertools.product(*ranges))) if atoms else np.zeros((1, 0))
         stacks = []
         for p in P:
