@@ -162,7 +162,6 @@ sum of the bounds, is as good as two).
 
 from __future__ import annotations
 
-import itertools
 import math
 import time
 import warnings
@@ -172,21 +171,13 @@ from fractions import Fraction
 from typing import Any
 
 import numpy as np
-import sympy as sp
 
 from ..errors import ValidationError
 from ..gains import PIDGains, as_gains
 from ..model.euler_lagrange import EulerLagrangeModel
-from ..model.properties import (
-    LoopConstants,
-    LoopConstantsEvaluator,
-    inertia_bounds,
-    loop_constants,
-    numeric_only,
-    skew_property,
-    trig_reduced,
-)
+from ..model.properties import LoopConstants
 from .exact import fraction, ldl_psd, solve_exact, sqrt_up
+from .loop_model import _LoopModel, _Tube, _Vertices
 from .loop_result import ClosedLoopBounds, ClosedLoopResult, Status
 from .reference import NoiseBound, ReferenceBounds, gaussian_noise_bound, reference_bounds
 from .regulation import RegulationTest, regulation_test
@@ -202,14 +193,6 @@ __all__ = [
     "reference_bounds",
 ]
 
-#: Models with more joints get their constants once, over the ranges (interval arithmetic on
-#: their large SymPy derivatives is slow), instead of per region box.
-SMALL_MODEL = 3
-#: Chains without SymPy terms: the constants are bounded over the box widened by this much
-#: [rad or m] (at least), so the region's fixed point rarely needs a new bound.
-CHAIN_BOX_PAD = 0.05
-#: More vertices than this switch the LMI to its decoupled (per-joint) form.
-MAX_VERTICES = 64
 #: Relative margin of the SDP's strict inequalities (F <= -margin * scale * I).
 _MARGIN = 1e-7
 #: Growth of the region's guesses between fixed-point iterations (decoupled form).
@@ -228,293 +211,6 @@ _KRASOVSKII = True
 #: (K_I delta)^2; delta (dt E_v) is about 1e-3 of e, so a small weight on x's side.
 _LK_YOUNG = 100
 _VERBOSE = False
-
-
-# ---- the model data of the LMI ------------------------------------------------------------------
-
-@dataclass(frozen=True)
-class _Vertices:
-    """(M, G, Kc) vertex triples over a box: floats and exact; None entries: sector instead."""
-
-    M: list[np.ndarray]
-    M_exact: list[Any]
-    G: list[np.ndarray] | None
-    G_exact: list[Any] | None
-    K: list[np.ndarray] | None
-    K_exact: list[Any] | None
-    #: skew form (property (iv) used): vertices of [C(q, v) | K2(q, v)], v over the
-    #: reference's velocity box, K2(q, v) w = C(q, w) v; None: the Mdot-bound form.
-    CK: list[np.ndarray] | None = None
-    CK_exact: list[Any] | None = None
-
-    @property
-    def count(self) -> int:
-        return len(self.M) * (len(self.G) if self.G else 1) * (len(self.K) if self.K else 1) \
-            * (len(self.CK) if self.CK else 1)
-
-    def triples(self, exact: bool = False):
-        Ms = self.M_exact if exact else self.M
-        Gs = (self.G_exact if exact else self.G) or [None]
-        Ks = (self.K_exact if exact else self.K) or [None]
-        CKs = (self.CK_exact if exact else self.CK) or [None]
-        for a in Ms:
-            for b in Gs:
-                for c in Ks:
-                    for d in CKs:
-                        yield a, b, c, d
-
-
-class _LoopModel:
-    """What the certificate asks of a model, computed once and evaluated per region box."""
-
-    def __init__(self, model: EulerLagrangeModel):
-        self.model = model
-        self.n = model.n
-        self._global: LoopConstants | None = None
-        self._box_cache: tuple[np.ndarray, LoopConstants] | None = None
-        self.symbolic = not numeric_only(model)
-        self.ranges = model.ranges_float
-        if self.symbolic:
-            self._lc = LoopConstantsEvaluator(model)
-            q = list(model.q)
-            v = sp.symbols(f"_v1:{model.n + 1}", real=True)
-            self._v = v
-            G = sp.Matrix(model.g).jacobian(q)
-            self._G = (G + G.T) / 2
-            # C is linear in qd, C(q, v) = sum_k v_k C_k: d(C(q, v) v)/dv = C(q, v) +
-            # [C_1 v, ..., C_n v] and d(C(q, w) v)/dw = [C_1 v, ..., C_n v], from the slices
-            # the loop constants already took (no differentiation of C v)
-            from ..model.properties import coriolis_slices
-
-            Cq = sp.Matrix(model.C).xreplace(dict(zip(model.qd, v, strict=True)))
-            Sv = sp.Matrix.hstack(*[sp.Matrix(Sk) * sp.Matrix(v) for Sk in coriolis_slices(model)])
-            self._K = Cq + Sv
-            self._M = sp.Matrix(trig_reduced(model.M, q))
-            # the skew form needs (iv), Mdot = C + C^T, proved symbolically for this C
-            self.skew = skew_property(model)[0]
-            self._CK = Cq.row_join(Sv)
-            self.periodic = [self._trig_only(s) for s in q]
-        else:
-            self._lc = None
-            chain = getattr(model, "chain", None)
-            self.periodic = [bool(j.revolute) for j in chain.joints] if chain else \
-                [False] * model.n
-        lo, hi = inertia_bounds(model)
-        self.m_global = (lo, hi)
-
-    def _trig_only(self, s: sp.Symbol) -> bool:
-        exprs = [*self.model.M, *self.model.g]
-        for e in exprs:
-            rep = {a: sp.Dummy() for a in sp.sympify(e).atoms(sp.sin, sp.cos)
-                   if s in a.free_symbols}
-            if s in sp.sympify(e).xreplace(rep).free_symbols:
-                return False
-        return True
-
-    def constants(self, box: np.ndarray) -> LoopConstants:
-        """Over ``box`` for small models; over the ranges (computed once) for large SymPy
-        ones; for chains without SymPy terms over a box containing ``box`` (interval bounds
-        on the chain's Jacobian formula, :func:`loop_constants` with a box), recomputed only
-        when ``box`` leaves the last one (which is widened by a tenth of its width, at least
-        CHAIN_BOX_PAD)."""
-        if self._lc is None:
-            box = np.asarray(box, dtype=float)
-            if getattr(self.model, "chain", None) is None or np.array_equal(box, self.ranges):
-                if self._global is None:  # the structural constants (every q)
-                    self._global = loop_constants(self.model)
-                return self._global
-            if np.any((box[:, 1] - box[:, 0] > math.pi) & np.array(self.periodic)):
-                # Taylor models over more than half a turn bound nothing useful
-                if self._global is None:
-                    self._global = loop_constants(self.model)
-                return self._global
-            held = self._box_cache
-            if held is not None and np.all(held[0][:, 0] <= box[:, 0]) and \
-                    np.all(box[:, 1] <= held[0][:, 1]):
-                return held[1]
-            # room for the region's growth: a tenth of the width and at least CHAIN_BOX_PAD
-            pad = np.maximum(0.1 * (box[:, 1] - box[:, 0]), CHAIN_BOX_PAD)[:, None] * \
-                np.array([-1.0, 1.0])
-            wide = np.clip(box + pad, self.ranges[:, :1], self.ranges[:, 1:])
-            wide = np.column_stack([np.minimum(wide[:, 0], box[:, 0]),
-                                    np.maximum(wide[:, 1], box[:, 1])])
-            lc = loop_constants(self.model, wide)
-            self._box_cache = (wide, lc)
-            return lc
-        if self.n > SMALL_MODEL:
-            if self._global is None:
-                self._global = self._lc(self.ranges)
-            return self._global
-        return self._lc(box)
-
-    def vertices(self, box: np.ndarray, qd_joint: Sequence[float],
-                 tube: _Tube | None = None, Ee: float = 0.0) -> _Vertices | None:
-        if not self.symbolic:
-            return None
-        from ..model.bounds import affine_vertices as box_vertices
-
-        def affine_vertices(M, symbols, bx, mean=False):  # ranges along the tube where known
-            return box_vertices(M, symbols, bx) if tube is None else \
-                tube.vertices(M, symbols, bx, Ee, mean=mean)
-
-        q = list(self.model.q)
-        Mv = affine_vertices(self._M, q, box)
-        if Mv is None:
-            return None
-        Gv = affine_vertices(self._G, q, box, mean=True)  # Gbar: G's mean on [q_d, q]
-        vb = np.array([[-w, w] for w in qd_joint])
-        moving = any(w > 0 for w in qd_joint)
-        if self.skew:
-            n = self.n
-            CK = affine_vertices(self._CK, [*q, *self._v], np.vstack([box, vb])) if moving \
-                else ([np.zeros((n, 2 * n))], [sp.zeros(n, 2 * n)])
-            if CK is not None:
-                verts = _Vertices(list(Mv[0]), list(Mv[1]),
-                                  None if Gv is None else list(Gv[0]),
-                                  None if Gv is None else list(Gv[1]), None, None,
-                                  list(CK[0]), list(CK[1]))
-                if verts.G and verts.count > MAX_VERTICES:
-                    verts = replace(verts, G=None, G_exact=None)
-                if verts.count <= MAX_VERTICES:
-                    return verts
-        Kv = affine_vertices(self._K, [*q, *self._v], np.vstack([box, vb])) if moving else None
-        verts = _Vertices(list(Mv[0]), list(Mv[1]), None if Gv is None else list(Gv[0]),
-                          None if Gv is None else list(Gv[1]),
-                          None if Kv is None else list(Kv[0]),
-                          None if Kv is None else list(Kv[1]))
-        while verts.count > MAX_VERTICES and (verts.K or verts.G):
-            verts = replace(verts, K=None, K_exact=None) if verts.K else \
-                replace(verts, G=None, G_exact=None)
-        return verts if verts.count <= MAX_VERTICES else None
-
-    def inertia(self, verts: _Vertices | None) -> tuple[float, float, str]:
-        if verts is not None:
-            ev = np.linalg.eigvalsh(np.array(verts.M))
-            lo = float(ev[:, 0].min())
-            hi = float(ev[:, -1].max())
-            d = 1e-9 * max(1.0, abs(hi))
-            return lo - d, hi + d, "eigenvalues of the vertices of M over the region's box"
-        lo, hi = self.m_global
-        return float(lo.value), float(hi.value), f"model bounds: {lo.method}"
-
-
-class _Tube:
-    """Ranges of the model's monomials along the reference's tube {(q_d(t) - e, qd_d(t))}.
-
-    The box of q_d loses how the joints move together (the paper's q_d1 and q_d2 never peak
-    at once: q_d1 + q_d2 <= 1.05 where the box allows 1.29), and the gravity stiffness at
-    the box's far corner is what an LMI over the box must stand. Along the tube, with
-    |e_j| <= E_e, each monomial mu(q, v) of M, G and [C | K2] is bounded by interval
-    arithmetic on mu(q_d(t) - E_e s, qd_d(t)) with t in sub-intervals of each piece and
-    s in [-1, 1]^n (outward rounded, so sound); the range used is its intersection with the
-    box's. Gbar, the mean of G on the segment [q_d, q], stays in the tube's hull.
-    """
-
-    SUBINTERVALS = 24
-
-    def __init__(self, model: EulerLagrangeModel, reference: Any, horizon: float | None,
-                 v: Sequence[sp.Symbol]):
-        self.t, self.pieces, _ = reference.sympy_pieces(horizon)
-        n = model.n
-        self.q, self.v = list(model.q), list(v)
-        self.s = sp.symbols(f"_s1:{n + 1}", real=True)
-        self.E = sp.Symbol("_E", positive=True)
-        self._fns: dict[str, list] = {}
-
-    def _compiled(self, monos: list[sp.Expr]) -> list:
-        from ..model.bounds import interval_function
-
-        key = sp.srepr(monos)
-        if key not in self._fns:
-            out = []
-            for t0, t1, ex in self.pieces:
-                rep = {qi: e - self.E * si for qi, e, si in zip(self.q, ex, self.s, strict=True)}
-                rep |= {vi: sp.diff(e, self.t) for vi, e in zip(self.v, ex, strict=True)}
-                subs = [sp.sympify(m).xreplace(rep) for m in monos]
-                out.append((t0, t1, interval_function(subs, [self.t, *self.s, self.E])))
-            self._fns[key] = out
-        return self._fns[key]
-
-    def ranges(self, monos: list[sp.Expr], Ee: float) -> list[tuple[float, float]]:
-        from mpmath import iv
-
-        lo = np.full(len(monos), np.inf)
-        hi = np.full(len(monos), -np.inf)
-        s_iv = [iv.mpf([-1, 1])] * len(self.s)
-        E_iv = iv.mpf([float(Ee), float(Ee)])
-        for t0, t1, f in self._compiled(monos):
-            edges = np.linspace(t0, t1, self.SUBINTERVALS + 1)
-            for a, b in itertools.pairwise(edges):
-                vals = f(iv.mpf([float(a), float(b)]), *s_iv, E_iv)
-                for k, val in enumerate(vals):
-                    a_, b_ = (float(val.a), float(val.b)) if hasattr(val, "a") else \
-                        (float(val), float(val))
-                    lo[k], hi[k] = min(lo[k], a_), max(hi[k], b_)
-        return list(zip(lo.tolist(), hi.tolist(), strict=True))
-
-    def mean_widening(self, monos: list[sp.Expr], Ee: float) -> list[float]:
-        """Half-widths w_k with |mu_k-bar - mu_k(q_d)| <= w_k, mu_k-bar the mean on [q_d, q].
-
-        mu(q_d - s e) - mu(q_d) = -int_0^s grad mu(q_d - u e) . e du, so the mean over
-        s in [0, 1] differs from mu(q_d) by -int_0^1 (1 - u) grad mu(q_d - u e) . e du, at
-        most 1/2 sum_j sup_tube |d mu / d q_j| E_e: half of what the tube's own range adds.
-        """
-        derivs = [sp.diff(m, qj) for m in monos for qj in self.q]
-        rng = self.ranges(derivs, Ee) if derivs else []
-        n = len(self.q)
-        out = []
-        for k in range(len(monos)):
-            sup = sum(max(abs(a), abs(b)) for a, b in rng[k * n:(k + 1) * n])
-            out.append(math.nextafter(0.5 * sup * float(Ee) * (1 + 1e-12), math.inf))
-        return out
-
-    def monomial_ranges(self, monos: list[sp.Expr], symbols: Sequence[sp.Symbol],
-                        box: np.ndarray, Ee: float, mean: bool = False
-                        ) -> list[tuple[float, float]]:
-        """Each monomial's range: along the tube, within the box's; ``mean`` as in
-        :meth:`vertices`."""
-        from mpmath import iv
-
-        from ..model.bounds import interval_function
-
-        vals = interval_function(monos, symbols)(*[iv.mpf([float(a), float(b)])
-                                                    for a, b in box])
-        lo_hi = []
-        for val, (a, b) in zip(vals, self.ranges(monos, Ee), strict=True):
-            ba, bb = (float(val.a), float(val.b)) if hasattr(val, "a") else \
-                (float(val), float(val))
-            lo_hi.append((max(a, ba), min(b, bb)))
-        if mean and Ee > 0:
-            for k, ((a, b), w) in enumerate(zip(self.ranges(monos, 0.0),
-                                                self.mean_widening(monos, Ee), strict=True)):
-                lo, hi = lo_hi[k]
-                lo_hi[k] = (max(lo, math.nextafter(a - w, -math.inf)),
-                            min(hi, math.nextafter(b + w, math.inf)))
-        return lo_hi
-
-    def vertices(self, M: sp.Matrix, symbols: Sequence[sp.Symbol], box: np.ndarray,
-                 Ee: float, max_monomials: int = 6, mean: bool = False):
-        """As :func:`elgain_opt.model.bounds.affine_vertices`, monomials over the tube.
-
-        ``mean``: the vertices of the mean of M on the segment [q_d, q] (Gbar of the error
-        dynamics): each range is also within the reference's own range widened by
-        :meth:`mean_widening`.
-        """
-        from ..model.bounds import affine_monomials, affine_vertices
-
-        A0, monos, mats = affine_monomials(M, symbols)
-        if len(monos) > max_monomials:
-            return None
-        if not monos:
-            return affine_vertices(M, symbols, box, max_monomials=max_monomials)
-        lo_hi = self.monomial_ranges(monos, symbols, box, Ee, mean)
-        exact = []
-        for corner in itertools.product(*lo_hi):
-            Mv = sp.Matrix(A0)
-            for c, Ak in zip(corner, mats, strict=True):
-                Mv += sp.Rational(c) * Ak
-            exact.append(sp.ImmutableMatrix(Mv))
-        return np.array([np.array(m.tolist(), dtype=float) for m in exact]), exact
 
 
 # ---- the LMI blocks -----------------------------------------------------------------------------
