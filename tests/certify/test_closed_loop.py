@@ -382,6 +382,7 @@ def test_direct_clarabel_matches_the_cvxpy_form(paper, monkeypatch):
     from dataclasses import replace as _replace
 
     import elgain_opt.certify.closed_loop as cl
+    from elgain_opt.certify import loop_sdp
     from elgain_opt.certify.reference import NoiseBound
 
     lm = cl._loop_model(paper)
@@ -399,7 +400,11 @@ def test_direct_clarabel_matches_the_cvxpy_form(paper, monkeypatch):
     pb = cl._Problem(kp, ki, float(g.alpha), False, verts, _replace(co, lam=1.0),
                      np.zeros(2))
     direct = cl._solve_vertex(pb)
-    monkeypatch.setattr(cl, "_VIA_CVXPY", True)
+    # the flag is read where the SDPs are posed; with the direct form out of reach, only the
+    # cvxpy form can answer
+    monkeypatch.setattr(loop_sdp, "_VIA_CVXPY", True)
+    monkeypatch.setattr(loop_sdp, "_solve_vertex",
+                        lambda pb: pytest.fail("not posed through cvxpy"))
     via_cvxpy = cl._solve_sdp(pb)
     assert "failed" not in direct and "failed" not in via_cvxpy
     # the same optimum up to the solvers' tolerances (the direct solve stops at a relative gap

@@ -132,6 +132,7 @@ def test_direct_clarabel_matches_the_cvxpy_form_decoupled(heavy7, monkeypatch):
     the same optimum up to the solvers' tolerance, and the direct solution satisfies every
     joint's block, Pi > 0 and the Schur rows of t in floating point."""
     import elgain_opt.certify.closed_loop as cl
+    from elgain_opt.certify import loop_sdp
     from elgain_opt.certify.reference import NoiseBound
 
     lm = cl._loop_model(heavy7)
@@ -149,7 +150,11 @@ def test_direct_clarabel_matches_the_cvxpy_form_decoupled(heavy7, monkeypatch):
                      lc if cl._per_joint_tighter(lc, co) else None)
     assert pb.joint is not None and np.any(pb.phi0 > 0)  # the per-joint terms and V(0) rows
     direct = cl._solve_decoupled(pb)
-    monkeypatch.setattr(cl, "_VIA_CVXPY", True)
+    # the flag is read where the SDPs are posed; with the direct form out of reach, only the
+    # cvxpy form can answer
+    monkeypatch.setattr(loop_sdp, "_VIA_CVXPY", True)
+    monkeypatch.setattr(loop_sdp, "_solve_decoupled",
+                        lambda pb: pytest.fail("not posed through cvxpy"))
     via_cvxpy = cl._solve_sdp(pb)
     assert "failed" not in direct and "failed" not in via_cvxpy
     assert 0.95 * via_cvxpy["t"] <= direct["t"] <= via_cvxpy["t"] * (1 + 1e-2)
