@@ -80,9 +80,9 @@ cos(q1 + q2) = -3.7 at the box's corner, >= -1.3 along the tube) is what the LMI
 otherwise have to stand. Gbar, the
 mean of G on the segment [q_d, q], lies in the tube's hull, and closer: each of its monomials
 is within the reference's own range (E_e = 0) widened by 1/2 sum_j sup_tube |d mu / d q_j| E_e
-(mean value theorem under the integral, :meth:`_Tube.mean_widening`), half of what the tube
-adds. On the paper's arm at alpha1 = 16 that halving is what lets the fixed point close: with
-G over the full tube the region's e bound runs from 0.29 to 0.65 in one step.
+(mean value theorem under the integral, :meth:`.loop_model._Tube.mean_widening`), half of
+what the tube adds. On the paper's arm at alpha1 = 16 that halving is what lets the fixed
+point close: with G over the full tube the region's e bound runs from 0.29 to 0.65 in one step.
 
 Peak-to-peak (invariant ellipsoid, Boyd et al. 1994, sec. 6.2.2): the LMI gives
 Vdot <= -lambda V + sum sigma_k U_k^2 while the sectors hold, so V(t) <= max(V(0),
@@ -126,7 +126,7 @@ stated probability).
   |int_{t_k}^t R^{1/2} hdot|^2 <= (t - t_k) int_{t_k}^t |R^{1/2} hdot|^2 with
   int_{t_k}^t hdot = -nu_s / alpha. hdot = K_I (e + delta) + K_P edot + eddot is linear in
   the LMI's variables (eddot = a, Finsler's) up to K_I delta, which Young's inequality sends
-  to the level (:func:`_lk_level`). The LMI then bounds d/dt (V + W) + lambda (V + W), and
+  to the level (:func:`.loop_lmi._lk_level`). The LMI then bounds d/dt (V + W) + lambda (V + W), and
   V <= V + W <= c as before: W(0) = 0 (hdot := 0 before t = 0 in W's definition), W >= 0.
   No alpha dt < m_* condition, and no sup |eddot| (which costs 1 / m_*).
 * ``decoupled`` form (no eddot variable): nu_s as a bounded input, |nu_s| <= alpha dt
@@ -158,6 +158,14 @@ cost grows with the square of each PSD cone's svec length, so the vertex blocks 
 small: inputs with bound 0 are dropped, and p - delta and d + nu enter as one input each
 (they enter the dynamics in the same direction, so one multiplier for the sum, bounded by the
 sum of the bounds, is as good as two).
+
+Where the parts are
+-------------------
+This module holds the entry point, :func:`closed_loop_certificate`, and the fixed point on the
+region. The result types are in :mod:`.loop_result`; the model's data (loop constants, the
+vertices along the tube, inertia bounds) in :mod:`.loop_model`; the LMI's quadratic forms in
+:mod:`.loop_lmi`; the region and the LMI's coefficients in :mod:`.loop_region`; the SDPs in
+:mod:`.loop_sdp`; the exact re-proof in :mod:`.loop_exact`. Each imports only those before it.
 """
 
 from __future__ import annotations

@@ -31,7 +31,7 @@ from .loop_region import _coeffs, _Region
 
 
 def _exact_forms(pb: _Problem, Pi: Any, S: list) -> Any:
-    """(block, exact P) pairs bounding V's form (see :func:`_forms`)."""
+    """(block, exact P) pairs bounding V's form (see :func:`.loop_lmi._forms`)."""
     if pb.decoupled:
         for blk in range(len(S)):
             yield blk, _p_lo(pb, Pi, S, blk, exact=True)

@@ -45,7 +45,7 @@ def _coeffs(num: Callable[[Any], Any], lam, lc: LoopConstants, rb: ReferenceBoun
     positive numbers, so evaluated exactly they give upper bounds. ``krasovskii`` (vertex
     form, dt > 0): the hold's error is a term of the LMI, so nu's bound is the noise's part
     alone and alpha dt < m_* is not needed (the second value is then 1); delta keeps its
-    bound (it also enters the Krasovskii term, :func:`_lk_level`).
+    bound (it also enters the Krasovskii term, :func:`.loop_lmi._lk_level`).
     """
     f = num
     sq_n = f(sqrt_up(Fraction(n)))

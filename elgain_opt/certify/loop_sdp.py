@@ -211,7 +211,7 @@ def _solve_decoupled(pb: _Problem) -> dict[str, Any]:
     dict
         ``{"failed": status}``, or the candidate multipliers in the layout of
         :func:`_solve_sdp`'s (theta, Pi, one 2 x 2 S per joint, sigma, tau, t, sizes); only a
-        candidate: :func:`_exact_proof` decides.
+        candidate: :func:`.loop_exact._exact_proof` decides.
     """
     import clarabel
 
