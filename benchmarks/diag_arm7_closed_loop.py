@@ -12,11 +12,23 @@
    decoupled form itself -- not the constants -- is what blocks the proof);
 4. one joint's LMI (joint 2, nominal inertia, no sectors) with and without the integrator's
    initial offset phi(0) = ID(0) / (alpha K_I) and the reference drift U_p: the a priori
-   bounds (eps~, e, edot) show what the quadratic invariant set must absorb.
+   bounds (eps~, e, edot) show what the quadratic invariant set must absorb;
+5. the inverse dynamics along the reference, sampled every 2 ms (not a bound), against the
+   bounds the certificate uses for a chain (structural formulas: U_p = sup|ID'| / (alpha K_I));
+6. the spectral radius of the normalised inertia spread N_jk = mu_jk / sqrt(m_c,j m_c,k)
+   (mu_jj: half-width of M_jj's interval, mu_jk: |M_jk|; m_c: centre of M_jj), sampled and
+   sound: >= 1 means M = diag(m_c) + Delta with Delta bounded entrywise cannot be inverted
+   joint by joint, so the decoupled form cannot take a per-joint constant edot term (V0 with
+   Finsler's slack, as the vertex form does); and the ratio of the edot bounds that V's
+   Pi (x) M part then implies between the heaviest and the lightest joint, sqrt(m_hi / m_lo);
+7. the decoupled SDP at region 0 with *both* the sampled constants and the sampled inverse
+   dynamics (unsound): its a priori bounds (eps~, e, edot) per joint, and the bound of the
+   hold's input nu at that region's edot bound.
 """
 
 from __future__ import annotations
 
+import math
 import sys
 import time
 from dataclasses import replace
@@ -131,6 +143,71 @@ def main(argv: list[str]) -> None:
             continue
         _, comps = cl._region_float(pb, sol)
         print(f"   {label}: {np.round(comps[:, 0], 4).tolist()}")
+    # 5. the inverse dynamics along the reference, sampled
+    ID, dID = sampled_inverse_dynamics(model, sc.reference, sc.horizon)
+    print("5. inverse dynamics along the reference (sampled every 2 ms; not a bound):")
+    print(f"   sup |ID'|_2 {np.linalg.norm(dID, axis=1).max():.2f} N m/s (the certificate's "
+          f"bound for this chain: {rb.dID:.2f}); per joint "
+          f"{np.round(np.abs(dID).max(axis=0), 2).tolist()}")
+    print(f"   |ID(0)| {np.round(np.abs(ID[0]), 2).tolist()} (bound used: "
+          f"{np.round(rb.ID0, 2).tolist()})")
+    print(f"   U_p sampled {np.linalg.norm(dID, axis=1).max() / (alpha * ki.min()):.3f} rad/s, "
+          f"used {rb.dID / (alpha * ki.min()):.3f}")
+    # 6. the normalised inertia spread
+    sound = loop_constants(model, box)
+    for name, lc_ in (("sampled", sampled), ("sound", sound)):
+        lo_ = np.array([a for a, _ in lc_.M_diag])
+        hi_ = np.array([b for _, b in lc_.M_diag])
+        mu = np.array(lc_.M_off, float)
+        np.fill_diagonal(mu, (hi_ - lo_) / 2)
+        mc = (hi_ + lo_) / 2
+        rho = max(abs(np.linalg.eigvals(mu / np.sqrt(np.outer(mc, mc)))))
+        print(f"6. normalised inertia spread, {name}: spectral radius {rho:.3f}")
+    floors = np.array(sampled.M_floor, float)
+    print(f"   edot bound ratio heaviest / lightest floor: "
+          f"sqrt({floors.max():.2f} / {floors.min():.2f}) = "
+          f"{math.sqrt(floors.max() / floors.min()):.2f}")
+    # 7. region 0 with sampled constants and sampled inverse dynamics (unsound)
+    d_j = np.abs(dID).max(axis=0) * 1.05
+    rb_t = replace(rb_s, dID_joint=tuple(d_j), dID=float(np.linalg.norm(d_j)),
+                   ID0=tuple(np.abs(ID[0])), ID_joint=tuple(np.abs(ID).max(axis=0) * 1.05))
+    co, _ = cl._coeffs(float, **{**inputs, "rb": rb_t})
+    best = None
+    for lam in (0.01, 0.03, 0.1, 0.3):
+        pb = cl._Problem(kp, ki, alpha, True, None, replace(co, lam=lam),
+                         np.abs(ID[0]) / (alpha * ki), None)
+        sol = cl._solve_sdp(pb)
+        if "failed" not in sol and (best is None or sol["t"] < best[1]["t"]):
+            best = (pb, sol)
+    if best is None:
+        print("7. region 0, sampled constants and inverse dynamics: infeasible")
+        return
+    reg0, comps = cl._region_float(*best)
+    co1, _ = cl._coeffs(float, **{**inputs, "rb": rb_t, "reg": reg0})
+    print(f"7. region 0, sampled constants and inverse dynamics (unsound), rate "
+          f"{best[0].co.lam:g}: eps~ {np.round(comps[0], 3).tolist()}, e "
+          f"{np.round(comps[1], 3).tolist()}, edot {np.round(comps[2], 3).tolist()}; "
+          f"at that region the hold's input is bounded by |nu| <= {co1.U[2]:.1f} N m "
+          f"(alpha dt / m_* = {alpha * sc.dt / 0.1:.2f})")
+
+
+def sampled_inverse_dynamics(model, reference, horizon, step=2e-3):
+    """ID(t) = M qdd_d + C qd_d + g along the reference and its time derivative (finite
+    differences), sampled; not a bound."""
+    import sympy as sp
+
+    t, pieces, _ = reference.sympy_pieces(horizon)
+    ex = pieces[0][2]
+    f = sp.lambdify([t], [ex, [sp.diff(e, t) for e in ex], [sp.diff(e, t, 2) for e in ex]])
+    nm = model.numeric()
+    ts = np.arange(0.0, horizon + step / 2, step)
+    out = []
+    for tt in ts:
+        q, qd, qdd = (np.array(v, float) for v in f(tt))
+        out.append(np.array(nm.fn.M(q)) @ qdd + np.array(nm.fn.C(q, qd)) @ qd
+                   + np.array(nm.fn.g(q)).ravel())
+    ID = np.array(out)
+    return ID, np.gradient(ID, ts, axis=0)
 
 
 if __name__ == "__main__":
