@@ -148,7 +148,8 @@ def main(argv: list[str]) -> None:
     print("5. inverse dynamics along the reference (sampled every 2 ms; not a bound):")
     print(f"   sup |ID'|_2 {np.linalg.norm(dID, axis=1).max():.2f} N m/s (the certificate's "
           f"bound for this chain: {rb.dID:.2f}); per joint "
-          f"{np.round(np.abs(dID).max(axis=0), 2).tolist()}")
+          f"{np.round(np.abs(dID).max(axis=0), 2).tolist()} (bounds used: "
+          f"{None if rb.dID_joint is None else np.round(rb.dID_joint, 2).tolist()})")
     print(f"   |ID(0)| {np.round(np.abs(ID[0]), 2).tolist()} (bound used: "
           f"{np.round(rb.ID0, 2).tolist()})")
     print(f"   U_p sampled {np.linalg.norm(dID, axis=1).max() / (alpha * ki.min()):.3f} rad/s, "

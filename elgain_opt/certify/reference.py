@@ -180,6 +180,46 @@ def _lmax(m: np.ndarray) -> float:
     return float(np.max(m))
 
 
+def _entrywise_inverse_dynamics(lc: LoopConstants, qd_joint: np.ndarray, Q: np.ndarray,
+                                qd0: list[float], qdd0: list[float]
+                                ) -> tuple[np.ndarray, np.ndarray, list[float]]:
+    """Per-joint sup|ID_k|, sup|ID_k'| and |ID_k(0)| from entrywise bounds over q_d's box.
+
+    ID = M(q) qdd + C(q, qd) qd + g(q) along q_d, (C qd)_k = sum_ij Gamma_ikj qd_i qd_j, so
+    with a_i = sup|qd_i|, |qdd_i| <= Q2, |qddd_i| <= Q3 (each component is at most the 2-norm)
+    and |.| the entrywise sup magnitudes over the box (``lc.entry_bounds``, ``lc.M_*``,
+    ``lc.G_*``):
+
+        |ID_k|  <= |g_k| + sum_j |M_kj| Q2 + sum_ij |Gamma_ikj| a_i a_j,
+        |ID_k'| <= sum_j |G_kj| a_j + sum_j |M_kj| Q3 + sum_ij |dM_kj/dq_i| a_i Q2
+                   + sum_lij |dGamma_ikj/dq_l| a_l a_i a_j + sum_ij |Gamma_ikj| Q2 (a_i + a_j),
+
+    (d/dt g = G qd, d/dt M = sum_i dM/dq_i qd_i, d/dt of the Christoffel sum by the product
+    rule), and |ID_k(0)| the first with qd(0), qdd(0) in place of a, Q2. Sums of non-negative
+    floats: the caller rounds every result up (a relative 1e-12 covers the rounding of these
+    at most n^3-term sums). About 10x below the structural formula on examples/arm7.urdf
+    (sup|ID'|_2 10.1 sampled along arm7_real's reference).
+    """
+    dM, Gam, dGam = (np.asarray(x, float) for x in lc.entry_bounds)
+    n = len(lc.g_joint)
+    Mabs = np.array(lc.M_off, float)
+    Gabs = np.array(lc.G_off, float)
+    for i in range(n):
+        Mabs[i, i] = max(abs(lc.M_diag[i][0]), abs(lc.M_diag[i][1]))
+        Gabs[i, i] = max(abs(lc.G_diag[i][0]), abs(lc.G_diag[i][1]))
+    a = np.asarray(qd_joint, float)
+    g = np.asarray(lc.g_joint, float)
+    Q2, Q3 = float(Q[1]), float(Q[2])
+    quad = np.einsum("ikj,i,j->k", Gam, a, a)
+    ID = g + Mabs.sum(axis=1) * Q2 + quad
+    dID = (Gabs @ a + Mabs.sum(axis=1) * Q3 + np.einsum("ikj,i->k", dM, a) * Q2
+           + np.einsum("likj,l,i,j->k", dGam, a, a, a)
+           + Q2 * (np.einsum("ikj,j->k", Gam, a) + np.einsum("ikj,i->k", Gam, a)))
+    v0, w0 = np.asarray(qd0, float), np.asarray(qdd0, float)
+    ID0 = g + Mabs @ w0 + np.einsum("ikj,i,j->k", Gam, v0, v0)
+    return ID, dID, ID0.tolist()
+
+
 def reference_bounds(model: EulerLagrangeModel, reference: Any = None, *,
                      constants: LoopConstants | None = None,
                      inertia_upper: float | None = None,
@@ -217,6 +257,7 @@ def reference_bounds(model: EulerLagrangeModel, reference: Any = None, *,
     dID = 0.0
     dIDj = np.zeros(n)
     ID0 = None
+    start = None
     if symbolic:
         q, qd = list(model.q), list(model.qd)
         Mx, Cx, gx = sp.Matrix(model.M), sp.Matrix(model.C), sp.Matrix(model.g)
@@ -242,19 +283,27 @@ def reference_bounds(model: EulerLagrangeModel, reference: Any = None, *,
                 dIDj[i] = max(dIDj[i], _piece_sup([dIDt[i]], t, t0, t1, _lmax))
             if t0 == 0:
                 ID0 = [abs(float(e.subs(t, 0))) for e in ID]
+        if t0 == 0:  # the reference's start, for a chain's |ID(0)| (rounding: a relative 1e-12)
+            start = [[abs(float(e.subs(t, 0))) * (1 + 1e-12) for e in dd] for dd in (d1, d2)]
     if not symbolic:
         m_hi = inertia_upper if inertia_upper is not None else inertia_bounds(model)[1].value
         IDj = np.array([m_hi * Q[1] + lc.c_star * Q[0] ** 2 + g for g in lc.g_joint])
         dID = (m_hi * Q[2] + (lc.L_M + 2 * lc.c_star) * Q[0] * Q[1] + lc.L_C * Q[0] ** 3
                + lc.L_g * Q[0])
+        if lc.entry_bounds is not None and lc.per_joint and start is not None:
+            IDj_e, dIDj, ID0_e = _entrywise_inverse_dynamics(lc, qdj, Q, *start)
+            IDj, dID, ID0 = np.minimum(IDj, IDj_e), min(dID, float(np.linalg.norm(dIDj))), ID0_e
     if ID0 is None:
         ID0 = list(IDj)
+    per_entry = not symbolic and dIDj.any()
     how = ("interval arithmetic on the exact pieces of q_d and their derivatives"
            + (" and on the inverse dynamics along them" if symbolic else
+              "; inverse dynamics from the entrywise bounds of M, G, dM/dq and the Christoffel "
+              "symbols over q_d's box" if per_entry else
               "; inverse dynamics from the structural constants"))
     return ReferenceBounds(tuple(zip(lo.tolist(), hi.tolist(), strict=True)),
                            tuple(_up(v) for v in qdj), *(_up(v) for v in Q),
                            tuple(_up(v) for v in IDj), _up(dID),
                            tuple(_up(v) if v > 0 else 0.0 for v in ID0),
                            math.inf if periodic else max(p[1] for p in pieces), how,
-                           tuple(_up(v) for v in dIDj) if symbolic else None)
+                           tuple(_up(v) for v in dIDj) if symbolic or per_entry else None)

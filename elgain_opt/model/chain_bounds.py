@@ -379,6 +379,13 @@ class ChainBoxBounds:
         largest over the sub-boxes of the Frobenius norm of the entrywise magnitudes.
     boxes : int
         Number of sub-boxes.
+    dM_abs : array (n, n, n)
+        [k, i, j]: sup |dM_ij / dq_k|.
+    Gamma_abs : array (n, n, n)
+        [i, k, j]: sup |Gamma_ikj| with Gamma_ikj = dC_kj / dqd_i (the Christoffel symbols:
+        (C(q, qd) qd)_k = sum_ij Gamma_ikj qd_i qd_j).
+    dGamma_abs : array (n, n, n, n)
+        [l, i, k, j]: sup |d Gamma_ikj / dq_l|.
     """
 
     M: tuple[np.ndarray, np.ndarray]
@@ -390,6 +397,9 @@ class ChainBoxBounds:
     L_C: float
     L_g: float
     boxes: int
+    dM_abs: np.ndarray | None = None
+    Gamma_abs: np.ndarray | None = None
+    dGamma_abs: np.ndarray | None = None
 
 
 def _exact_fraction(v: Any) -> Fraction:
@@ -936,15 +946,19 @@ def chain_box_bounds(chain: Any, box: np.ndarray, *, max_boxes: int = 32,
         lo, hi = Mv.bounds()
         g = level_V(1)
         g_lo, g_hi = g.bounds()
+        gam = _christoffel(dM, 0)
         res = {"M_lo": lo.min(axis=0), "M_hi": hi.max(axis=0),
                "g": g.mag().max(axis=0), "g_lo": g_lo.min(axis=0), "g_hi": g_hi.max(axis=0),
-               "c_star": _frob(_christoffel(dM, 0)), "L_M": _frob(dM), "boxes": B}
+               "c_star": _frob(gam), "L_M": _frob(dM), "boxes": B,
+               "dM_abs": dM.mag().max(axis=0), "Gamma_abs": gam.mag().max(axis=0)}
         if second:
             d2M = _transpose(level_M(2), (2, 3, 0, 1))
             G = level_V(2)                 # (B, n, n)
             glo, ghi = G.bounds()
-            res.update({"L_C": _frob(_christoffel(d2M, 1)), "L_g": _frob(G),
-                        "G_lo": glo.min(axis=0), "G_hi": ghi.max(axis=0)})
+            dgam = _christoffel(d2M, 1)
+            res.update({"L_C": _frob(dgam), "L_g": _frob(G),
+                        "G_lo": glo.min(axis=0), "G_hi": ghi.max(axis=0),
+                        "dGamma_abs": dgam.mag().max(axis=0)})
         out[key] = res
     a, b = out["one"], out["two"]
     return ChainBoxBounds(
@@ -952,7 +966,9 @@ def chain_box_bounds(chain: Any, box: np.ndarray, *, max_boxes: int = 32,
         G=(b["G_lo"], b["G_hi"]), g_abs=np.minimum(a["g"], b["g"]),
         g=(np.maximum(a["g_lo"], b["g_lo"]), np.minimum(a["g_hi"], b["g_hi"])),
         c_star=min(a["c_star"], b["c_star"]), L_M=min(a["L_M"], b["L_M"]), L_C=b["L_C"],
-        L_g=b["L_g"], boxes=a["boxes"] + b["boxes"])
+        L_g=b["L_g"], boxes=a["boxes"] + b["boxes"],
+        dM_abs=np.minimum(a["dM_abs"], b["dM_abs"]),
+        Gamma_abs=np.minimum(a["Gamma_abs"], b["Gamma_abs"]), dGamma_abs=b["dGamma_abs"])
 
 
 def box_loop_constants(chain: Any, box: np.ndarray, *, max_boxes: int = 16,
@@ -980,4 +996,5 @@ def box_loop_constants(chain: Any, box: np.ndarray, *, max_boxes: int = 16,
         G_diag=tuple((float(b.G[0][i, i]), float(b.G[1][i, i])) for i in range(n)),
         G_off=tuple(tuple(float(v) for v in row) for row in Goff),
         box=tuple((float(lo), float(hi)) for lo, hi in np.asarray(box, float)),
-        g_range=tuple((float(lo), float(hi)) for lo, hi in zip(*b.g, strict=True)))
+        g_range=tuple((float(lo), float(hi)) for lo, hi in zip(*b.g, strict=True)),
+        entry_bounds=(b.dM_abs, b.Gamma_abs, b.dGamma_abs))

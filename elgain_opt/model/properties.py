@@ -19,7 +19,7 @@ verified", never "proved"; the symbolic Lyapunov proof is skipped with a stateme
 from __future__ import annotations
 
 from collections.abc import Sequence
-from dataclasses import dataclass, replace
+from dataclasses import dataclass, field, replace
 from typing import TYPE_CHECKING, Any
 
 import numpy as np
@@ -581,6 +581,11 @@ class LoopConstants:
         computed). Tighter than [-g_joint_i, g_joint_i] where g keeps one sign, e.g. for the
         range of the inverse dynamics M(q_d) qdd_d + C qd_d + g(q_d) along a reference.
         Not part of :meth:`to_dict` (the certificate records the constants it uses).
+    entry_bounds : (dM_abs, Gamma_abs, dGamma_abs) arrays or None
+        Entrywise sup magnitudes over the box of dM_ij/dq_k ([k, i, j]), of the Christoffel
+        symbols Gamma_ikj = dC_kj/dqd_i ([i, k, j]) and of their q-derivatives ([l, i, k, j])
+        (chains: :class:`elgain_opt.model.chain_bounds.ChainBoxBounds`), for per-joint bounds
+        of the inverse dynamics along a reference. Not compared, hashed or in :meth:`to_dict`.
 
     The per-joint fields (None when not computed) let the decoupled LMI of the closed-loop
     certificate treat each joint with its own inertia and gravity stiffness instead of one
@@ -602,6 +607,7 @@ class LoopConstants:
     G_off: tuple[tuple[float, ...], ...] | None = None
     box: tuple[tuple[float, float], ...] | None = None
     g_range: tuple[tuple[float, float], ...] | None = None
+    entry_bounds: tuple[Any, ...] | None = field(default=None, compare=False, hash=False)
 
     @property
     def per_joint(self) -> bool:

@@ -157,9 +157,21 @@ def test_direct_clarabel_matches_the_cvxpy_form_decoupled(heavy7, monkeypatch):
                         lambda pb: pytest.fail("not posed through cvxpy"))
     via_cvxpy = cl._solve_sdp(pb)
     assert "failed" not in direct and "failed" not in via_cvxpy
-    assert 0.95 * via_cvxpy["t"] <= direct["t"] <= via_cvxpy["t"] * (1 + 1e-2)
+    # the direct optimum may be lower: cvxpy's Clarabel (Ruiz equilibration on) stalls above it
+    # (here 11 %, its V(0) row not tight); every constraint of the direct solution is then
+    # checked in floating point below, so a lower t is not a missing constraint
+    assert 0.85 * via_cvxpy["t"] <= direct["t"] <= via_cvxpy["t"] * (1 + 1e-2)
     th = direct["theta"]
     assert np.linalg.eigvalsh(direct["Pi"]).min() > 0
+    from elgain_opt.certify.loop_lmi import _input_bounds, _problem_joint_terms
+
+    U = np.array([float(u) for u in _input_bounds(pb.co, True)])
+    assert np.all(direct["sig"] >= 0) and np.all(direct["tau"] >= 0)
+    assert direct["sig"] @ U ** 2 <= pb.co.lam * (1 + 1e-6)       # the level's budget
+    ups = [t["mu_up"] for t in _problem_joint_terms(pb, False)]
+    v0 = sum((direct["S"][j][0][0] + ups[j] * direct["Pi"][0][0]) * pb.phi0[j] ** 2
+             for j in range(7)) / 2
+    assert v0 <= 1 + 1e-6                                          # V(0) <= c = 1
     s0 = 6 + 3 * 7
     for blk, groups, _ in cl._blocks_of(pb, exact=False):
         cols = np.r_[0:6, 6 + 3 * blk: 9 + 3 * blk, s0: len(th)]
@@ -167,3 +179,37 @@ def test_direct_clarabel_matches_the_cvxpy_form_decoupled(heavy7, monkeypatch):
         assert np.linalg.eigvalsh((F + F.T) / 2).max() < 0
         Pinv = np.linalg.inv(cl._p_lo(pb, direct["Pi"], direct["S"], blk))
         assert np.all(2 * np.diag(Pinv) <= direct["t"] * (1 + 1e-6))
+
+
+def test_entrywise_inverse_dynamics_bounds_contain_the_sampled_ones(arm7):
+    """A chain's per-joint bounds of ID = M qdd_d + C qd_d + g along a reference (from the
+    entrywise bounds of M, G, dM/dq and the Christoffel symbols over q_d's box): sampled ID,
+    ID' (finite differences, 1 ms) and ID(0) stay inside, and they are well below the
+    structural formula (which they replace where tighter)."""
+    import elgain_opt.certify.closed_loop as cl
+    from elgain_opt.certify.reference import reference_bounds
+
+    exprs = ["0.4*sin(0.5*t)", "0.6 + 0.3*sin(0.4*t)", "0.3*sin(0.5*t)", "-1.0 + 0.3*sin(0.6*t)",
+             "0.3*sin(0.7*t)", "0.5 + 0.2*sin(0.8*t)", "0.5*sin(t)"]
+    ref = ExpressionReference(exprs)
+    lm = cl._loop_model(arm7)
+    rb = cl._ref_bounds(arm7, ref, lm, 8.0)
+    assert rb.dID_joint is not None and "entrywise" in rb.method
+    structural = reference_bounds(arm7, ref, horizon=8.0, constants=loop_constants(arm7))
+    assert rb.dID < 0.5 * structural.dID
+    t = sp.Symbol("t")
+    q_t = [sp.sympify(e) for e in exprs]
+    f = sp.lambdify([t], [q_t, [sp.diff(e, t) for e in q_t], [sp.diff(e, t, 2) for e in q_t]])
+    nm = arm7.numeric()
+    ts = np.arange(0.0, 8.0 + 1e-9, 1e-3)
+    ID = []
+    for tt in ts:
+        q, qd, qdd = (np.array(v, float) for v in f(tt))
+        ID.append(np.array(nm.fn.M(q)) @ qdd + np.array(nm.fn.C(q, qd)) @ qd
+                  + np.array(nm.fn.g(q)).ravel())
+    ID = np.array(ID)
+    dID = np.diff(ID, axis=0) / 1e-3   # a mean of ID' over each step: within sup|ID'|
+    assert np.all(np.abs(ID).max(axis=0) <= np.array(rb.ID_joint))
+    assert np.all(np.abs(dID).max(axis=0) <= np.array(rb.dID_joint))
+    assert np.linalg.norm(dID, axis=1).max() <= rb.dID
+    assert np.all(np.abs(ID[0]) <= np.array(rb.ID0))
