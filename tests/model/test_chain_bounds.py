@@ -75,6 +75,16 @@ def _check_box(chain, box, points, rng, **kw):
         assert np.all(g.ravel() >= b.g[0] - 1e-11) and np.all(g.ravel() <= b.g[1] + 1e-11)
         vals = [np.linalg.norm(Cs), np.linalg.norm(dM), np.linalg.norm(dCs), np.linalg.norm(G)]
         worst = np.maximum(worst, vals)
+        # entrywise (the inverse dynamics' per-joint bounds use them): vec is column-major,
+        # so the Fortran-order reshapes give [i, j, k] = dM_ij/dq_k, [i, j, m] = dC_ij/dqd_m,
+        # [i, j, m, l] = d^2 C_ij / dqd_m dq_l
+        n = chain.n
+        assert np.all(np.abs(dM.reshape((n,) * 3, order="F"))
+                      <= b.dM_abs.transpose(1, 2, 0) + 1e-11)
+        assert np.all(np.abs(Cs.reshape((n,) * 3, order="F"))
+                      <= b.Gamma_abs.transpose(1, 2, 0) + 1e-11)
+        assert np.all(np.abs(dCs.reshape((n,) * 4, order="F"))
+                      <= b.dGamma_abs.transpose(2, 3, 1, 0) + 1e-11)
     assert worst[0] <= b.c_star and worst[1] <= b.L_M
     assert worst[2] <= b.L_C and worst[3] <= b.L_g
     return b, worst
