@@ -195,19 +195,9 @@ def main(argv: list[str]) -> None:
 def sampled_inverse_dynamics(model, reference, horizon, step=2e-3):
     """ID(t) = M qdd_d + C qd_d + g along the reference and its time derivative (finite
     differences), sampled; not a bound."""
-    import sympy as sp
-
-    t, pieces, _ = reference.sympy_pieces(horizon)
-    ex = pieces[0][2]
-    f = sp.lambdify([t], [ex, [sp.diff(e, t) for e in ex], [sp.diff(e, t, 2) for e in ex]])
-    nm = model.numeric()
     ts = np.arange(0.0, horizon + step / 2, step)
-    out = []
-    for tt in ts:
-        q, qd, qdd = (np.array(v, float) for v in f(tt))
-        out.append(np.array(nm.fn.M(q)) @ qdd + np.array(nm.fn.C(q, qd)) @ qd
-                   + np.array(nm.fn.g(q)).ravel())
-    ID = np.array(out)
+    ID = np.asarray(model.numeric().inverse_dynamics(*reference.evaluate(ts)),
+                    float).reshape(len(ts), -1)
     return ID, np.gradient(ID, ts, axis=0)
 
 

@@ -197,17 +197,8 @@ def test_entrywise_inverse_dynamics_bounds_contain_the_sampled_ones(arm7):
     assert rb.dID_joint is not None and "entrywise" in rb.method
     structural = reference_bounds(arm7, ref, horizon=8.0, constants=loop_constants(arm7))
     assert rb.dID < 0.5 * structural.dID
-    t = sp.Symbol("t")
-    q_t = [sp.sympify(e) for e in exprs]
-    f = sp.lambdify([t], [q_t, [sp.diff(e, t) for e in q_t], [sp.diff(e, t, 2) for e in q_t]])
-    nm = arm7.numeric()
     ts = np.arange(0.0, 8.0 + 1e-9, 1e-3)
-    ID = []
-    for tt in ts:
-        q, qd, qdd = (np.array(v, float) for v in f(tt))
-        ID.append(np.array(nm.fn.M(q)) @ qdd + np.array(nm.fn.C(q, qd)) @ qd
-                  + np.array(nm.fn.g(q)).ravel())
-    ID = np.array(ID)
+    ID = np.asarray(arm7.numeric().inverse_dynamics(*ref.evaluate(ts)), float).reshape(len(ts), -1)
     dID = np.diff(ID, axis=0) / 1e-3   # a mean of ID' over each step: within sup|ID'|
     assert np.all(np.abs(ID).max(axis=0) <= np.array(rb.ID_joint))
     assert np.all(np.abs(dID).max(axis=0) <= np.array(rb.dID_joint))
