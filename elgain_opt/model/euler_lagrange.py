@@ -223,6 +223,19 @@ def _vector(g: Any, n: int, name: str) -> sp.ImmutableMatrix:
     return vec
 
 
+def _content_repr(part: Any) -> str:
+    """``srepr`` of ``part`` with the operands of each sum and product in SymPy's stored order.
+
+    What the fingerprints hash. SymPy stores the operands of ``Add`` and ``Mul`` in a
+    canonical order (sorted by ``Basic.compare``, which compares classes, names and values,
+    never hashes), and two expressions are equal exactly when their stored operands are, so
+    this string identifies the content as ``srepr`` does and is the same in every process.
+    ``srepr``'s default instead sorts every sum's terms for printing (``as_ordered_terms``),
+    which was 0.3-0.8 s of a 7-link planar arm's first certificate.
+    """
+    return sp.srepr(part, order="none")
+
+
 # --------------------------------------------------------------------------------------------
 # The model
 # --------------------------------------------------------------------------------------------
@@ -247,7 +260,7 @@ class ParametricForm:
         """SHA-256 of the parametric terms and values (a cache key of parametric code)."""
         h = hashlib.sha256()
         for part in (self.symbols, self.values, self.M, self.C, self.g):
-            h.update(sp.srepr(part).encode())
+            h.update(_content_repr(part).encode())
         return h.hexdigest()
 
     def substitutions(self, values: Sequence[Any] | None = None) -> dict[sp.Symbol, sp.Expr]:
@@ -615,7 +628,7 @@ class EulerLagrangeModel:
         h = hashlib.sha256()
         body = (self.M, self.C, self.g) if self.content_key is None else (self.content_key,)
         for part in (self.q, self.qd, *body, self.ranges):
-            h.update(sp.srepr(part).encode())
+            h.update(_content_repr(part).encode())
         return h.hexdigest()
 
     def __hash__(self) -> int:
