@@ -73,7 +73,10 @@ def lambdify_numpy(args: Sequence[sp.Symbol], expr: Any, *, cse: bool = False
     printer = NumPyPrinter({"fully_qualified_modules": False, "inline": True,
                             "allow_unknown_functions": True, "user_functions": {}})
     # {"I": 1j}: the one default of lambdify's numpy namespace the printer does not import
-    return sp.lambdify(list(args), expr, modules=[{"I": 1j}], printer=printer, cse=cse)
+    # docstring_limit=0: no str(expr) for the docstring (printing a 7-link arm's M again,
+    # its terms sorted, for text nobody reads)
+    return sp.lambdify(list(args), expr, modules=[{"I": 1j}], printer=printer, cse=cse,
+                       docstring_limit=0)
 
 
 @dataclass(frozen=True)
