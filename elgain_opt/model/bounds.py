@@ -28,6 +28,7 @@ import heapq
 import itertools
 from collections.abc import Callable, Sequence
 from dataclasses import dataclass
+from typing import Any
 
 import numpy as np
 import sympy as sp
@@ -97,12 +98,10 @@ def interval_function(exprs: Sequence[sp.Expr], args: Sequence[sp.Symbol]
     printer = MpmathPrinter({"fully_qualified_modules": False, "inline": True,
                              "allow_unknown_functions": True,
                              "user_functions": {k: k for k in _IV_MODULES}, "order": "none"})
+    # docstring_limit=0: lambdify would otherwise print every expression again (str, its
+    # terms sorted) only for the function's docstring, ~0.1 s of the 7-link arm's compiles
     return sp.lambdify(list(args), list(exprs), modules=[_IV_MODULES, "mpmath"],
-                       printer=printer)
-
-
-def _atom_key(f: sp.Expr) -> str:
-    return sp.srepr(f)
+                       printer=printer, docstring_limit=0)
 
 
 def trig_affine_decomposition(M: sp.Matrix, q: Sequence[sp.Symbol]
@@ -121,47 +120,86 @@ def trig_affine_decomposition(M: sp.Matrix, q: Sequence[sp.Symbol]
     return None if dec is None else (list(dec[0]), dec[1], list(dec[2]))
 
 
+def _affine_terms(e: sp.Expr, dummies: Sequence[sp.Symbol]
+                  ) -> tuple[sp.Expr, dict[int, sp.Expr]] | None:
+    """(constant, {k: coefficient of dummies[k]}) of an expanded ``e`` whose every term is a
+    Rational or a Rational times one dummy; None for any other form (the caller then asks
+    :class:`sympy.Poly`).
+
+    In an expanded sum SymPy has combined like terms, so each dummy is in at most one term
+    and the constant is the one Rational term: these are exactly the coefficients
+    ``Poly(e, *dummies).terms()`` gives (Rationals, the domain QQ), read off the stored terms
+    instead of through a polynomial conversion in ~20 generators (a 7-link planar arm's M:
+    49 such conversions were a third of this decomposition).
+    """
+    index = {d: k for k, d in enumerate(dummies)}
+    const: sp.Expr = sp.Integer(0)
+    coeffs: dict[int, sp.Expr] = {}
+    for term in sp.Add.make_args(e):
+        if term.is_Rational:
+            if const != 0:
+                return None
+            const = term
+            continue
+        c, rest = term.as_coeff_Mul()
+        k = index.get(rest)
+        if k is None or not c.is_Rational or k in coeffs:
+            return None
+        coeffs[k] = c
+    return const, coeffs
+
+
 @functools.lru_cache(maxsize=64)
 def _trig_affine_decomposition(M: sp.ImmutableMatrix, q: tuple[sp.Symbol, ...]
                                ) -> tuple[tuple[sp.Expr, ...], sp.ImmutableMatrix,
                                           tuple[sp.ImmutableMatrix, ...]] | None:
     qset = set(q)
-    atoms: dict[str, sp.Expr] = {}
-    for e in M:
-        for f in sp.expand(e).atoms(sp.sin, sp.cos):
-            if f.free_symbols & qset:
-                try:
-                    linear = sp.Poly(f.args[0], *q).is_linear
-                except sp.PolynomialError:
-                    return None
-                if not linear:
-                    return None
-                atoms[_atom_key(f)] = f
+    expanded = [sp.expand(e) for e in M]
+    # keyed by the atom itself (structural equality, as its srepr was), the linearity of its
+    # argument asked once per distinct atom (a 7-link planar arm: 448 occurrences, 21 atoms)
+    atoms: dict[sp.Expr, sp.Expr] = {}
+    for e in expanded:
+        for f in e.atoms(sp.sin, sp.cos):
+            if f in atoms or not (f.free_symbols & qset):
+                continue
+            try:
+                linear = sp.Poly(f.args[0], *q).is_linear
+            except sp.PolynomialError:
+                return None
+            if not linear:
+                return None
+            atoms[f] = f
     atom_list = sorted(atoms.values(), key=sp.default_sort_key)
     dummies = sp.symbols(f"phi0:{len(atom_list)}") if atom_list else ()
     rep = dict(zip(atom_list, dummies, strict=True))
     n = M.shape[0]
     M0 = sp.zeros(n, n)
     A = [sp.zeros(n, n) for _ in atom_list]
-    for i in range(n):
-        for j in range(n):
-            e = sp.expand(M[i, j]).xreplace(rep)
-            if e.free_symbols & qset:
+    for idx, ex in enumerate(expanded):
+        i, j = divmod(idx, n)
+        e = ex.xreplace(rep)
+        if e.free_symbols & qset:
+            return None
+        if not dummies:
+            M0[i, j] = e
+            continue
+        fast = _affine_terms(e, dummies)
+        if fast is not None:
+            M0[i, j] = fast[0]
+            for k, c in fast[1].items():
+                A[k][i, j] = c
+            continue
+        try:
+            poly = sp.Poly(e, *dummies)
+        except sp.PolynomialError:
+            return None
+        for monom, coeff in poly.terms():
+            if sum(monom) > 1:
                 return None
-            if not dummies:
-                M0[i, j] = e
-                continue
-            try:
-                poly = sp.Poly(e, *dummies)
-            except sp.PolynomialError:
-                return None
-            for monom, coeff in poly.terms():
-                if sum(monom) > 1:
-                    return None
-                if sum(monom) == 0:
-                    M0[i, j] = coeff
-                else:
-                    A[monom.index(1)][i, j] = coeff
+            if sum(monom) == 0:
+                M0[i, j] = coeff
+            else:
+                A[monom.index(1)][i, j] = coeff
     return tuple(atom_list), sp.ImmutableMatrix(M0), tuple(sp.ImmutableMatrix(a) for a in A)
 
 
@@ -267,13 +305,12 @@ def _vertex_box_bound(M: sp.Matrix, q: Sequence[sp.Symbol]):
     M0f = np.array(M0.tolist(), dtype=float)
     Af = np.array([np.array(a.tolist(), dtype=float) for a in A]) if A else None
     norms = np.linalg.norm(Af, 2, axis=(1, 2)) if A else None
-    f_atoms = interval_function(atoms, q) if atoms else None
+    atom_ranges = _atom_ranges(atoms, q) if atoms else None
 
     def evaluate(box: np.ndarray) -> tuple[float, float]:
-        if f_atoms is None:
+        if atom_ranges is None:
             return eig_extremes_vertices(M0f[None])
-        vals = f_atoms(*[iv.mpf([a, b]) for a, b in box])
-        lo_hi = np.array([(float(v.a), float(v.b)) for v in vals])
+        lo_hi = atom_ranges(box)
         if len(atoms) <= MAX_VERTEX_ATOMS:
             corners = np.array(list(itertools.product(*lo_hi)))
             return eig_extremes_vertices(M0f[None] + np.einsum("vk,kij->vij", corners, Af))
@@ -284,6 +321,46 @@ def _vertex_box_bound(M: sp.Matrix, q: Sequence[sp.Symbol]):
         return _widen(eig[0] - spread, scale, True), _widen(eig[-1] + spread, scale, False)
 
     return evaluate, atoms
+
+
+def _atom_ranges(atoms: Sequence[sp.Expr], q: Sequence[sp.Symbol]
+                 ) -> Callable[[np.ndarray], np.ndarray]:
+    """``box -> (K, 2)`` array of the trigonometric atoms' interval ranges over the box.
+
+    The same enclosures as evaluating the atoms' :func:`interval_function` on the box (so
+    sound, outward rounded), bit for bit: the atoms' arguments are evaluated by the compiled
+    interval code of the arguments (the operations ``cos(<argument>)``'s code does first),
+    and ``iv.cos``/``iv.sin`` of an argument interval is a function of its endpoints alone,
+    so it is computed once per distinct argument interval and remembered (for this
+    function's life). A branch and bound splits one coordinate per box, so most atoms of a
+    child box have their parent's argument (a 7-link planar arm: 21 atoms, ~12600 interval
+    cosines over 600 boxes, the most of its inertia bounds' time, now ~3x fewer).
+    """
+    funcs = [iv.cos if isinstance(a, sp.cos) else iv.sin for a in atoms]
+    f_args = interval_function([a.args[0] for a in atoms], q)
+    memo: dict[tuple, tuple[float, float]] = {}
+    rows: dict[tuple[float, float], Any] = {}  # box rows as (immutable) intervals, likewise
+
+    def interval(a: float, b: float) -> Any:
+        got = rows.get((a, b))
+        if got is None:
+            got = rows[(a, b)] = iv.mpf([a, b])
+        return got
+
+    def ranges(box: np.ndarray) -> np.ndarray:
+        out = np.empty((len(funcs), 2))
+        args = f_args(*[interval(float(a), float(b)) for a, b in box])
+        for k, (fn, arg) in enumerate(zip(funcs, args, strict=True)):
+            # the endpoints exactly (mpmath's own tuples) and the working precision
+            key = (k, arg._mpi_, iv.prec)
+            got = memo.get(key)
+            if got is None:
+                val = fn(arg)
+                got = memo[key] = (float(val.a), float(val.b))
+            out[k] = got
+        return out
+
+    return ranges
 
 
 def _halves(box: np.ndarray, used: Sequence[int]) -> tuple[np.ndarray, np.ndarray]:
@@ -377,7 +454,7 @@ def affine_monomials(M: sp.Matrix, symbols: Sequence[sp.Symbol]
     Mx = sp.Matrix(M).applyfunc(sp.expand)
     rows, cols = Mx.shape
     A0 = sp.zeros(rows, cols)
-    found: dict[str, tuple[sp.Expr, sp.Matrix]] = {}
+    found: dict[sp.Expr, tuple[sp.Expr, sp.Matrix]] = {}
     for i in range(rows):
         for j in range(cols):
             for term in sp.Add.make_args(Mx[i, j]):
@@ -387,7 +464,7 @@ def affine_monomials(M: sp.Matrix, symbols: Sequence[sp.Symbol]
                 if rest == 1:
                     A0[i, j] += coeff
                     continue
-                key = sp.srepr(rest)
+                key = rest  # structural equality, as its srepr was (and no printing)
                 if key not in found:
                     found[key] = (rest, sp.zeros(rows, cols))
                 found[key][1][i, j] += coeff
