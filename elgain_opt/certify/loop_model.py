@@ -70,6 +70,29 @@ class _Vertices:
                         yield a, b, c, d
 
 
+def _symbols_outside_trig(exprs: Sequence[Any]) -> set[sp.Symbol]:
+    """The symbols that occur in ``exprs`` somewhere not inside a sin or cos.
+
+    A symbol s is absent from this set exactly when every occurrence of s lies inside some
+    sin(...) or cos(...), i.e. when replacing each sin/cos atom that contains s by a fresh
+    symbol removes s (the test this replaces, per symbol and expression): the outermost
+    sin/cos above an occurrence contains s and is replaced whole. One walk of each tree that
+    does not descend into sin/cos instead of an atoms() scan and a rebuild per symbol and
+    entry (a 7-link arm: 7 x 56 of them, ~0.15 s).
+    """
+    out: set[sp.Symbol] = set()
+    stack = [sp.sympify(e) for e in exprs]
+    while stack:
+        e = stack.pop()
+        if isinstance(e, (sp.sin, sp.cos)):
+            continue
+        if e.is_Symbol:
+            out.add(e)
+        else:
+            stack.extend(e.args)
+    return out
+
+
 class _LoopModel:
     """What the certificate asks of a model, computed once and evaluated per region box."""
 
@@ -85,7 +108,7 @@ class _LoopModel:
             q = list(model.q)
             v = sp.symbols(f"_v1:{model.n + 1}", real=True)
             self._v = v
-            G = sp.Matrix(model.g).jacobian(q)
+            G = sp.Matrix(model.gravity_jacobian)  # the model's memo (the loop constants')
             self._G = (G + G.T) / 2
             # C is linear in qd, C(q, v) = sum_k v_k C_k: d(C(q, v) v)/dv = C(q, v) +
             # [C_1 v, ..., C_n v] and d(C(q, w) v)/dw = [C_1 v, ..., C_n v], from the slices
@@ -99,7 +122,9 @@ class _LoopModel:
             # the skew form needs (iv), Mdot = C + C^T, proved symbolically for this C
             self.skew = skew_property(model)[0]
             self._CK = Cq.row_join(Sv)
-            self.periodic = [self._trig_only(s) for s in q]
+            # periodic joints: M and g depend on them only through sines and cosines
+            outside = _symbols_outside_trig([*model.M, *model.g])
+            self.periodic = [s not in outside for s in q]
         else:
             self._lc = None
             chain = getattr(model, "chain", None)
@@ -107,15 +132,6 @@ class _LoopModel:
                 [False] * model.n
         lo, hi = inertia_bounds(model)
         self.m_global = (lo, hi)
-
-    def _trig_only(self, s: sp.Symbol) -> bool:
-        exprs = [*self.model.M, *self.model.g]
-        for e in exprs:
-            rep = {a: sp.Dummy() for a in sp.sympify(e).atoms(sp.sin, sp.cos)
-                   if s in a.free_symbols}
-            if s in sp.sympify(e).xreplace(rep).free_symbols:
-                return False
-        return True
 
     def constants(self, box: np.ndarray) -> LoopConstants:
         """Over ``box`` for small models; over the ranges (computed once) for large SymPy

@@ -217,8 +217,8 @@ def numeric_terms(model: EulerLagrangeModel) -> tuple[Callable, Callable]:
 
         return (lambda Q: np.asarray(nm.M(np.asarray(Q, float)), dtype=float).reshape(-1, n, n)), G
     q = list(model.q)
-    Gx = sp.Matrix(model.g).jacobian(q)
-    fM = lambdify_numpy(q, model.M)
+    # the model's memo of dg/dq (the loop constants and the closed loop's Gbar use it too)
+    Gx = model.gravity_jacobian
     fG = lambdify_numpy(q, Gx)
 
     def batch(f: Callable) -> Callable:
@@ -230,8 +230,11 @@ def numeric_terms(model: EulerLagrangeModel) -> tuple[Callable, Callable]:
             return out
         return run
 
-    bM, bG = batch(fM), batch(fG)
-    return bM, (lambda Q: _sym_batch(bG(Q)))
+    bG = batch(fG)
+    # M through the model's own compiled, batched M (built when the model was checked for a
+    # positive definite M, so no second translation of a large M: ~0.25 s of a 7-link arm);
+    # a search, not a proof -- a positive real part found with it is confirmed exactly
+    return model._lambdified("M"), (lambda Q: _sym_batch(bG(Q)))
 
 
 def _sym_batch(a: np.ndarray) -> np.ndarray:

@@ -23,7 +23,7 @@ import sympy as sp
 
 from ..errors import Problems, ValidationError
 from .backend import numeric_backend
-from .identities import exact_number, lambdify_numpy, prove_zero
+from .identities import exact_diff, exact_number, lambdify_numpy, prove_zero
 from .properties import check as properties_check
 
 if TYPE_CHECKING:  # pragma: no cover
@@ -613,9 +613,32 @@ class EulerLagrangeModel:
         return np.array([[float(lo), float(hi)] for lo, hi in self.ranges])
 
     @cached_property
+    def mass_partials(self) -> tuple[sp.ImmutableMatrix, ...]:
+        """dM/dq_k, k = 1..n, entrywise (computed once per model object).
+
+        :attr:`Mdot`, the loop constants' L_M and the proof of (iv) all start from them (a
+        7-link planar arm's take ~0.3 s of SymPy's diff, each time). Entrywise by
+        :func:`~elgain_opt.model.identities.exact_diff`: the same expressions as
+        ``Matrix.diff`` (SymPy's product and chain rules on the expanded terms, in canonical
+        form) without its array-derivative machinery.
+        """
+        return tuple(sp.ImmutableMatrix(self.M.applyfunc(lambda e, k=k: exact_diff(e, k)))
+                     for k in self.q)
+
+    @cached_property
+    def gravity_jacobian(self) -> sp.ImmutableMatrix:
+        """G(q) = dg/dq (n x n; symmetric when g = dV/dq), computed once per model object;
+        the entries of ``Matrix(g).jacobian(q)``, by
+        :func:`~elgain_opt.model.identities.exact_diff`."""
+        return sp.ImmutableMatrix(self.n, self.n,
+                                  lambda i, j: exact_diff(self.g[i], self.q[j]))
+
+    @cached_property
     def Mdot(self) -> sp.ImmutableMatrix:
-        """Mdot = sum_k dM/dq_k qd_k."""
-        return mdot(self.M, self.q, self.qd)
+        """Mdot = sum_k dM/dq_k qd_k (the same expressions as :func:`mdot`)."""
+        dM = self.mass_partials
+        return sp.ImmutableMatrix(self.n, self.n, lambda i, j: sp.expand(
+            sum(dM[k][i, j] * v for k, v in enumerate(self.qd))))
 
     @cached_property
     def christoffel_C(self) -> sp.ImmutableMatrix:

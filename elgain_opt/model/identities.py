@@ -21,7 +21,7 @@ from typing import Any
 
 import sympy as sp
 
-__all__ = ["ZeroVerdict", "exact_number", "lambdify_numpy", "prove_zero"]
+__all__ = ["ZeroVerdict", "exact_diff", "exact_number", "lambdify_numpy", "prove_zero"]
 
 
 def exact_number(value: object) -> sp.Expr:
@@ -77,6 +77,63 @@ def lambdify_numpy(args: Sequence[sp.Symbol], expr: Any, *, cse: bool = False
     # its terms sorted, for text nobody reads)
     return sp.lambdify(list(args), expr, modules=[{"I": 1j}], printer=printer, cse=cse,
                        docstring_limit=0)
+
+
+def exact_diff(expr: sp.Expr, s: sp.Symbol) -> sp.Expr:
+    """d expr / d s, the same expression as ``sp.diff(expr, s)``, by the product rule on
+    the terms of an expanded trigonometric polynomial; ``sp.diff`` for anything else.
+
+    A model's M, C and g after expansion are sums of terms c * f_1 * ... * f_m with c a
+    Rational and each f a symbol, an integer power of one, or sin/cos of a linear
+    combination of symbols with Rational coefficients. For those, term by term:
+    (prod f)' = sum_i (prod_{j != i} f_j) f_i' with s' = 1, (s**p)' = p s**(p - 1),
+    sin(a)' = a_s cos(a), cos(a)' = -a_s sin(a) (a_s the coefficient of s in a). These are
+    the products and sums SymPy's own ``diff`` forms (its product and chain rules), and
+    SymPy's ``Mul``/``Add`` constructors put any product and sum of the same factors and
+    terms in one canonical form, so the result is the same expression -- built without
+    SymPy's derivative dispatch, which a 7-link planar arm's ~500 entry derivatives spent
+    ~0.4 s in. Any other term (a quotient, sqrt, a nonlinear argument, ...) sends the whole
+    expression to ``sp.diff``.
+    """
+    if not expr.has(s):
+        return sp.Integer(0)
+    out = []
+    for term in sp.Add.make_args(expr):
+        if not term.has(s):
+            continue
+        c, rest = term.as_coeff_Mul()
+        if not c.is_Rational:
+            return sp.diff(expr, s)
+        factors = sp.Mul.make_args(rest)
+        for i, f in enumerate(factors):
+            if not f.has(s):
+                continue
+            d = _factor_diff(f, s)
+            if d is None:
+                return sp.diff(expr, s)
+            out.append(sp.Mul(c, *factors[:i], d, *factors[i + 1:]))
+    return sp.Add(*out)
+
+
+def _factor_diff(f: sp.Expr, s: sp.Symbol) -> sp.Expr | None:
+    """f' for f = s, s**p (integer p) or sin/cos of a Rational-linear argument; None else."""
+    if f == s:
+        return sp.Integer(1)
+    if f.is_Pow and f.base == s and f.exp.is_Integer:
+        return f.exp * s ** (f.exp - 1)
+    if isinstance(f, (sp.sin, sp.cos)):
+        a = f.args[0]
+        coeff = sp.Integer(0)
+        for t in sp.Add.make_args(a):
+            tc, tr = t.as_coeff_Mul()
+            if not tc.is_Rational or not (tr.is_Symbol or tr == 1):
+                return None
+            if tr == s:
+                coeff += tc
+        if coeff == 0:
+            return None  # has(s) but not linearly: not this form
+        return coeff * sp.cos(a) if isinstance(f, sp.sin) else -coeff * sp.sin(a)
+    return None
 
 
 @dataclass(frozen=True)

@@ -35,7 +35,7 @@ from .bounds import (
     trig_affine_decomposition,
     vertex_matrices,
 )
-from .identities import lambdify_numpy, prove_zero
+from .identities import exact_diff, lambdify_numpy, prove_zero
 
 if TYPE_CHECKING:  # pragma: no cover
     from .euler_lagrange import EulerLagrangeModel
@@ -348,14 +348,19 @@ def coriolis_slices(model: EulerLagrangeModel) -> list[sp.ImmutableMatrix]:
     key = model.fingerprint
     if key not in _SLICES:
         if len(_SLICES) >= 16:
-            _SLICES.pop(next(iter(_SLICES)))
+            oldest = next(iter(_SLICES))
+            _SLICES.pop(oldest)
+            _SLICES_READ_OFF.pop(oldest, None)
         slices = _linear_slices(sp.ImmutableMatrix(model.C), list(model.qd))
+        _SLICES_READ_OFF[key] = slices is not None
         _SLICES[key] = slices if slices is not None else \
             [sp.ImmutableMatrix(model.C.diff(v)) for v in model.qd]
     return list(_SLICES[key])
 
 
 _SLICES: dict[str, list[sp.ImmutableMatrix]] = {}
+#: fingerprint -> True when the slices were read off C = sum_k qd_k C_k (C_k free of qd)
+_SLICES_READ_OFF: dict[str, bool] = {}
 
 
 def _linear_slices(C: sp.ImmutableMatrix, qd: list[sp.Symbol]
@@ -445,7 +450,20 @@ def gravity_bound(model: EulerLagrangeModel, *, samples: int = 2000, seed: int =
 
 
 def skew_property(model: EulerLagrangeModel) -> tuple[bool, str]:
-    """Decide Mdot = C + C^T (property (iv)) symbolically."""
+    """Decide Mdot = C + C^T (property (iv)) symbolically.
+
+    First per velocity: when C = sum_k qd_k C_k(q) with C_k free of qd (read off C's terms,
+    :func:`coriolis_slices`), Mdot - C - C^T = sum_k qd_k (dM/dq_k - C_k - C_k^T), a
+    polynomial in the independent qd_k with coefficients free of qd, so it vanishes
+    identically exactly when each coefficient R_k = dM/dq_k - C_k - C_k^T does. Each R_k
+    entry is proved zero by :func:`prove_zero` (for a Christoffel C the sums cancel term by
+    term, so R_k is 0 as built). This needs neither Mdot nor its expansion (~0.3 s of a 7-link
+    planar arm). Any R_k entry not proved zero sends the decision to the direct test below on
+    Mdot - C - C^T, whose verdict and residual are then reported as before.
+    """
+    proved = _skew_by_velocity(model)
+    if proved is not None:
+        return True, proved
     residual = model.Mdot - model.C - model.C.T
     methods = set()
     for e in residual:
@@ -455,6 +473,22 @@ def skew_property(model: EulerLagrangeModel) -> tuple[bool, str]:
             where = f"Mdot - C - C^T has entry {verdict.residual}"
             return False, f"{verdict.method}: {where}"
     return True, "proved by " + ", ".join(sorted(methods))
+
+
+def _skew_by_velocity(model: EulerLagrangeModel) -> str | None:
+    """The method of the proof of (iv) by coefficients of qd (see :func:`skew_property`), or
+    None when C is not read off as sum_k qd_k C_k or some coefficient is not proved zero."""
+    slices = coriolis_slices(model)
+    if not _SLICES_READ_OFF.get(model.fingerprint, False):
+        return None  # the slices came from diff: C's linearity in qd is not established here
+    methods = set()
+    for dMk, Ck in zip(model.mass_partials, slices, strict=True):
+        for e in dMk - Ck - Ck.T:
+            verdict = prove_zero(e)
+            if not verdict:
+                return None
+            methods.add(verdict.method)
+    return "proved by " + ", ".join(sorted(methods))
 
 
 def check(model: EulerLagrangeModel, *, lyapunov: bool = True, samples: int = 2000,
@@ -643,8 +677,9 @@ class LoopConstantsEvaluator:
         self.splits = splits if splits is not None else (16 if model.n <= 3 else 1)
         q = list(model.q)
         slices = _coriolis_slices(model)
-        dM = [sp.Matrix(model.M).diff(k) for k in q]
-        Gx = sp.Matrix(model.g).jacobian(q)
+        # the model's memo (the same matrices as Matrix.diff; Mdot and (iv) use them too)
+        dM = model.mass_partials
+        Gx = model.gravity_jacobian
         # Each constant is the Frobenius norm of a list of entries; entries that are the same
         # expression up to sign have the same magnitude, so each distinct one is compiled and
         # bounded once and counted with its multiplicity (a 7-link planar arm: 294 nonzero
@@ -655,7 +690,7 @@ class LoopConstantsEvaluator:
             "c_star": (cs, cs_n),
             "L_M": _distinct([e for D in dM for e in D]),
             # d(-e)/dq = -de/dq: the derivatives of the distinct entries, with their counts
-            "L_C": _distinct([e.diff(k) for e in cs for k in q],
+            "L_C": _distinct([exact_diff(e, k) for e in cs for k in q],
                              [m for m in cs_n for _ in q]),
             "L_g": _distinct(list(Gx)),
         }
