@@ -377,12 +377,11 @@ def test_gravity_mean_ranges_contain_the_mean_along_the_segment(paper):
     assert any(wm < 0.9 * wp for wm, wp in widths)
 
 
-def test_direct_clarabel_matches_the_cvxpy_form(paper, monkeypatch):
+def test_direct_clarabel_matches_the_cvxpy_form(paper, direct_and_cvxpy):
     """The vertex SDP posed to Clarabel directly (svec layout, cones) is the cvxpy problem."""
     from dataclasses import replace as _replace
 
     import elgain_opt.certify.closed_loop as cl
-    from elgain_opt.certify import loop_sdp
     from elgain_opt.certify.reference import NoiseBound
 
     lm = cl._loop_model(paper)
@@ -399,14 +398,7 @@ def test_direct_clarabel_matches_the_cvxpy_form(paper, monkeypatch):
                        m_hi=m_hi, k_vertex=True, n=2)
     pb = cl._Problem(kp, ki, float(g.alpha), False, verts, _replace(co, lam=1.0),
                      np.zeros(2))
-    direct = cl._solve_vertex(pb)
-    # the flag is read where the SDPs are posed; with the direct form out of reach, only the
-    # cvxpy form can answer
-    monkeypatch.setattr(loop_sdp, "_VIA_CVXPY", True)
-    monkeypatch.setattr(loop_sdp, "_solve_vertex",
-                        lambda pb: pytest.fail("not posed through cvxpy"))
-    via_cvxpy = cl._solve_sdp(pb)
-    assert "failed" not in direct and "failed" not in via_cvxpy
+    direct, via_cvxpy = direct_and_cvxpy(pb)
     # the same optimum up to the solvers' tolerances (the direct solve stops at a relative gap
     # of 1e-4 without iterative refinement, cvxpy's at Clarabel's defaults): a wrong layout
     # would move t by far more than 1 %

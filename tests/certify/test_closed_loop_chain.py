@@ -127,12 +127,11 @@ def test_gravity_free_chain_bounds_are_smaller(heavy7, proved7):
     assert c0.proved and max(c0.bounds.eps) < max(c.bounds.eps)
 
 
-def test_direct_clarabel_matches_the_cvxpy_form_decoupled(heavy7, monkeypatch):
+def test_direct_clarabel_matches_the_cvxpy_form_decoupled(heavy7, direct_and_cvxpy):
     """The decoupled SDP posed to Clarabel directly (svec layout, cones) is the cvxpy problem:
     the same optimum up to the solvers' tolerance, and the direct solution satisfies every
     joint's block, Pi > 0 and the Schur rows of t in floating point."""
     import elgain_opt.certify.closed_loop as cl
-    from elgain_opt.certify import loop_sdp
     from elgain_opt.certify.reference import NoiseBound
 
     lm = cl._loop_model(heavy7)
@@ -149,14 +148,7 @@ def test_direct_clarabel_matches_the_cvxpy_form_decoupled(heavy7, monkeypatch):
     pb = cl._Problem(kp, ki, alpha, True, None, co, np.array(rb.ID0) / (alpha * ki),
                      lc if cl._per_joint_tighter(lc, co) else None)
     assert pb.joint is not None and np.any(pb.phi0 > 0)  # the per-joint terms and V(0) rows
-    direct = cl._solve_decoupled(pb)
-    # the flag is read where the SDPs are posed; with the direct form out of reach, only the
-    # cvxpy form can answer
-    monkeypatch.setattr(loop_sdp, "_VIA_CVXPY", True)
-    monkeypatch.setattr(loop_sdp, "_solve_decoupled",
-                        lambda pb: pytest.fail("not posed through cvxpy"))
-    via_cvxpy = cl._solve_sdp(pb)
-    assert "failed" not in direct and "failed" not in via_cvxpy
+    direct, via_cvxpy = direct_and_cvxpy(pb)
     # the direct optimum may be lower: cvxpy's Clarabel (Ruiz equilibration on) stalls above it
     # (here 11 %, its V(0) row not tight); every constraint of the direct solution is then
     # checked in floating point below, so a lower t is not a missing constraint
