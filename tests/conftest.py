@@ -14,9 +14,18 @@ settings.load_profile(os.environ.get("HYPOTHESIS_PROFILE", "ci"))
 
 @pytest.fixture(scope="session", autouse=True)
 def _isolated_compile_cache(tmp_path_factory):
-    """Every test (and notebook kernel) compiles into one temporary cache, not the user's."""
+    """Every test (and notebook kernel) compiles into one temporary cache, not the user's.
+
+    Under pytest-xdist the workers share it (their base temporaries are siblings): the
+    caches publish by atomic rename, so a record one worker made is a hit for the other
+    instead of a second cold design."""
     mp = pytest.MonkeyPatch()
-    mp.setenv("ELGAIN_CACHE_DIR", str(tmp_path_factory.mktemp("elgain_cache")))
+    base = tmp_path_factory.getbasetemp()
+    if os.environ.get("PYTEST_XDIST_WORKER"):
+        base = base.parent
+    path = base / "elgain_cache"
+    path.mkdir(exist_ok=True)
+    mp.setenv("ELGAIN_CACHE_DIR", str(path))
     yield
     mp.undo()
 
