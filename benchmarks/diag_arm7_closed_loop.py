@@ -23,11 +23,16 @@
    Pi (x) M part then implies between the heaviest and the lightest joint, sqrt(m_hi / m_lo);
 7. the decoupled SDP at region 0 with *both* the sampled constants and the sampled inverse
    dynamics (unsound): its a priori bounds (eps~, e, edot) per joint, and the bound of the
-   hold's input nu at that region's edot bound.
+   hold's input nu at that region's edot bound;
+8. the smallest eigenvalue over M's entrywise hull on the reference's box (Rohn's vertices),
+   sound (16, 128, 512 sub-boxes) and sampled: negative means a coupled form that sees M
+   through entrywise intervals cannot work, whatever its LMI (it must keep M's correlation
+   over the box).
 """
 
 from __future__ import annotations
 
+import itertools
 import math
 import sys
 import time
@@ -182,15 +187,48 @@ def main(argv: list[str]) -> None:
             best = (pb, sol)
     if best is None:
         print("7. region 0, sampled constants and inverse dynamics: infeasible")
-        return
-    reg0, comps = cl._region_float(*best)
-    co1, _ = cl._coeffs(float, **{**inputs, "rb": rb_t, "reg": reg0})
-    print(f"7. region 0, sampled constants and inverse dynamics (unsound), rate "
-          f"{best[0].co.lam:g}: eps~ {np.round(comps[0], 3).tolist()}, e "
-          f"{np.round(comps[1], 3).tolist()}, edot {np.round(comps[2], 3).tolist()}; "
-          f"at that region the hold's input is bounded by |nu| <= {co1.U[2]:.1f} N m "
-          f"(alpha dt / m_* = {alpha * sc.dt / 0.1:.2f})")
+    else:
+        reg0, comps = cl._region_float(*best)
+        co1, _ = cl._coeffs(float, **{**inputs, "rb": rb_t, "reg": reg0})
+        print(f"7. region 0, sampled constants and inverse dynamics (unsound), rate "
+              f"{best[0].co.lam:g}: eps~ {np.round(comps[0], 3).tolist()}, e "
+              f"{np.round(comps[1], 3).tolist()}, edot {np.round(comps[2], 3).tolist()}; "
+              f"at that region the hold's input is bounded by |nu| <= {co1.U[2]:.1f} N m "
+              f"(alpha dt / m_* = {alpha * sc.dt / 0.1:.2f})")
+    interval_inertia(model, np.array(rb.box))
 
+
+def rohn_min_eig(centre: np.ndarray, radius: np.ndarray) -> float:
+    """Smallest eigenvalue over the symmetric interval matrix [centre - radius, centre +
+    radius]: by Rohn's theorem (1994) its extreme eigenvalues are attained at the 2^(n-1)
+    matrices centre - diag(z) radius diag(z), z in {-1, 1}^n, z_1 = 1."""
+    signs = [np.array((1.0, *rest)) for rest in
+             itertools.product([1.0, -1.0], repeat=len(centre) - 1)]
+    return min(float(np.linalg.eigvalsh(centre - np.outer(z, z) * radius)[0]) for z in signs)
+
+
+def interval_inertia(model, box: np.ndarray) -> None:
+    """8. Whether a coupled form could see M through entrywise intervals (the matrix cube or
+    an S-procedure per entry of M - M_c): only if the interval matrix contains no singular
+    member, since Finsler's slack needs M a = R solvable for every member."""
+    from elgain_opt.model.chain_bounds import chain_box_bounds
+
+    n = model.n
+    print("8. smallest eigenvalue of M over its entrywise hull on the reference's box "
+          "(Rohn's vertices; the true M is >= its armature floor):")
+    for boxes in (16, 128, 512):
+        b = chain_box_bounds(model.chain, box, max_boxes=boxes, max_boxes_second=2)
+        print(f"   sound hull, {boxes} sub-boxes: "
+              f"{rohn_min_eig((b.M[0] + b.M[1]) / 2, (b.M[1] - b.M[0]) / 2):.4f}")
+    q = ca.SX.sym("q", n)
+    f = ca.Function("M", [q], [model.numeric().fn.M(q)])
+    Q = np.random.default_rng(0).uniform(box[:, 0], box[:, 1], size=(4000, n))
+    Ms = np.array([np.array(f(x)) for x in Q])
+    lo, hi = Ms.min(axis=0), Ms.max(axis=0)
+    true_min = min(float(np.linalg.eigvalsh(m)[0]) for m in Ms)
+    hull = rohn_min_eig((lo + hi) / 2, (hi - lo) / 2)
+    print(f"   sampled hull (4000 q, not a bound): {hull:.4f}; smallest eigenvalue of the "
+          f"sampled M themselves {true_min:.4f}")
 
 def sampled_inverse_dynamics(model, reference, horizon, step=2e-3):
     """ID(t) = M qdd_d + C qd_d + g along the reference and its time derivative (finite
