@@ -27,7 +27,8 @@
 8. the smallest eigenvalue over M's entrywise hull on the reference's box (Rohn's vertices),
    sound (16, 128, 512 sub-boxes) and sampled: negative means a coupled form that sees M
    through entrywise intervals cannot work, whatever its LMI (it must keep M's correlation
-   over the box).
+   over the box); and the same for the polytopes of the chain's first-order Taylor models
+   per sub-box plus their remainders, the correlation-keeping description the bounds have.
 """
 
 from __future__ import annotations
@@ -211,7 +212,7 @@ def interval_inertia(model, box: np.ndarray) -> None:
     """8. Whether a coupled form could see M through entrywise intervals (the matrix cube or
     an S-procedure per entry of M - M_c): only if the interval matrix contains no singular
     member, since Finsler's slack needs M a = R solvable for every member."""
-    from elgain_opt.model.chain_bounds import chain_box_bounds
+    from elgain_opt.model.chain_bounds import _levels, chain_box_bounds
 
     n = model.n
     print("8. smallest eigenvalue of M over its entrywise hull on the reference's box "
@@ -220,6 +221,20 @@ def interval_inertia(model, box: np.ndarray) -> None:
         b = chain_box_bounds(model.chain, box, max_boxes=boxes, max_boxes_second=2)
         print(f"   sound hull, {boxes} sub-boxes: "
               f"{rohn_min_eig((b.M[0] + b.M[1]) / 2, (b.M[1] - b.M[0]) / 2):.4f}")
+    print("   first-order Taylor models per sub-box, M in {c + L delta + E : |delta_k| <= "
+          "rho_k, |E| <= r}: min over sub-boxes of [min over delta's vertices of "
+          "lambda_min(c + L delta)] - ||r||_2 (Weyl):")
+    signs = np.array(list(itertools.product([1.0, -1.0], repeat=n)))
+    for boxes in (16, 128, 512):
+        level_M, _, count = _levels(model.chain, box, boxes, False)
+        Mt = level_M(0)
+        worst, rem = math.inf, 0.0
+        for b in range(count):
+            verts = Mt.c[b][None] + np.einsum("ijk,vk->vij", Mt.L[b], signs * Mt.rho[b][None])
+            r2 = float(np.linalg.norm(Mt.r[b], 2))
+            rem = max(rem, r2)
+            worst = min(worst, float(np.linalg.eigvalsh(verts)[:, 0].min()) - r2)
+        print(f"   {count} sub-boxes: {worst:.4f} (largest ||r||_2 {rem:.4f})")
     q = ca.SX.sym("q", n)
     f = ca.Function("M", [q], [model.numeric().fn.M(q)])
     Q = np.random.default_rng(0).uniform(box[:, 0], box[:, 1], size=(4000, n))
