@@ -63,9 +63,18 @@ def _clarabel_min_t(rows_A: list, rows_b: list, cones: list, nz: int, it: int,
         setattr(opts, key, value)
     q = np.zeros(nz)
     q[it] = 1.0
-    out = clarabel.DefaultSolver(sparse.csc_matrix((nz, nz)), q,
-                                 sparse.csc_matrix(np.vstack(rows_A)),
-                                 np.concatenate(rows_b), cones, opts).solve()
+    args = (sparse.csc_matrix((nz, nz)), q, sparse.csc_matrix(np.vstack(rows_A)),
+            np.concatenate(rows_b), cones)
+    try:
+        solver = clarabel.DefaultSolver(*args, opts)
+    except Exception as exc:  # Clarabel raises a bare Exception for a setting it lacks
+        if settings.get("direct_solve_method", "qdldl") == "qdldl" or \
+                "direct_solve_method" not in str(exc):
+            raise
+        # a Clarabel built without the faer feature: its built-in LDL^T, the same problem
+        opts.direct_solve_method = "qdldl"
+        solver = clarabel.DefaultSolver(*args, opts)
+    out = solver.solve()
     status = str(out.status)
     if status not in ("Solved", "AlmostSolved"):
         return status
@@ -171,13 +180,16 @@ def _solve_vertex(pb: _Problem) -> dict[str, Any]:
             G0[k, size] = G0[size, k] = 1.0
             add("psd", G0, G)
     # measured on the paper's arm: without the chordal decomposition of the small Schur
-    # cones and with the single-threaded QDLDL, each solve is about 30 % faster; the
-    # solution only proposes multipliers (the exact re-proof decides), and t is a bound
-    # wanted to a few digits: the default 1e-8 gap costs about a third more iterations, and
-    # iterative refinement of each KKT solve about a quarter of the solve's time
+    # cones each solve is about 30 % faster; the KKT matrix holds a dense block per vertex
+    # cone (210 x 210 at 32 vertices), which faer's supernodal LDL^T factors 2.5x faster
+    # than QDLDL (1.8 s against 4.5 s a solve, 35 iterations), on one thread (2.8 s on two:
+    # the blocks are too small to share); the solution only proposes multipliers (the
+    # exact re-proof decides), and t is a bound wanted to a few digits: the default 1e-8 gap
+    # costs about a third more iterations, and iterative refinement of each KKT solve about
+    # a quarter of the solve's time
     z = _clarabel_min_t(rows_A, rows_b, cones, nz, it, chordal_decomposition_enable=False,
-                        direct_solve_method="qdldl", tol_gap_abs=1e-7, tol_gap_rel=1e-4,
-                        tol_feas=1e-7, iterative_refinement_enable=False)
+                        direct_solve_method="faer", max_threads=1, tol_gap_abs=1e-7,
+                        tol_gap_rel=1e-4, tol_feas=1e-7, iterative_refinement_enable=False)
     if isinstance(z, str):
         return {"failed": z}
     th = z[:n_theta].copy()
