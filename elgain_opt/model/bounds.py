@@ -99,9 +99,14 @@ def interval_function(exprs: Sequence[sp.Expr], args: Sequence[sp.Symbol]
                              "allow_unknown_functions": True,
                              "user_functions": {k: k for k in _IV_MODULES}, "order": "none"})
     # docstring_limit=0: lambdify would otherwise print every expression again (str, its
-    # terms sorted) only for the function's docstring, ~0.1 s of the 7-link arm's compiles
+    # terms sorted) only for the function's docstring, ~0.1 s of the 7-link arm's compiles.
+    # cse=True: a subexpression shared by several terms (sin(0.5 t) and its powers in the
+    # reference's inverse dynamics) is evaluated once per call and its interval reused; each
+    # use then encloses it exactly as its own evaluation would, so the result is still an
+    # interval evaluation of the same expressions (sound), and Python's per-operation cost
+    # on mpmath intervals is paid once: the paper reference's bounds 2.0 s -> 0.8 s
     return sp.lambdify(list(args), list(exprs), modules=[_IV_MODULES, "mpmath"],
-                       printer=printer, docstring_limit=0)
+                       printer=printer, docstring_limit=0, cse=True)
 
 
 def trig_affine_decomposition(M: sp.Matrix, q: Sequence[sp.Symbol]

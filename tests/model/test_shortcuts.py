@@ -1,8 +1,9 @@
 """The model stage's shortcuts give what the direct SymPy / interval computations give.
 
 Each shortcut (exact_diff, the trig-affine read-off, the remembered atom ranges, the proof of
-(iv) per velocity, the fingerprint's stored-order srepr) is checked against the computation
-it replaces, expression for expression or bit for bit.
+(iv) per velocity, the fingerprint's stored-order srepr, the interval functions' common
+subexpressions) is checked against the computation it replaces, expression for expression,
+bit for bit, or enclosure for enclosure.
 """
 
 import os
@@ -94,6 +95,44 @@ def test_remembered_atom_ranges_are_the_interval_functions_bit_for_bit():
         assert ranges(box).tolist() == want
         got = ranges(box)
         assert np.all(got[:, 0] <= got[:, 1])
+
+
+def test_interval_functions_with_common_subexpressions_enclose_as_without():
+    """interval_function evaluates shared subexpressions once (lambdify's cse): on the
+    paper arm's inverse dynamics along a sinusoidal reference and on a 3-link arm's M, every
+    interval contains the point values and agrees with the plain lambdify's to rounding."""
+    from sympy.printing.pycode import MpmathPrinter
+
+    t = sp.Symbol("t", real=True)
+    p = paper_2dof()
+    qd = [sp.sin(t / 2) + sp.cos(t) / 3, sp.Rational(1, 2) * sp.sin(t) ** 2]
+    sub = {**dict(zip(p.q, qd)), **dict(zip(p.qd, [sp.diff(e, t) for e in qd]))}
+    acc = [sp.diff(e, t, 2) for e in qd]
+    ID = list((sp.Matrix(p.M) * sp.Matrix(acc) + sp.Matrix(p.C) * sp.Matrix(
+        [sp.diff(e, t) for e in qd]) + sp.Matrix(p.g)).subs(sub))
+    arm = planar_arm([1.0, 0.7, 0.5], [0.3, 0.2, 0.4])
+    printer = MpmathPrinter({"fully_qualified_modules": False, "inline": True,
+                             "allow_unknown_functions": True,
+                             "user_functions": {k: k for k in B._IV_MODULES}, "order": "none"})
+    rng = np.random.default_rng(5)
+    for exprs, args in ((ID, [t]), (list(arm.M), list(arm.q))):
+        fast = B.interval_function(exprs, args)
+        plain = sp.lambdify(args, exprs, modules=[B._IV_MODULES, "mpmath"], printer=printer)
+        point = sp.lambdify(args, exprs, "math")
+        for _ in range(25):
+            a, b = rng.uniform(-2, 2, (2, len(args)))
+            box = np.column_stack([np.minimum(a, b), np.maximum(a, b)])
+            ivs = [iv.mpf([lo, hi]) for lo, hi in box]
+            got, want = fast(*ivs), plain(*ivs)
+            for g, w in zip(got, want, strict=True):
+                g, w = iv.mpf(g), iv.mpf(w)
+                scale = 1e-12 * max(1.0, float(abs(w).b))
+                assert abs(float(g.a) - float(w.a)) <= scale
+                assert abs(float(g.b) - float(w.b)) <= scale
+            for _ in range(4):
+                vals = point(*rng.uniform(box[:, 0], box[:, 1]))
+                assert all(float(iv.mpf(g).a) <= v <= float(iv.mpf(g).b)
+                           for g, v in zip(got, vals, strict=True))
 
 
 def test_skew_by_velocity_agrees_and_a_wrong_c_is_still_reported():
