@@ -345,22 +345,25 @@ def coriolis_slices(model: EulerLagrangeModel) -> list[sp.ImmutableMatrix]:
     Coriolis bound and the closed-loop certificate's forms all start from them (e.g.
     d(C(q, v) v)/dv = C(q, v) + [C_1 v, ..., C_n v] needs no further differentiation).
     The model stage keeps its own small cache (it may not import the numeric stage's)."""
+    return list(_slices_read(model)[0])
+
+
+def _slices_read(model: EulerLagrangeModel) -> tuple[list[sp.ImmutableMatrix], bool]:
+    """(C_k, read_off): read_off is True when the slices were read off C = sum_k qd_k C_k
+    with C_k free of qd (C's linearity in qd then holds by construction), False when they
+    came from dC/dqd_k."""
     key = model.fingerprint
     if key not in _SLICES:
         if len(_SLICES) >= 16:
-            oldest = next(iter(_SLICES))
-            _SLICES.pop(oldest)
-            _SLICES_READ_OFF.pop(oldest, None)
+            _SLICES.pop(next(iter(_SLICES)))
         slices = _linear_slices(sp.ImmutableMatrix(model.C), list(model.qd))
-        _SLICES_READ_OFF[key] = slices is not None
-        _SLICES[key] = slices if slices is not None else \
-            [sp.ImmutableMatrix(model.C.diff(v)) for v in model.qd]
-    return list(_SLICES[key])
+        _SLICES[key] = (slices, True) if slices is not None else \
+            ([sp.ImmutableMatrix(model.C.diff(v)) for v in model.qd], False)
+    return _SLICES[key]
 
 
-_SLICES: dict[str, list[sp.ImmutableMatrix]] = {}
-#: fingerprint -> True when the slices were read off C = sum_k qd_k C_k (C_k free of qd)
-_SLICES_READ_OFF: dict[str, bool] = {}
+#: fingerprint -> (C_k, read off C's terms): :func:`_slices_read`
+_SLICES: dict[str, tuple[list[sp.ImmutableMatrix], bool]] = {}
 
 
 def _linear_slices(C: sp.ImmutableMatrix, qd: list[sp.Symbol]
@@ -478,8 +481,8 @@ def skew_property(model: EulerLagrangeModel) -> tuple[bool, str]:
 def _skew_by_velocity(model: EulerLagrangeModel) -> str | None:
     """The method of the proof of (iv) by coefficients of qd (see :func:`skew_property`), or
     None when C is not read off as sum_k qd_k C_k or some coefficient is not proved zero."""
-    slices = coriolis_slices(model)
-    if not _SLICES_READ_OFF.get(model.fingerprint, False):
+    slices, read_off = _slices_read(model)
+    if not read_off:
         return None  # the slices came from diff: C's linearity in qd is not established here
     methods = set()
     for dMk, Ck in zip(model.mass_partials, slices, strict=True):

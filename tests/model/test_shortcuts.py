@@ -145,8 +145,8 @@ def test_skew_by_velocity_agrees_and_a_wrong_c_is_still_reported():
     q2, dq1 = p.q[1], p.qd[0]
     bad_C = sp.Matrix(p.C) + sp.Matrix([[0, sp.sin(q2) * dq1], [0, 0]])
     bad = EulerLagrangeModel.from_matrices(p.M, bad_C, p.g, p.q, p.qd, ranges=p.ranges)
-    assert P._SLICES_READ_OFF.get(bad.fingerprint) is None  # not read yet
-    assert P._skew_by_velocity(bad) is None and P._SLICES_READ_OFF[bad.fingerprint]
+    assert bad.fingerprint not in P._SLICES  # not read yet
+    assert P._skew_by_velocity(bad) is None and P._SLICES[bad.fingerprint][1]
     ok, method = P.skew_property(bad)
     assert ok is False and "Mdot - C - C^T has entry" in method
 
