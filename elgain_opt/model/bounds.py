@@ -81,8 +81,8 @@ _IV_MODULES = {"sin": iv.sin, "cos": iv.cos, "tan": iv.tan, "exp": iv.exp, "log"
                "sqrt": iv.sqrt, "mpf": iv.mpf, "pi": iv.pi, "Abs": abs}
 
 
-def interval_function(exprs: Sequence[sp.Expr], args: Sequence[sp.Symbol]
-                      ) -> Callable[..., list]:
+def interval_function(exprs: Sequence[sp.Expr], args: Sequence[sp.Symbol], *,
+                      cse: bool = True) -> Callable[..., list]:
     """Compile expressions for evaluation on mpmath intervals (outward-rounded).
 
     Printed with ``order='none'``: the terms of each sum and the factors of each product in
@@ -90,7 +90,8 @@ def interval_function(exprs: Sequence[sp.Expr], args: Sequence[sp.Symbol]
     planar arm's derivatives, ~2 of 5 s). The printed expression tree is the same up to the
     order of the operands of each n-ary + and *, and interval + and * are commutative and
     associative, so the enclosure is the same up to the outward rounding of the partial
-    results (each evaluation is sound whatever the order).
+    results (each evaluation is sound whatever the order). ``cse``: shared subexpressions
+    evaluated once (see below); False only to compare against.
     """
     from sympy.printing.pycode import MpmathPrinter
 
@@ -100,13 +101,14 @@ def interval_function(exprs: Sequence[sp.Expr], args: Sequence[sp.Symbol]
                              "user_functions": {k: k for k in _IV_MODULES}, "order": "none"})
     # docstring_limit=0: lambdify would otherwise print every expression again (str, its
     # terms sorted) only for the function's docstring, ~0.1 s of the 7-link arm's compiles.
-    # cse=True: a subexpression shared by several terms (sin(0.5 t) and its powers in the
-    # reference's inverse dynamics) is evaluated once per call and its interval reused; each
-    # use then encloses it exactly as its own evaluation would, so the result is still an
-    # interval evaluation of the same expressions (sound), and Python's per-operation cost
-    # on mpmath intervals is paid once: the paper reference's bounds 2.0 s -> 0.8 s
+    # cse (the default; False only to compare): a subexpression shared by several terms
+    # (sin(0.5 t) and its powers in the reference's inverse dynamics) is evaluated once per
+    # call and its interval reused; each use then encloses it exactly as its own evaluation
+    # would, so the result is still an interval evaluation of the same expressions (sound),
+    # and Python's per-operation cost on mpmath intervals is paid once: the paper
+    # reference's bounds 2.0 s -> 0.8 s
     return sp.lambdify(list(args), list(exprs), modules=[_IV_MODULES, "mpmath"],
-                       printer=printer, docstring_limit=0, cse=True)
+                       printer=printer, docstring_limit=0, cse=cse)
 
 
 def trig_affine_decomposition(M: sp.Matrix, q: Sequence[sp.Symbol]

@@ -100,9 +100,7 @@ def test_remembered_atom_ranges_are_the_interval_functions_bit_for_bit():
 def test_interval_functions_with_common_subexpressions_enclose_as_without():
     """interval_function evaluates shared subexpressions once (lambdify's cse): on the
     paper arm's inverse dynamics along a sinusoidal reference and on a 3-link arm's M, every
-    interval contains the point values and agrees with the plain lambdify's to rounding."""
-    from sympy.printing.pycode import MpmathPrinter
-
+    interval contains the point values and agrees with the one without cse to rounding."""
     t = sp.Symbol("t", real=True)
     p = paper_2dof()
     qd = [sp.sin(t / 2) + sp.cos(t) / 3, sp.Rational(1, 2) * sp.sin(t) ** 2]
@@ -111,13 +109,10 @@ def test_interval_functions_with_common_subexpressions_enclose_as_without():
     ID = list((sp.Matrix(p.M) * sp.Matrix(acc) + sp.Matrix(p.C) * sp.Matrix(
         [sp.diff(e, t) for e in qd]) + sp.Matrix(p.g)).subs(sub))
     arm = planar_arm([1.0, 0.7, 0.5], [0.3, 0.2, 0.4])
-    printer = MpmathPrinter({"fully_qualified_modules": False, "inline": True,
-                             "allow_unknown_functions": True,
-                             "user_functions": {k: k for k in B._IV_MODULES}, "order": "none"})
     rng = np.random.default_rng(5)
     for exprs, args in ((ID, [t]), (list(arm.M), list(arm.q))):
         fast = B.interval_function(exprs, args)
-        plain = sp.lambdify(args, exprs, modules=[B._IV_MODULES, "mpmath"], printer=printer)
+        plain = B.interval_function(exprs, args, cse=False)
         point = sp.lambdify(args, exprs, "math")
         for _ in range(25):
             a, b = rng.uniform(-2, 2, (2, len(args)))
