@@ -7,9 +7,10 @@ re-proved in rational arithmetic. Both are deterministic functions of their inpu
 second ``elgain design`` of the same specification need not redo them. This module keeps
 
 * certificates: ``cache_dir() / "certificates" / <key>.json``, the result's JSON
-  (:meth:`ClosedLoopResult.to_dict`) rebuilt into a :class:`ClosedLoopResult`; only a result
-  whose exact rational re-check passed when it was made (``exact_verified``) is stored or
-  returned;
+  (:meth:`ClosedLoopResult.to_dict`) rebuilt into a :class:`ClosedLoopResult`; a ``proved``
+  or ``disproved`` result only if its exact rational re-check passed when it was made
+  (``exact_verified``), a ``not_proved`` one always (it claims nothing; keeping it spares a
+  second design the same failed SDPs);
 * reference bounds: ``cache_dir() / "reference_bounds" / <key>.json``
   (:meth:`ReferenceBounds.to_dict`);
 * SDP solver outputs: ``cache_dir() / "sdp" / <key>.json`` -- the margins of Theorems 1-2 and
@@ -275,13 +276,25 @@ def cached_reference_bounds(model: EulerLagrangeModel, reference: Any, horizon: 
     return rb
 
 
+def _claims_only_what_it_checked(d: dict[str, Any]) -> bool:
+    """Whether a closed-loop outcome may be kept and returned: ``proved`` and ``disproved``
+    only with their exact re-check passed; ``not_proved`` always, since it claims nothing (a
+    design that tries the same gains again would only re-run the same SDPs to the same
+    failure -- the ``bound`` objective's own minimiser costs 15 vertex solves)."""
+    status = d.get("status")
+    if status == "not_proved":
+        return True
+    return status in ("proved", "disproved") and d.get("exact_verified") is True
+
+
 def cached_closed_loop(g: PIDGains, model: EulerLagrangeModel, *, reference: Any,
                        disturbance_bound: float, dt: float | None, noise: NoiseBound | None,
                        horizon: float | None, compute: Callable[[], ClosedLoopResult],
                        reference_key: list | None = None) -> ClosedLoopResult:
-    """``compute()`` (the closed-loop certificate of these inputs), from the disk cache when an
-    exactly verified record of the same inputs made by the same code exists
-    (``reference_key`` as for :func:`cached_reference_bounds`).
+    """``compute()`` (the closed-loop certificate of these inputs), from the disk cache when a
+    record of the same inputs made by the same code exists: an exactly verified ``proved`` or
+    ``disproved``, or a ``not_proved`` (``reference_key`` as for
+    :func:`cached_reference_bounds`).
 
     A hit's ``timings`` are ``{"cache_load": seconds}``; everything else is the record's.
     """
@@ -306,13 +319,13 @@ def cached_closed_loop(g: PIDGains, model: EulerLagrangeModel, *, reference: Any
         return compute()
     key = _digest("closed_loop", parts)
     found = _read("certificates", key)
-    if found is not None and found.get("exact_verified") is True:
+    if found is not None and _claims_only_what_it_checked(found):
         try:
             return result_from_dict(found, {"cache_load": time.perf_counter() - t0})
         except Exception:  # a record that does not rebuild: recompute
             pass
     res = compute()
-    if res.exact_verified:
+    if _claims_only_what_it_checked(res.to_dict()):
         value = _round_trips(res.to_dict(), result_from_dict)
         if value is not None:
             _write("certificates", key, value)

@@ -11,7 +11,7 @@ import sympy as sp
 
 import elgain_opt as eo
 from elgain_opt.certify import cache, certificate
-from elgain_opt.certify.closed_loop import closed_loop_certificate
+from elgain_opt.certify.closed_loop import Status, closed_loop_certificate
 from elgain_opt.certify.reference import NoiseBound, reference_bounds
 from elgain_opt.numeric.cache import clear_cache
 from elgain_opt.simulate.signals import ExpressionReference
@@ -129,12 +129,31 @@ def test_a_code_change_misses(paper, regulation_result, monkeypatch):
     assert c.calls == 2
 
 
-def test_only_exactly_verified_results_are_kept(paper, regulation_result):
-    c = Counter(dataclasses.replace(regulation_result, exact_verified=False))
+@pytest.mark.parametrize("status", [Status.PROVED, Status.DISPROVED])
+def test_a_claim_is_kept_only_when_exactly_verified(paper, regulation_result, status):
+    c = Counter(dataclasses.replace(regulation_result, status=status, exact_verified=False))
     _cached(c, paper)
     _cached(c, paper)
     assert c.calls == 2
     assert not list((cache.record_path("certificates", "x").parent).glob("*.json"))
+
+
+def test_a_not_proved_outcome_is_kept_since_it_claims_nothing(paper, regulation_result):
+    """A design that tries the same gains twice (the ``bound`` objective's own minimiser, in
+    every cold ``elgain design --objective bound``) reads the failure back instead of
+    re-running its SDPs; the record says not_proved, names what failed, and bounds nothing."""
+    failed = dataclasses.replace(regulation_result, status=Status.NOT_PROVED, bounds=None,
+                                 region=None, exact_verified=False,
+                                 failed="the LMI is infeasible for every decay rate tried",
+                                 failed_by=None)
+    c = Counter(failed)
+    first = _cached(c, paper)
+    clear_cache(disk=False)
+    again = _cached(c, paper)
+    assert c.calls == 1
+    _same(first, again)
+    assert again.status is Status.NOT_PROVED and not again.proved and again.bounds is None
+    assert again.failed == failed.failed and set(again.timings) == {"cache_load"}
 
 
 @pytest.mark.parametrize("garbage", [b"", b"{not json", b'{"format": 1, "key": "wrong"}',
