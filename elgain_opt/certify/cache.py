@@ -41,13 +41,14 @@ empties it with the compiled code.
 
 from __future__ import annotations
 
+import contextlib
 import functools
 import hashlib
 import json
 import math
 import os
 import time
-from collections.abc import Callable
+from collections.abc import Callable, Iterator
 from pathlib import Path
 from typing import TYPE_CHECKING, Any
 
@@ -184,6 +185,39 @@ def _write(kind: str, key: str, value: dict[str, Any]) -> None:
         pass
 
 
+@contextlib.contextmanager
+def _computing(kind: str, key: str) -> Iterator[None]:
+    """Hold an exclusive lock on ``key``'s record while it is computed, so that a second
+    process (or thread) asking for the same record at once waits for the first's and reads it
+    instead of repeating minutes of SDPs -- parallel designs of one specification, the test
+    suite's workers. The operating system releases the lock if its holder dies. Where no lock
+    can be taken (no ``fcntl``, as on Windows; a read-only cache; a file system without
+    ``flock``) nothing is held and the record is computed as without the lock.
+
+    A record's lock is only ever taken inside another kind's (a certificate computes its
+    reference's bounds, never the reverse), so two holders cannot wait on each other."""
+    try:
+        import fcntl
+    except ImportError:
+        yield
+        return
+    handle = None
+    try:
+        path = record_path(kind, key).with_suffix(".lock")
+        path.parent.mkdir(parents=True, exist_ok=True)
+        handle = open(path, "a")  # closed below, which releases the lock
+        fcntl.flock(handle, fcntl.LOCK_EX)
+    except OSError:
+        if handle is not None:
+            handle.close()
+        handle = None
+    try:
+        yield
+    finally:
+        if handle is not None:
+            handle.close()
+
+
 # ---- rebuilding ---------------------------------------------------------------------------------
 
 def _tuple(v: Any) -> tuple:
@@ -263,17 +297,28 @@ def cached_reference_bounds(model: EulerLagrangeModel, reference: Any, horizon: 
     if not cache_enabled() or ref_key is None or ref_key[0] not in ("pieces", "code"):
         return compute()
     key = _digest("reference_bounds", [_model_key(model), ref_key, _num(horizon)])
+    found = _bounds_hit(key)
+    if found is not None:
+        return found
+    with _computing("reference_bounds", key):
+        found = _bounds_hit(key)  # made by another process while this one waited
+        if found is not None:
+            return found
+        rb = compute()
+        value = _round_trips(rb.to_dict(), bounds_from_dict)
+        if value is not None:
+            _write("reference_bounds", key, value)
+    return rb
+
+
+def _bounds_hit(key: str) -> ReferenceBounds | None:
     found = _read("reference_bounds", key)
     if found is not None:
         try:
             return bounds_from_dict(found)
         except Exception:  # a record that does not rebuild: recompute
             pass
-    rb = compute()
-    value = _round_trips(rb.to_dict(), bounds_from_dict)
-    if value is not None:
-        _write("reference_bounds", key, value)
-    return rb
+    return None
 
 
 def _claims_only_what_it_checked(d: dict[str, Any]) -> bool:
@@ -318,18 +363,29 @@ def cached_closed_loop(g: PIDGains, model: EulerLagrangeModel, *, reference: Any
     if ref_key is None or not math.isfinite(D):
         return compute()
     key = _digest("closed_loop", parts)
+    found = _certificate_hit(key, t0)
+    if found is not None:
+        return found
+    with _computing("certificates", key):
+        found = _certificate_hit(key, t0)  # made by another process while this one waited
+        if found is not None:
+            return found
+        res = compute()
+        if _claims_only_what_it_checked(res.to_dict()):
+            value = _round_trips(res.to_dict(), result_from_dict)
+            if value is not None:
+                _write("certificates", key, value)
+    return res
+
+
+def _certificate_hit(key: str, t0: float) -> ClosedLoopResult | None:
     found = _read("certificates", key)
     if found is not None and _claims_only_what_it_checked(found):
         try:
             return result_from_dict(found, {"cache_load": time.perf_counter() - t0})
         except Exception:  # a record that does not rebuild: recompute
             pass
-    res = compute()
-    if _claims_only_what_it_checked(res.to_dict()):
-        value = _round_trips(res.to_dict(), result_from_dict)
-        if value is not None:
-            _write("certificates", key, value)
-    return res
+    return None
 
 
 # ---- solver outputs -----------------------------------------------------------------------------

@@ -5,6 +5,8 @@ from __future__ import annotations
 
 import dataclasses
 import json
+import threading
+import time
 
 import pytest
 import sympy as sp
@@ -154,6 +156,34 @@ def test_a_not_proved_outcome_is_kept_since_it_claims_nothing(paper, regulation_
     _same(first, again)
     assert again.status is Status.NOT_PROVED and not again.proved and again.bounds is None
     assert again.failed == failed.failed and set(again.timings) == {"cache_load"}
+
+
+def test_two_asking_at_once_compute_once(paper, regulation_result):
+    """Two threads (each with its own lock handle, as two processes would have) ask for the
+    same certificate at once: the first computes it, the second waits for its record and
+    reads it, instead of computing it again."""
+    started = threading.Barrier(2)
+    calls = []
+
+    def slow():
+        calls.append(1)
+        time.sleep(0.5)
+        return regulation_result
+
+    out = []
+
+    def ask():
+        started.wait()
+        out.append(_cached(slow, paper))
+
+    threads = [threading.Thread(target=ask) for _ in range(2)]
+    for t in threads:
+        t.start()
+    for t in threads:
+        t.join()
+    assert len(calls) == 1 and len(out) == 2
+    _same(out[0], out[1])
+    assert sum(set(r.timings) == {"cache_load"} for r in out) == 1
 
 
 @pytest.mark.parametrize("garbage", [b"", b"{not json", b'{"format": 1, "key": "wrong"}',

@@ -16,7 +16,7 @@ from hypothesis import given, settings
 from hypothesis import strategies as st
 
 import elgain_opt as eo
-from elgain_opt.certify.certificate import PAPER_REFERENCE
+from elgain_opt.certify.certificate import PAPER_REFERENCE, closed_loop_step
 from elgain_opt.certify.closed_loop import (
     Status,
     closed_loop_certificate,
@@ -37,10 +37,19 @@ def paper():
 
 
 def _cert(model, gains, **kw):
+    """The certificate of these gains in the README's scenario unless told otherwise -- through
+    the disk cache the package itself uses (``closed_loop_step``), so the suite computes each
+    of the paper arm's certificates once, whether this file, the reproduction or notebook 01
+    asks first (tests/certify/test_cache.py: a hit is the same certificate, and only what the
+    same code computed); the per-joint form, which that step does not choose, directly."""
     kw.setdefault("reference", PAPER_REFERENCE)
     kw.setdefault("disturbance_bound", D_BOUND)
     kw.setdefault("dt", DT)
-    return closed_loop_certificate(eo.PIDGains(*gains), model, **kw)
+    if "decoupled" in kw:
+        return closed_loop_certificate(eo.PIDGains(*gains), model, **kw)
+    return closed_loop_step(eo.PIDGains(*gains), model, kw["reference"],
+                            kw["disturbance_bound"], kw["dt"], kw.get("noise"),
+                            kw.get("horizon"))
 
 
 @pytest.fixture(scope="module")
