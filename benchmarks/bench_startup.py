@@ -9,7 +9,9 @@ Each figure is a fresh interpreter (what a user waits for):
   compile cache and the certificate cache, :mod:`elgain_opt.certify.cache`), then with both
   warm: wall time, best of 5 (the machine is shared: the load average is reported), with
   ``--json`` and with ``--out`` (plot and files), and where its imports go (the top-level
-  packages by their own import time, from ``-X importtime``, and the five slowest modules).
+  packages by their own import time, from ``-X importtime``, and the five slowest modules);
+* ``elgain design --objective bound``: a first run (its failed proof of the bound's own
+  minimiser computed) and a second (that failure read from the certificate cache).
 
 The children run with Python's bytecode cache on (``PYTHONPYCACHEPREFIX`` in the temporary
 directory, ``PYTHONDONTWRITEBYTECODE`` removed), as an installed package runs; one more row
@@ -81,6 +83,11 @@ def run() -> dict:
         mods: dict[str, float] = {}
         t_imp, per = _import_time("import elgain_opt.cli as c; c.main(['design', '--json'])",
                                   env, mods)
+        # the bound objective first tries to prove its own minimiser, and fails: the first
+        # run pays that; a second reads the failure back (a not_proved outcome is cached)
+        bound = [*design, "--objective", "bound"]
+        t_bound_first = _wall(bound, env, repeat=1)
+        t_bound = _wall(bound, env, repeat=3)
         load = os.getloadavg()
     rows += [
         ["import elgain_opt", f"{t_pkg * 1e3:.0f} ms", "imports (-X importtime, cumulative)"],
@@ -97,6 +104,13 @@ def run() -> dict:
          "run, copied from the figure cache by the others)"],
         ["elgain design --json, PYTHONDONTWRITEBYTECODE=1", f"{t_nobc:.2f} s",
          "one run: every module of the package compiled from source"],
+        ["elgain design --objective bound --json (first)", f"{t_bound_first:.2f} s",
+         "one run after the rows above (compile cache warm): it tries, and fails, to prove the "
+         "bound's own minimiser (15 vertex SDPs), then proves the paper start it returns"],
+        ["elgain design --objective bound --json (second)", f"{t_bound:.2f} s",
+         f"best of 3: the failed attempt is read from the certificate cache, "
+         f"{t_bound_first / t_bound:.0f}x faster than the first run (before a not_proved "
+         f"outcome was kept, every run repeated it)"],
     ]
     top = sorted(per.items(), key=lambda kv: -kv[1])[:8]
     slow = sorted(mods.items(), key=lambda kv: -kv[1])[:5]
