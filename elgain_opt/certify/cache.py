@@ -194,8 +194,8 @@ def _computing(kind: str, key: str) -> Iterator[None]:
     can be taken (no ``fcntl``, as on Windows; a read-only cache; a file system without
     ``flock``) nothing is held and the record is computed as without the lock.
 
-    A record's lock is only ever taken inside another kind's (a certificate computes its
-    reference's bounds, never the reverse), so two holders cannot wait on each other."""
+    Locks nest in one order only -- a certificate's computation may take its reference's
+    bounds' lock, never the reverse -- so two holders cannot wait on each other."""
     try:
         import fcntl
     except ImportError:
@@ -216,6 +216,26 @@ def _computing(kind: str, key: str) -> Iterator[None]:
     finally:
         if handle is not None:
             handle.close()
+
+
+def _once(kind: str, key: str, load: Callable[[dict[str, Any] | None], Any],
+          compute: Callable[[], Any], record: Callable[[Any], dict[str, Any] | None]) -> Any:
+    """The result rebuilt from ``key``'s record (``load`` gives None for a missing or unusable
+    one), else ``compute()`` under the record's lock -- reading it again once the lock is
+    held, since another process may have written it meanwhile -- recorded as ``record``
+    (None: not kept)."""
+    found = load(_read(kind, key))
+    if found is not None:
+        return found
+    with _computing(kind, key):
+        found = load(_read(kind, key))  # made by another process while this one waited
+        if found is not None:
+            return found
+        result = compute()
+        value = record(result)
+        if value is not None:
+            _write(kind, key, value)
+    return result
 
 
 # ---- rebuilding ---------------------------------------------------------------------------------
@@ -297,28 +317,18 @@ def cached_reference_bounds(model: EulerLagrangeModel, reference: Any, horizon: 
     if not cache_enabled() or ref_key is None or ref_key[0] not in ("pieces", "code"):
         return compute()
     key = _digest("reference_bounds", [_model_key(model), ref_key, _num(horizon)])
-    found = _bounds_hit(key)
-    if found is not None:
-        return found
-    with _computing("reference_bounds", key):
-        found = _bounds_hit(key)  # made by another process while this one waited
-        if found is not None:
-            return found
-        rb = compute()
-        value = _round_trips(rb.to_dict(), bounds_from_dict)
-        if value is not None:
-            _write("reference_bounds", key, value)
-    return rb
+    return _once("reference_bounds", key, lambda d: _rebuilt(d, bounds_from_dict), compute,
+                 lambda rb: _round_trips(rb.to_dict(), bounds_from_dict))
 
 
-def _bounds_hit(key: str) -> ReferenceBounds | None:
-    found = _read("reference_bounds", key)
-    if found is not None:
-        try:
-            return bounds_from_dict(found)
-        except Exception:  # a record that does not rebuild: recompute
-            pass
-    return None
+def _rebuilt(d: dict[str, Any] | None, rebuild: Callable[[dict], Any]) -> Any:
+    """``rebuild(d)``, or None for no record or one that does not rebuild (recomputed)."""
+    if d is None:
+        return None
+    try:
+        return rebuild(d)
+    except Exception:
+        return None
 
 
 def _claims_only_what_it_checked(d: dict[str, Any]) -> bool:
@@ -363,29 +373,18 @@ def cached_closed_loop(g: PIDGains, model: EulerLagrangeModel, *, reference: Any
     if ref_key is None or not math.isfinite(D):
         return compute()
     key = _digest("closed_loop", parts)
-    found = _certificate_hit(key, t0)
-    if found is not None:
-        return found
-    with _computing("certificates", key):
-        found = _certificate_hit(key, t0)  # made by another process while this one waited
-        if found is not None:
-            return found
-        res = compute()
-        if _claims_only_what_it_checked(res.to_dict()):
-            value = _round_trips(res.to_dict(), result_from_dict)
-            if value is not None:
-                _write("certificates", key, value)
-    return res
 
+    def load(d: dict[str, Any] | None) -> ClosedLoopResult | None:
+        if d is None or not _claims_only_what_it_checked(d):
+            return None
+        return _rebuilt(d, lambda d: result_from_dict(d, {"cache_load":
+                                                          time.perf_counter() - t0}))
 
-def _certificate_hit(key: str, t0: float) -> ClosedLoopResult | None:
-    found = _read("certificates", key)
-    if found is not None and _claims_only_what_it_checked(found):
-        try:
-            return result_from_dict(found, {"cache_load": time.perf_counter() - t0})
-        except Exception:  # a record that does not rebuild: recompute
-            pass
-    return None
+    def record(res: ClosedLoopResult) -> dict[str, Any] | None:
+        d = res.to_dict()
+        return _round_trips(d, result_from_dict) if _claims_only_what_it_checked(d) else None
+
+    return _once("certificates", key, load, compute, record)
 
 
 # ---- solver outputs -----------------------------------------------------------------------------
