@@ -220,6 +220,51 @@ def _entrywise_inverse_dynamics(lc: LoopConstants, qd_joint: np.ndarray, Q: np.n
     return ID, dID, ID0.tolist()
 
 
+#: A chain's inverse dynamics along q_d are bounded on slices of about this many seconds
+#: (at most _MAX_SLICES a piece): over a slice the reference's box and speeds are small, so the
+#: entrywise sums of :func:`_entrywise_inverse_dynamics` lose less to joints that do not peak
+#: together. On examples/arm7_real.toml (8 s, 8 slices) sup|ID_2'| drops from 27.6 to 14.3
+#: N m/s (sampled: 8.9), for about 0.8 s a slice.
+_SLICE_SECONDS = 1.0
+_MAX_SLICES = 8
+
+
+def _sliced_inverse_dynamics(model: EulerLagrangeModel, t: sp.Symbol, pieces: list,
+                             start: list[list[float]] | None
+                             ) -> tuple[np.ndarray, np.ndarray, list[float] | None]:
+    """Per-joint sup|ID_k|, sup|ID_k'| and |ID_k(0)| of a chain, slice by slice.
+
+    Each piece is cut into slices; on each, the reference's box (interval arithmetic on its
+    pieces), its per-joint speeds and the 2-norms of its derivatives bound the entrywise sums
+    of :func:`_entrywise_inverse_dynamics` with the chain's constants over that slice's box
+    (:func:`loop_constants`); the largest over the slices bounds the whole reference. |ID(0)|
+    uses the constants over the box that encloses q_d(0) alone (a point, up to rounding).
+    Each result is a sound upper bound on its own; the caller keeps the smaller of it and the
+    whole box's.
+    """
+    n = model.n
+    IDj, dIDj = np.zeros(n), np.zeros(n)
+    ID0 = None
+    for t0, t1, ex in pieces:
+        d1 = [sp.diff(e, t) for e in ex]
+        d2 = [sp.diff(e, t) for e in d1]
+        d3 = [sp.diff(e, t) for e in d2]
+        k = max(1, min(_MAX_SLICES, math.ceil((t1 - t0) / _SLICE_SECONDS)))
+        for u, w in itertools.pairwise(np.linspace(t0, t1, k + 1)):
+            box = np.array([_range(e, t, u, w, pieces=4) for e in ex])
+            qdj = np.array([_piece_sup([e], t, u, w, _lmax) for e in d1])
+            Q = np.array([_piece_sup(dd, t, u, w, _l2) for dd in (d1, d2, d3)])
+            slice_id, slice_did, _ = _entrywise_inverse_dynamics(
+                loop_constants(model, box), qdj, Q, [0.0] * n, [0.0] * n)
+            IDj, dIDj = np.maximum(IDj, slice_id), np.maximum(dIDj, slice_did)
+        if t0 == 0 and start is not None:
+            point = np.array([_range(e, t, 0.0, 0.0, pieces=1) for e in ex])
+            lc0 = loop_constants(model, point)
+            if lc0.entry_bounds is not None and lc0.per_joint:
+                ID0 = _entrywise_inverse_dynamics(lc0, np.zeros(n), np.zeros(3), *start)[2]
+    return IDj, dIDj, ID0
+
+
 def reference_bounds(model: EulerLagrangeModel, reference: Any = None, *,
                      constants: LoopConstants | None = None,
                      inertia_upper: float | None = None,
@@ -258,6 +303,7 @@ def reference_bounds(model: EulerLagrangeModel, reference: Any = None, *,
     dIDj = np.zeros(n)
     ID0 = None
     start = None
+    sliced = False
     if symbolic:
         q, qd = list(model.q), list(model.qd)
         Mx, Cx, gx = sp.Matrix(model.M), sp.Matrix(model.C), sp.Matrix(model.g)
@@ -291,15 +337,23 @@ def reference_bounds(model: EulerLagrangeModel, reference: Any = None, *,
         dID = (m_hi * Q[2] + (lc.L_M + 2 * lc.c_star) * Q[0] * Q[1] + lc.L_C * Q[0] ** 3
                + lc.L_g * Q[0])
         if lc.entry_bounds is not None and lc.per_joint and start is not None:
-            IDj_e, dIDj, ID0_e = _entrywise_inverse_dynamics(lc, qdj, Q, *start)
-            IDj, dID, ID0 = np.minimum(IDj, IDj_e), min(dID, float(np.linalg.norm(dIDj))), ID0_e
+            IDj_e, dIDj, ID0 = _entrywise_inverse_dynamics(lc, qdj, Q, *start)
+            IDj = np.minimum(IDj, IDj_e)
+            if getattr(model, "chain", None) is not None:
+                IDj_s, dIDj_s, ID0_s = _sliced_inverse_dynamics(model, t, pieces, start)
+                IDj, dIDj = np.minimum(IDj, IDj_s), np.minimum(dIDj, dIDj_s)
+                if ID0_s is not None:
+                    ID0 = np.minimum(ID0, ID0_s).tolist()
+                sliced = True
+            dID = min(dID, float(np.linalg.norm(dIDj)))
     if ID0 is None:
         ID0 = list(IDj)
     per_entry = not symbolic and dIDj.any()
     how = ("interval arithmetic on the exact pieces of q_d and their derivatives"
            + (" and on the inverse dynamics along them" if symbolic else
               "; inverse dynamics from the entrywise bounds of M, G, dM/dq and the Christoffel "
-              "symbols over q_d's box" if per_entry else
+              "symbols over q_d's box" + (", and over the box of each slice of the reference "
+                                          "and of q_d(0)" if sliced else "") if per_entry else
               "; inverse dynamics from the structural constants"))
     return ReferenceBounds(tuple(zip(lo.tolist(), hi.tolist(), strict=True)),
                            tuple(_up(v) for v in qdj), *(_up(v) for v in Q),

@@ -150,9 +150,10 @@ def test_direct_clarabel_matches_the_cvxpy_form_decoupled(heavy7, direct_and_cvx
     assert pb.joint is not None and np.any(pb.phi0 > 0)  # the per-joint terms and V(0) rows
     direct, via_cvxpy = direct_and_cvxpy(pb)
     # the direct optimum may be lower: cvxpy's Clarabel (Ruiz equilibration on) stalls above it
-    # (here 11 %, its V(0) row not tight); every constraint of the direct solution is then
-    # checked in floating point below, so a lower t is not a missing constraint
-    assert 0.85 * via_cvxpy["t"] <= direct["t"] <= via_cvxpy["t"] * (1 + 1e-2)
+    # (here 16 %, its V(0) row not tight; 11 % before the reference's |ID(0)| was bounded at
+    # q_d(0) itself); every constraint of the direct solution is then checked in floating
+    # point below, so a lower t is not a missing constraint
+    assert 0.8 * via_cvxpy["t"] <= direct["t"] <= via_cvxpy["t"] * (1 + 1e-2)
     th = direct["theta"]
     assert np.linalg.eigvalsh(direct["Pi"]).min() > 0
     from elgain_opt.certify.loop_lmi import _input_bounds, _problem_joint_terms
@@ -175,9 +176,10 @@ def test_direct_clarabel_matches_the_cvxpy_form_decoupled(heavy7, direct_and_cvx
 
 def test_entrywise_inverse_dynamics_bounds_contain_the_sampled_ones(arm7):
     """A chain's per-joint bounds of ID = M qdd_d + C qd_d + g along a reference (from the
-    entrywise bounds of M, G, dM/dq and the Christoffel symbols over q_d's box): sampled ID,
-    ID' (finite differences, 1 ms) and ID(0) stay inside, and they are well below the
-    structural formula (which they replace where tighter)."""
+    entrywise bounds of M, G, dM/dq and the Christoffel symbols over q_d's box and over each
+    slice of the reference's time, and at q_d(0)): sampled ID, ID' (finite differences, 1 ms)
+    and ID(0) stay inside, they are well below the structural formula (which they replace
+    where tighter), and within a factor 2 of the sampled ones."""
     import elgain_opt.certify.closed_loop as cl
     from elgain_opt.certify.reference import reference_bounds
 
@@ -196,3 +198,9 @@ def test_entrywise_inverse_dynamics_bounds_contain_the_sampled_ones(arm7):
     assert np.all(np.abs(dID).max(axis=0) <= np.array(rb.dID_joint))
     assert np.linalg.norm(dID, axis=1).max() <= rb.dID
     assert np.all(np.abs(ID[0]) <= np.array(rb.ID0))
+    # ... and close to them: over the whole box, joint 2's sup|ID'| bound was 3.1x the sampled
+    # one and |ID(0)| 2.7x; slice by slice (and at the point q_d(0)) 1.6x and 1.02x
+    assert "each slice" in rb.method
+    assert rb.dID_joint[1] <= 2 * np.abs(dID[:, 1]).max()
+    assert rb.dID <= 2 * np.linalg.norm(dID, axis=1).max()
+    assert np.all(np.array(rb.ID0) <= 1.05 * np.abs(ID[0]) + 0.01)
