@@ -1,6 +1,6 @@
 """Why the closed-loop certificate does not prove arm7_real's design (issue 14): figures.
 
-    python benchmarks/diag_arm7_closed_loop.py [GAINS.json]
+    python benchmarks/diag_arm7_closed_loop.py [GAINS.json] [--scan]
 
 (default gains: those `elgain design examples/arm7_real.toml` returns). Prints
 
@@ -28,7 +28,12 @@
    sound (16, 128, 512 sub-boxes) and sampled: negative means a coupled form that sees M
    through entrywise intervals cannot work, whatever its LMI (it must keep M's correlation
    over the box); and the same for the polytopes of the chain's first-order Taylor models
-   per sub-box plus their remainders, the correlation-keeping description the bounds have.
+   per sub-box plus their remainders, the correlation-keeping description the bounds have;
+9. (``--scan`` only) the certificate at the design's K_P for a grid of K_I and alpha1 (each
+   joint's K_I the same): whether any nearby gains are proved, and what stops each. A larger
+   K_I shrinks the integrator's shift phi = ID / (alpha K_I) and its drift p = phi'; the
+   outcomes are not monotone in either gain (each is one SDP's float solution, then its
+   exact re-check).
 """
 
 from __future__ import annotations
@@ -88,6 +93,8 @@ def sampled_constants(model, box, n_points=3000, seed=0) -> LoopConstants:
 
 
 def main(argv: list[str]) -> None:
+    scan = "--scan" in argv
+    argv = [a for a in argv if a != "--scan"]
     gains = eo.gains.as_gains(argv[0] if argv else DESIGNED)
     p = prepare(eo.PerformanceSpec.from_toml(eo.example_path("arm7_real.toml")))
     sc = proof_scenario(p)
@@ -121,6 +128,7 @@ def main(argv: list[str]) -> None:
     rb_s = reference_bounds(model, sc.reference, horizon=sc.horizon, constants=sampled,
                             inertia_upper=float(np.max([hi for _, hi in sampled.M_diag])) * 1.2)
     c = cl.closed_loop_certificate(gains, model, **{**kw, "reference": rb_s})
+    del lm.constants  # the loop model is shared (memoized): back to the sound constants
     print(f"3. SAMPLED constants (unsound): {c.summary()}")
     # 4. one joint, nominal inertia, no sectors
     n = model.n
@@ -197,6 +205,20 @@ def main(argv: list[str]) -> None:
               f"at that region the hold's input is bounded by |nu| <= {co1.U[2]:.1f} N m "
               f"(alpha dt / m_* = {alpha * sc.dt / 0.1:.2f})")
     interval_inertia(model, np.array(rb.box))
+    if scan:
+        gain_scan(gains, model, kw)
+
+
+def gain_scan(gains, model, kw: dict) -> None:
+    """9. The certificate over a grid of (K_I, alpha1) at the given K_P and alpha0."""
+    print(f"9. certificate at K_P = {np.round(gains.kp, 2).tolist()}, alpha0 = {gains.alpha0:g}:")
+    for ki in (6.9, 20.0, 40.0, 60.0, 80.0):
+        for a1 in (34.0, 60.0):
+            g = eo.PIDGains(list(gains.kp), [ki] * len(gains.kp), gains.alpha0, a1)
+            t0 = time.perf_counter()
+            c = cl.closed_loop_certificate(g, model, **kw)
+            print(f"   K_I = {ki:4g}, alpha1 = {a1:3g}: {c.summary()} "
+                  f"({time.perf_counter() - t0:.1f} s)", flush=True)
 
 
 def rohn_min_eig(centre: np.ndarray, radius: np.ndarray) -> float:
