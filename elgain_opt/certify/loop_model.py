@@ -32,8 +32,12 @@ from ..model.properties import (
 #: their large SymPy derivatives is slow), instead of per region box.
 SMALL_MODEL = 3
 #: Chains without SymPy terms: the constants are bounded over the box widened by this much
-#: [rad or m] (at least), so the region's fixed point rarely needs a new bound.
+#: [rad or m] (at least) and rounded outward to multiples of it, so the region's fixed point
+#: rarely needs a new bound, and the box a request gets depends on that request alone.
 CHAIN_BOX_PAD = 0.05
+#: How many chain boxes a loop model keeps (each a pure function of its key: dropping one
+#: only costs its recomputation).
+_CHAIN_BOXES = 16
 #: More vertices than this switch the LMI to its decoupled (per-joint) form.
 MAX_VERTICES = 64
 
@@ -100,7 +104,7 @@ class _LoopModel:
         self.model = model
         self.n = model.n
         self._global: LoopConstants | None = None
-        self._box_cache: tuple[np.ndarray, LoopConstants] | None = None
+        self._boxes: dict[tuple, LoopConstants] = {}
         self.symbolic = not numeric_only(model)
         self.ranges = model.ranges_float
         if self.symbolic:
@@ -136,9 +140,12 @@ class _LoopModel:
     def constants(self, box: np.ndarray) -> LoopConstants:
         """Over ``box`` for small models; over the ranges (computed once) for large SymPy
         ones; for chains without SymPy terms over a box containing ``box`` (interval bounds
-        on the chain's Jacobian formula, :func:`loop_constants` with a box), recomputed only
-        when ``box`` leaves the last one (which is widened by a tenth of its width, at least
-        CHAIN_BOX_PAD)."""
+        on the chain's Jacobian formula, :func:`loop_constants` with a box): ``box`` widened
+        by a tenth of its width, at least CHAIN_BOX_PAD, rounded outward to multiples of
+        CHAIN_BOX_PAD and clipped to the ranges. That box is a function of ``box`` alone, so
+        a certificate's constants do not depend on which certificates this model ran before
+        (a box held from an earlier, wider region would give looser ones), and the boxes of
+        a fixed point's iterations mostly round to the same one."""
         if self._lc is None:
             box = np.asarray(box, dtype=float)
             if getattr(self.model, "chain", None) is None or np.array_equal(box, self.ranges):
@@ -150,18 +157,27 @@ class _LoopModel:
                 if self._global is None:
                     self._global = loop_constants(self.model)
                 return self._global
-            held = self._box_cache
-            if held is not None and np.all(held[0][:, 0] <= box[:, 0]) and \
-                    np.all(box[:, 1] <= held[0][:, 1]):
-                return held[1]
             # room for the region's growth: a tenth of the width and at least CHAIN_BOX_PAD
             pad = np.maximum(0.1 * (box[:, 1] - box[:, 0]), CHAIN_BOX_PAD)[:, None] * \
                 np.array([-1.0, 1.0])
-            wide = np.clip(box + pad, self.ranges[:, :1], self.ranges[:, 1:])
-            wide = np.column_stack([np.minimum(wide[:, 0], box[:, 0]),
-                                    np.maximum(wide[:, 1], box[:, 1])])
-            lc = loop_constants(self.model, wide)
-            self._box_cache = (wide, lc)
+            grid = np.column_stack([np.floor((box[:, 0] + pad[:, 0]) / CHAIN_BOX_PAD),
+                                    np.ceil((box[:, 1] + pad[:, 1]) / CHAIN_BOX_PAD)])
+            # clipped to the ranges only on a side where the box is inside them (a full-turn
+            # joint's box may leave them); the box fixes both, so the key does too
+            inside = np.column_stack([box[:, 0] >= self.ranges[:, 0],
+                                      box[:, 1] <= self.ranges[:, 1]])
+            key = (tuple(grid.astype(int).ravel().tolist()), tuple(inside.ravel().tolist()))
+            lc = self._boxes.get(key)
+            if lc is None:
+                # 1e-9 outward: grid * CHAIN_BOX_PAD is rounded, and every box of this key must
+                # lie inside (its padded ends lie at least 0 inside the grid's)
+                wide = grid * CHAIN_BOX_PAD + np.array([-1e-9, 1e-9])
+                wide = np.where(inside, np.clip(wide, self.ranges[:, :1], self.ranges[:, 1:]),
+                                wide)
+                lc = loop_constants(self.model, wide)
+                if len(self._boxes) >= _CHAIN_BOXES:
+                    self._boxes.pop(next(iter(self._boxes)))
+                self._boxes[key] = lc
             return lc
         if self.n > SMALL_MODEL:
             if self._global is None:

@@ -204,3 +204,35 @@ def test_entrywise_inverse_dynamics_bounds_contain_the_sampled_ones(arm7):
     assert rb.dID_joint[1] <= 2 * np.abs(dID[:, 1]).max()
     assert rb.dID <= 2 * np.linalg.norm(dID, axis=1).max()
     assert np.all(np.array(rb.ID0) <= 1.05 * np.abs(ID[0]) + 0.01)
+
+
+@pytest.fixture(scope="module")
+def planar2():
+    """The two-link URDF arm as a chain without SymPy terms (the chain's own bounds)."""
+    from pathlib import Path
+
+    from elgain_opt.model.urdf import read_chain
+
+    urdf = Path(__file__).resolve().parents[2] / "examples" / "planar2.urdf"
+    return chain_model(read_chain(str(urdf)).with_armature(0.1), lazy=True)
+
+
+@given(lo=st.lists(st.floats(-1.5, 1.0), min_size=2, max_size=2),
+       width=st.lists(st.floats(0.0, 0.5), min_size=2, max_size=2),
+       before=st.lists(st.floats(0.0, 1.0), min_size=2, max_size=2))
+@settings(max_examples=20, deadline=None)
+def test_a_chain_box_contains_the_request_and_does_not_depend_on_history(planar2, lo, width,
+                                                                         before):
+    """The constants a chain's loop model gives for a box hold on a box containing it, and
+    are those a fresh loop model gives: a wider box asked for first (an earlier certificate's
+    region) does not loosen them."""
+    from elgain_opt.certify.loop_model import _LoopModel
+
+    box = np.column_stack([lo, np.array(lo) + np.array(width)])
+    fresh = _LoopModel(planar2).constants(box)
+    used = _LoopModel(planar2)
+    used.constants(box + np.column_stack([-np.array(before), np.array(before)]))
+    again = used.constants(box)
+    held = np.array(fresh.box)
+    assert np.all(held[:, 0] <= box[:, 0]) and np.all(box[:, 1] <= held[:, 1])
+    assert again.box == fresh.box and again.to_dict() == fresh.to_dict()
