@@ -48,7 +48,7 @@ import json
 import math
 import os
 import time
-from collections.abc import Callable, Iterator
+from collections.abc import Callable
 from pathlib import Path
 from typing import TYPE_CHECKING, Any
 
@@ -185,37 +185,17 @@ def _write(kind: str, key: str, value: dict[str, Any]) -> None:
         pass
 
 
-@contextlib.contextmanager
-def _computing(kind: str, key: str) -> Iterator[None]:
-    """Hold an exclusive lock on ``key``'s record while it is computed, so that a second
-    process (or thread) asking for the same record at once waits for the first's and reads it
-    instead of repeating minutes of SDPs -- parallel designs of one specification, the test
-    suite's workers. The operating system releases the lock if its holder dies. Where no lock
-    can be taken (no ``fcntl``, as on Windows; a read-only cache; a file system without
-    ``flock``) nothing is held and the record is computed as without the lock.
+def _computing(kind: str, key: str) -> contextlib.AbstractContextManager[None]:
+    """An exclusive lock on ``key``'s record while it is computed
+    (:func:`elgain_opt.numeric.cache.file_lock` on ``<record>.lock``), so that a second
+    process or thread asking for the same record at once waits for the first's and reads it
+    instead of repeating minutes of SDPs.
 
     Locks nest in one order only -- a certificate's computation may take its reference's
     bounds' lock, never the reverse -- so two holders cannot wait on each other."""
-    try:
-        import fcntl
-    except ImportError:
-        yield
-        return
-    handle = None
-    try:
-        path = record_path(kind, key).with_suffix(".lock")
-        path.parent.mkdir(parents=True, exist_ok=True)
-        handle = open(path, "a")  # closed below, which releases the lock
-        fcntl.flock(handle, fcntl.LOCK_EX)
-    except OSError:
-        if handle is not None:
-            handle.close()
-        handle = None
-    try:
-        yield
-    finally:
-        if handle is not None:
-            handle.close()
+    from ..numeric.cache import file_lock
+
+    return file_lock(record_path(kind, key).with_suffix(".lock"))
 
 
 def _once(kind: str, key: str, load: Callable[[dict[str, Any] | None], Any],

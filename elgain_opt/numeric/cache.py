@@ -19,6 +19,7 @@ does the same from the shell.
 
 from __future__ import annotations
 
+import contextlib
 import functools
 import hashlib
 import json
@@ -28,7 +29,7 @@ import subprocess
 import sys
 import tempfile
 import threading
-from collections.abc import Callable, Mapping, Sequence
+from collections.abc import Callable, Iterator, Mapping, Sequence
 from dataclasses import dataclass
 from pathlib import Path
 from typing import Any, TypeVar
@@ -43,6 +44,7 @@ __all__ = [
     "clear_cache",
     "compile_in_background",
     "compiled_library",
+    "file_lock",
     "find_compiler",
     "memoized",
     "source_digest",
@@ -80,6 +82,39 @@ def memoized(key: Any, build: Callable[[], T]) -> T:
     value = build()  # built outside the lock: a derivation can take a while
     with _LOCK:
         return _MEMORY.setdefault(key, value)
+
+
+@contextlib.contextmanager
+def file_lock(path: Path) -> Iterator[None]:
+    """Hold an exclusive ``flock`` on ``path`` (created if need be) for the block's duration.
+
+    For work whose result is written to a shared cache -- a compiled library, a certificate --
+    so that a second process or thread asking for the same result at once waits for the
+    first's and reads it instead of repeating the work (the test suite's workers, parallel
+    designs). The operating system releases the lock if its holder dies. Where no lock can be
+    taken (no ``fcntl``, as on Windows; a read-only directory; a file system without
+    ``flock``) nothing is held and the block runs as without the lock: the caller must still
+    be correct when two of them run at once (publish atomically).
+    """
+    try:
+        import fcntl
+    except ImportError:
+        yield
+        return
+    handle = None
+    try:
+        path.parent.mkdir(parents=True, exist_ok=True)
+        handle = open(path, "a")  # closed below, which releases the lock
+        fcntl.flock(handle, fcntl.LOCK_EX)
+    except OSError:
+        if handle is not None:
+            handle.close()
+        handle = None
+    try:
+        yield
+    finally:
+        if handle is not None:
+            handle.close()
 
 
 @functools.lru_cache(maxsize=1)
@@ -221,16 +256,21 @@ def compiled_library(sources: Mapping[str, str], *, name: str,
         job.wait()
         if build.lib.exists():
             return build.lib
-    work = _workdir(build, sources)
-    try:
-        cmd = build.command(work)
-        proc = subprocess.run(cmd, cwd=work, capture_output=True, text=True, timeout=600)
-        if proc.returncode != 0:
-            raise CompilerError(f"{' '.join(cmd)} failed:\n{proc.stderr.strip()}")
-        _publish(work, build)
-    finally:
-        if work.exists():
-            shutil.rmtree(work, ignore_errors=True)
+    # another process (or thread) building the same library holds this lock: wait for it
+    # and take its library, instead of compiling it a second time beside it
+    with file_lock(build.final.with_name(f".{build.key}.lock")):
+        if build.lib.exists():
+            return build.lib
+        work = _workdir(build, sources)
+        try:
+            cmd = build.command(work)
+            proc = subprocess.run(cmd, cwd=work, capture_output=True, text=True, timeout=600)
+            if proc.returncode != 0:
+                raise CompilerError(f"{' '.join(cmd)} failed:\n{proc.stderr.strip()}")
+            _publish(work, build)
+        finally:
+            if work.exists():
+                shutil.rmtree(work, ignore_errors=True)
     return build.lib
 
 
@@ -239,16 +279,26 @@ def compiled_library(sources: Mapping[str, str], *, name: str,
 _WORKER = """
 import json, os, shutil, subprocess, sys
 job = json.loads(sys.argv[1])
+lock = None
 try:
-    ok = subprocess.run(job["cmd"], cwd=job["work"], stdout=subprocess.DEVNULL,
-                        stderr=subprocess.DEVNULL).returncode == 0
-    if ok:
+    try:  # the lock compiled_library takes (file_lock): one build of a library at a time
+        import fcntl
+        lock = open(job["lock"], "a")
+        fcntl.flock(lock, fcntl.LOCK_EX)
+    except (ImportError, OSError):
+        pass
+    ok = os.path.exists(job["lib"]) or subprocess.run(
+        job["cmd"], cwd=job["work"], stdout=subprocess.DEVNULL,
+        stderr=subprocess.DEVNULL).returncode == 0
+    if ok and not os.path.exists(job["lib"]):
         try:
             os.rename(job["work"], job["final"])
         except OSError:
             ok = os.path.exists(job["lib"])
 finally:
     shutil.rmtree(job["work"], ignore_errors=True)
+    if lock is not None:
+        lock.close()
 sys.exit(0 if ok else 1)
 """
 
@@ -307,7 +357,8 @@ def compile_in_background(sources: Mapping[str, str], *, name: str,
             return job
         work = _workdir(build, sources)
         args = json.dumps({"cmd": build.command(work), "work": str(work),
-                           "final": str(build.final), "lib": str(build.lib)})
+                           "final": str(build.final), "lib": str(build.lib),
+                           "lock": str(build.final.with_name(f".{build.key}.lock"))})
         proc = subprocess.Popen([sys.executable, "-c", _WORKER, args], cwd=work,
                                 stdin=subprocess.DEVNULL, stdout=subprocess.DEVNULL,
                                 stderr=subprocess.DEVNULL, start_new_session=True)
@@ -332,11 +383,11 @@ def clear_cache(*, memory: bool = True, disk: bool = True) -> dict[str, Any]:
     root = cache_dir()
     if disk and root.is_dir():
         for entry in root.iterdir():
-            if entry.is_dir():
+            if entry.is_dir():  # the entries cache_info counts; lock files go uncounted
                 shutil.rmtree(entry, ignore_errors=True)
+                removed_disk += 1
             else:
                 entry.unlink(missing_ok=True)
-            removed_disk += 1
     return {"memory_entries": removed_mem, "disk_entries": removed_disk,
             "directory": str(root)}
 

@@ -119,7 +119,8 @@ def test_compile_in_background_builds_the_same_library(_tmp_cache):
     lib = cache.compiled_library(SOURCE, name="twice")
     assert job.wait() == lib and job.done()
     assert cache.compile_in_background(SOURCE, name="twice") == lib  # cached: the path
-    assert [e.name for e in _tmp_cache.iterdir()] == [lib.parent.name]
+    # the library's directory, and the lock its builds took (a file)
+    assert [e.name for e in _tmp_cache.iterdir() if e.is_dir()] == [lib.parent.name]
 
 
 @needs_cc
@@ -127,6 +128,32 @@ def test_a_failed_background_build_leaves_nothing_and_reports_later(_tmp_cache):
     bad = {"lib.c": "double twice(double x) { return 2.0 * ; }\n"}
     job = cache.compile_in_background(bad, name="bad")
     assert job.wait() is None and job.done()
-    assert not _tmp_cache.exists() or list(_tmp_cache.iterdir()) == []
+    assert not _tmp_cache.exists() or all(e.name.endswith(".lock") for e in _tmp_cache.iterdir())
     with pytest.raises(cache.CompilerError, match="error"):
         cache.compiled_library(bad, name="bad")
+
+
+@needs_cc
+def test_two_builds_of_one_library_at_once_compile_it_once(_tmp_cache, tmp_path):
+    """Two threads (as two processes would) asking for the same new library at once: the
+    second waits on the first's lock and takes its library; the compiler runs once."""
+    import shutil
+    import threading
+
+    log = tmp_path / "calls"
+    cc = tmp_path / "cc-counting"
+    real = shutil.which(cache.find_compiler())
+    # a compiler that logs each compile (not its --version, which names it in the key) and
+    # takes a second over it, so that the two requests overlap
+    cc.write_text(f'#!/bin/sh\ncase "$1" in --version) exec {real} "$@";; esac\n'
+                  f'echo compile >> "{log}"\nsleep 1\nexec {real} "$@"\n')
+    cc.chmod(0o755)
+    out = []
+    threads = [threading.Thread(target=lambda: out.append(
+        cache.compiled_library(SOURCE, name="twice", compiler=str(cc)))) for _ in range(2)]
+    for t in threads:
+        t.start()
+    for t in threads:
+        t.join()
+    assert len(out) == 2 and out[0] == out[1] and out[0].is_file()
+    assert log.read_text().splitlines() == ["compile"]

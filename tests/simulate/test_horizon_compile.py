@@ -95,9 +95,11 @@ def test_background_horizon_runs_the_graph_then_the_library(fresh_cache):
     after = _run(hz)
     for k in ref:
         np.testing.assert_allclose(after[k], ref[k], rtol=1e-13, atol=1e-15)
-    # the library was published in the cache by the separate process, nothing else was left
-    entries = sorted(e.name for e in fresh_cache.iterdir())
+    # the library was published in the cache by the separate process, no work directory was
+    # left (only the build's lock file beside it)
+    entries = sorted(e.name for e in fresh_cache.iterdir() if e.is_dir())
     assert len(entries) == 2 and "horizons" in entries and not any(e[0] == "." for e in entries)
+    assert all(e.is_dir() or e.name.endswith(".lock") for e in fresh_cache.iterdir())
 
 
 @needs_cc
