@@ -220,12 +220,16 @@ def _entrywise_inverse_dynamics(lc: LoopConstants, qd_joint: np.ndarray, Q: np.n
     return ID, dID, ID0.tolist()
 
 
-#: A chain's inverse dynamics along q_d are bounded on slices of about this many seconds
-#: (at most _MAX_SLICES a piece): over a slice the reference's box and speeds are small, so the
-#: entrywise sums of :func:`_entrywise_inverse_dynamics` lose less to joints that do not peak
-#: together. On examples/arm7_real.toml (8 s, 8 slices) sup|ID_2'| drops from 27.6 to 14.3
-#: N m/s (sampled: 8.9), for about 0.8 s a slice.
+#: A chain's inverse dynamics along q_d are bounded on slices of about _SLICE_SECONDS each,
+#: fewer where the reference's box is narrow (about _SLICE_WIDTH of its widest joint's range a
+#: slice), at most _MAX_SLICES a piece: over a slice the reference's box and speeds are small,
+#: so the entrywise sums of :func:`_entrywise_inverse_dynamics` lose less to joints that do
+#: not peak together. On examples/arm7_real.toml (8 s, joint 7 over 1 rad: 8 slices)
+#: sup|ID_2'| drops from 27.6 to 14.3 N m/s (sampled: 8.9), for about 0.5 s a slice; a
+#: reference that hardly moves gets one slice, i.e. none beyond the whole box (the first
+#: certificate of a 7-joint chain has a 2 s target, issue 13).
 _SLICE_SECONDS = 1.0
+_SLICE_WIDTH = 0.125
 _MAX_SLICES = 8
 
 
@@ -249,8 +253,11 @@ def _sliced_inverse_dynamics(model: EulerLagrangeModel, t: sp.Symbol, pieces: li
         d1 = [sp.diff(e, t) for e in ex]
         d2 = [sp.diff(e, t) for e in d1]
         d3 = [sp.diff(e, t) for e in d2]
-        k = max(1, min(_MAX_SLICES, math.ceil((t1 - t0) / _SLICE_SECONDS)))
-        for u, w in itertools.pairwise(np.linspace(t0, t1, k + 1)):
+        whole = np.array([_range(e, t, t0, t1) for e in ex])
+        k = max(1, min(_MAX_SLICES, math.ceil((t1 - t0) / _SLICE_SECONDS),
+                       math.ceil(float(np.max(whole[:, 1] - whole[:, 0])) / _SLICE_WIDTH)))
+        # one slice is the whole box, which the caller has bounded already
+        for u, w in itertools.pairwise(np.linspace(t0, t1, k + 1) if k > 1 else []):
             box = np.array([_range(e, t, u, w, pieces=4) for e in ex])
             qdj = np.array([_piece_sup([e], t, u, w, _lmax) for e in d1])
             Q = np.array([_piece_sup(dd, t, u, w, _l2) for dd in (d1, d2, d3)])
