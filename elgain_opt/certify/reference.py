@@ -233,31 +233,37 @@ _SLICE_WIDTH = 0.125
 _MAX_SLICES = 8
 
 
+def _slices(ex: list[sp.Expr], t: sp.Symbol, t0: float, t1: float) -> int:
+    """How many slices a piece of the reference gets (module constants above)."""
+    width = max(b - a for a, b in (_range(e, t, t0, t1, pieces=4) for e in ex))
+    return max(1, min(_MAX_SLICES, math.ceil((t1 - t0) / _SLICE_SECONDS),
+                      math.ceil(width / _SLICE_WIDTH)))
+
+
 def _sliced_inverse_dynamics(model: EulerLagrangeModel, t: sp.Symbol, pieces: list,
                              start: list[list[float]] | None
-                             ) -> tuple[np.ndarray, np.ndarray, list[float] | None]:
+                             ) -> tuple[np.ndarray | None, np.ndarray | None, list[float] | None]:
     """Per-joint sup|ID_k|, sup|ID_k'| and |ID_k(0)| of a chain, slice by slice.
 
-    Each piece is cut into slices; on each, the reference's box (interval arithmetic on its
-    pieces), its per-joint speeds and the 2-norms of its derivatives bound the entrywise sums
-    of :func:`_entrywise_inverse_dynamics` with the chain's constants over that slice's box
-    (:func:`loop_constants`); the largest over the slices bounds the whole reference. |ID(0)|
-    uses the constants over the box that encloses q_d(0) alone (a point, up to rounding).
-    Each result is a sound upper bound on its own; the caller keeps the smaller of it and the
-    whole box's.
+    Each piece is cut into slices (:func:`_slices`, one at least); on each, the reference's box
+    (interval arithmetic on its pieces), its per-joint speeds and the 2-norms of its
+    derivatives bound the entrywise sums of :func:`_entrywise_inverse_dynamics` with the
+    chain's constants over that slice's box (:func:`loop_constants`); the largest over every
+    slice of every piece bounds the whole reference. A reference of one piece that gets one
+    slice gives None for the first two (that slice is the whole box, which the caller has
+    bounded already). |ID(0)| uses the constants over the box that encloses q_d(0) alone (a
+    point, up to rounding). Each result is a sound upper bound on its own; the caller keeps
+    the smaller of it and the whole box's.
     """
     n = model.n
-    IDj, dIDj = np.zeros(n), np.zeros(n)
+    counts = [_slices(ex, t, t0, t1) for t0, t1, ex in pieces]
+    IDj, dIDj = (None, None) if counts == [1] else (np.zeros(n), np.zeros(n))
     ID0 = None
-    for t0, t1, ex in pieces:
+    for (t0, t1, ex), k in zip(pieces, counts, strict=True):
         d1 = [sp.diff(e, t) for e in ex]
         d2 = [sp.diff(e, t) for e in d1]
         d3 = [sp.diff(e, t) for e in d2]
-        whole = np.array([_range(e, t, t0, t1) for e in ex])
-        k = max(1, min(_MAX_SLICES, math.ceil((t1 - t0) / _SLICE_SECONDS),
-                       math.ceil(float(np.max(whole[:, 1] - whole[:, 0])) / _SLICE_WIDTH)))
-        # one slice is the whole box, which the caller has bounded already
-        for u, w in itertools.pairwise(np.linspace(t0, t1, k + 1) if k > 1 else []):
+        for u, w in itertools.pairwise(np.linspace(t0, t1, k + 1) if IDj is not None else []):
             box = np.array([_range(e, t, u, w, pieces=4) for e in ex])
             qdj = np.array([_piece_sup([e], t, u, w, _lmax) for e in d1])
             Q = np.array([_piece_sup(dd, t, u, w, _l2) for dd in (d1, d2, d3)])
@@ -310,7 +316,7 @@ def reference_bounds(model: EulerLagrangeModel, reference: Any = None, *,
     dIDj = np.zeros(n)
     ID0 = None
     start = None
-    sliced = False
+    sliced = ""  # what the chain's slices added to the method, if anything
     if symbolic:
         q, qd = list(model.q), list(model.qd)
         Mx, Cx, gx = sp.Matrix(model.M), sp.Matrix(model.C), sp.Matrix(model.g)
@@ -348,10 +354,13 @@ def reference_bounds(model: EulerLagrangeModel, reference: Any = None, *,
             IDj = np.minimum(IDj, IDj_e)
             if getattr(model, "chain", None) is not None:
                 IDj_s, dIDj_s, ID0_s = _sliced_inverse_dynamics(model, t, pieces, start)
-                IDj, dIDj = np.minimum(IDj, IDj_s), np.minimum(dIDj, dIDj_s)
+                if IDj_s is not None:
+                    IDj, dIDj = np.minimum(IDj, IDj_s), np.minimum(dIDj, dIDj_s)
                 if ID0_s is not None:
                     ID0 = np.minimum(ID0, ID0_s).tolist()
-                sliced = True
+                sliced = ((", and over the box of each slice of the reference"
+                           if IDj_s is not None else "")
+                          + (" and of q_d(0)" if ID0_s is not None else ""))
             dID = min(dID, float(np.linalg.norm(dIDj)))
     if ID0 is None:
         ID0 = list(IDj)
@@ -359,8 +368,7 @@ def reference_bounds(model: EulerLagrangeModel, reference: Any = None, *,
     how = ("interval arithmetic on the exact pieces of q_d and their derivatives"
            + (" and on the inverse dynamics along them" if symbolic else
               "; inverse dynamics from the entrywise bounds of M, G, dM/dq and the Christoffel "
-              "symbols over q_d's box" + (", and over the box of each slice of the reference "
-                                          "and of q_d(0)" if sliced else "") if per_entry else
+              "symbols over q_d's box" + sliced if per_entry else
               "; inverse dynamics from the structural constants"))
     return ReferenceBounds(tuple(zip(lo.tolist(), hi.tolist(), strict=True)),
                            tuple(_up(v) for v in qdj), *(_up(v) for v in Q),

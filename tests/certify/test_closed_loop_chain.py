@@ -206,6 +206,24 @@ def test_entrywise_inverse_dynamics_bounds_contain_the_sampled_ones(arm7):
     assert np.all(np.array(rb.ID0) <= 1.05 * np.abs(ID[0]) + 0.01)
 
 
+def test_a_reference_that_hardly_moves_keeps_sound_inverse_dynamics_bounds(arm7):
+    """One slice (a reference of one piece that hardly moves) adds nothing to the whole box's
+    bounds, and must not take anything away: sampled ID (gravity at the pose, mostly), ID'
+    and ID(0) stay inside."""
+    import elgain_opt.certify.closed_loop as cl
+
+    ref = ExpressionReference(["0.01*sin(t)", "0.6", "0", "-1.0", "0", "0.5", "0"])
+    rb = cl._ref_bounds(arm7, ref, cl._loop_model(arm7), 8.0)
+    assert "each slice" not in rb.method and "q_d(0)" in rb.method
+    ts = np.arange(0.0, 8.0 + 1e-9, 1e-3)
+    ID = np.asarray(arm7.numeric().inverse_dynamics(*ref.evaluate(ts)), float).reshape(len(ts), -1)
+    dID = np.diff(ID, axis=0) / 1e-3
+    assert np.abs(ID).max() > 10    # the shoulder holds the arm up: a bound of 0 would fail
+    assert np.all(np.abs(ID).max(axis=0) <= np.array(rb.ID_joint))
+    assert np.all(np.abs(dID).max(axis=0) <= np.array(rb.dID_joint))
+    assert np.all(np.abs(ID[0]) <= np.array(rb.ID0))
+
+
 @pytest.fixture(scope="module")
 def planar2():
     """The two-link URDF arm as a chain without SymPy terms (the chain's own bounds)."""
