@@ -162,6 +162,7 @@ def test_two_asking_at_once_compute_once(paper, regulation_result):
     """Two threads (each with its own lock handle, as two processes would have) ask for the
     same certificate at once: the first computes it, the second waits for its record and
     reads it, instead of computing it again."""
+    pytest.importorskip("fcntl")  # without flock there is no lock, by design
     started = threading.Barrier(2)
     calls = []
 

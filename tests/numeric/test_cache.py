@@ -140,6 +140,8 @@ def test_two_builds_of_one_library_at_once_compile_it_once(_tmp_cache, tmp_path)
     import shutil
     import threading
 
+    pytest.importorskip("fcntl")  # without flock there is no lock, by design
+
     log = tmp_path / "calls"
     cc = tmp_path / "cc-counting"
     real = shutil.which(cache.find_compiler())
