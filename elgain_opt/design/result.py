@@ -269,4 +269,6 @@ class ClosedLoopNotProved(DesignNotAccepted):
         self.limit = 0.0
         what = "not computed" if cl is None else cl.summary()
         Exception.__init__(self, f"specification cannot be met: the closed loop is not proved "
-                                 f"({what}); gains are returned only with a proof")
+                                 f"({what}); gains are accepted only with a proof: the "
+                                 "validated gains are kept (this error's .design; the CLI "
+                                 "prints and writes them), marked proved = false")

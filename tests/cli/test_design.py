@@ -120,6 +120,7 @@ def test_design_on_the_seven_joint_urdf_arm_is_validated_but_not_proved(capsys, 
     out, err = capsys.readouterr()
     data = json.loads(out)
     assert code == 3 and "the closed loop is not proved" in err
+    assert "validated gains are kept" in err and "marked proved = false" in err
     assert data["certificate"]["closed_loop"]["method"] == "decoupled"
     assert data["proved"] is False and data["status"].startswith("CLOSED LOOP NOT PROVED")
     assert len(data["kp"]) == 7 and data["certificate"]["exact_verified"] is True
