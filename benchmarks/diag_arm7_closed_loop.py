@@ -7,12 +7,19 @@
 1. each loop constant the decoupled LMI uses -- structural (every q), the sound box bounds of
    :mod:`elgain_opt.model.chain_bounds` over the reference's box + 0.05 rad, and the largest
    value sampled at 3000 random q in that box (not a bound);
-2. the certificate with the sound constants (status, time);
+2. the certificate with the sound constants (status, time), and what each of its region
+   iterations achieved: the decay rate and the per-joint e and edot bounds of the solve; then
+   its first solve (region 0, sound constants) with one group of terms at a time removed --
+   the sectors a_e, b, kappa, gravity, M's spread -- down to seven independent linear joints
+   (unsound: where the bound goes, to compare with section 4's joint alone);
 3. the certificate with the *sampled* constants substituted (unsound; if even this fails, the
    decoupled form itself -- not the constants -- is what blocks the proof);
-4. one joint's LMI (joint 2, nominal inertia, no sectors) with and without the integrator's
-   initial offset phi(0) = ID(0) / (alpha K_I) and the reference drift U_p: the a priori
-   bounds (eps~, e, edot) show what the quadratic invariant set must absorb;
+4. one joint's LMI (joint 2 alone, its sound inertia interval, no sectors) with and without
+   the integrator's initial offset phi(0) = ID(0) / (alpha K_I) and the reference drift U_p
+   (both sound, as the certificate uses them), then with its gravity row as a sector (centre
+   of G_22's interval +- r, r up to the row's whole spread): the a priori bounds (eps~, e,
+   edot) show what the quadratic invariant set must absorb for one joint, where the
+   7-joint form (section 2) fails;
 5. the inverse dynamics along the reference, sampled every 2 ms (not a bound), against the
    bounds the certificate uses for a chain (structural formulas: U_p = sup|ID'| / (alpha K_I));
 6. the spectral radius of the normalised inertia spread N_jk = mu_jk / sqrt(m_c,j m_c,k)
@@ -54,9 +61,12 @@ from elgain_opt.design.problem import prepare
 from elgain_opt.design.proof import proof_scenario
 from elgain_opt.model.properties import LoopConstants, loop_constants
 
-DESIGNED = {"kp": [68.2, 67.78, 68.19, 67.72, 67.79, 58.93, 17.65],
-            "ki": [6.875, 6.869, 6.875, 6.868, 6.869, 6.734, 7.312],
-            "alpha0": 1.0, "alpha1": 33.97}
+# the design's own gains, in full: rounded to four digits the certificate stops elsewhere
+DESIGNED = {"kp": [68.2017664972604, 67.7765011359625, 68.18517958636406, 67.71857502090234,
+                   67.78935608013096, 58.92622748090812, 17.65027343446445],
+            "ki": [6.875104919901791, 6.868917728258151, 6.8747414320988405, 6.867977827704342,
+                   6.869020705988381, 6.733592820314715, 7.311650981263536],
+            "alpha0": 1.0, "alpha1": 33.96540647250584}
 
 
 def sampled_constants(model, box, n_points=3000, seed=0) -> LoopConstants:
@@ -120,9 +130,25 @@ def main(argv: list[str]) -> None:
               f"sampled {sampled.g_joint[k]:.2f})")
     kw = dict(reference=sc.reference, disturbance_bound=sc.disturbance_bound, dt=sc.dt,
               horizon=sc.horizon)
+    trace = []
+    region_float = cl._region_float
+
+    def traced(pb, sol):  # the fixed point's own call: record what each solve achieved
+        achieved, comps = region_float(pb, sol)
+        trace.append((pb.co.lam, comps))
+        return achieved, comps
+
+    cl._region_float = traced
     t0 = time.perf_counter()
-    c = cl.closed_loop_certificate(gains, model, **kw)
+    try:
+        c = cl.closed_loop_certificate(gains, model, **kw)
+    finally:
+        cl._region_float = region_float
     print(f"2. sound constants: {c.summary()} ({time.perf_counter() - t0:.2f} s)")
+    for k, (lam, comps) in enumerate(trace):
+        print(f"   iteration {k + 1} (rate {lam:.3g}): e {np.round(comps[1], 3).tolist()}, "
+              f"edot {np.round(comps[2], 2).tolist()}")
+    term_sweep(gains, model, lm, rb, sc)
     # 3. the sampled constants substituted (unsound: a diagnosis only)
     lm.constants = lambda _box: sampled
     rb_s = reference_bounds(model, sc.reference, horizon=sc.horizon, constants=sampled,
@@ -130,33 +156,46 @@ def main(argv: list[str]) -> None:
     c = cl.closed_loop_certificate(gains, model, **{**kw, "reference": rb_s})
     del lm.constants  # the loop model is shared (memoized): back to the sound constants
     print(f"3. SAMPLED constants (unsound): {c.summary()}")
-    # 4. one joint, nominal inertia, no sectors
+    # 4. one joint alone: its sound inertia interval, no sectors but (where said) its gravity
     n = model.n
     kp, ki, alpha = np.asarray(gains.kp, float), np.asarray(gains.ki, float), float(gains.alpha)
-    inputs = dict(lam=0.03, lc=sampled, rb=rb_s, reg=cl._Region(0, 0, 0), kp=kp, ki=ki,
+    inputs = dict(lam=0.03, lc=sound, rb=rb, reg=cl._Region(0, 0, 0), kp=kp, ki=ki,
                   alpha=alpha, D=0.0, dt=sc.dt, noise=cl.NoiseBound(), m_lo=0.1, m_hi=4.4,
                   k_vertex=False, n=n)
     co, _ = cl._coeffs(float, **inputs)
     j = 1
-    lo = sampled.M_diag[j][0]
-    one = replace(sampled, M_diag=(sampled.M_diag[j],), M_off=((0.0,),), M_floor=(lo,),
-                  G_diag=((0.0, 0.0),), G_off=((0.0,),), g_joint=(sampled.g_joint[j],))
-    phi0 = rb_s.ID0[j] / (alpha * ki[j])
-    print(f"4. joint {j + 1} alone, M_22 in [{lo:.2f}, {sampled.M_diag[j][1]:.2f}], no sectors "
-          f"(phi(0) = {phi0:.3f} rad, U_p = {co.U[0]:.3f} rad/s); a priori bounds "
-          "(eps~, e, edot):")
-    for label, up, ph in (("phi(0) = 0, U_p = 0.02", 0.02, 0.0),
-                          ("phi(0) as is, U_p = 0.02", 0.02, phi0),
-                          ("phi(0) as is, U_p as is", co.U[0], phi0)):
-        pb = cl._Problem(kp[j:j + 1], ki[j:j + 1], alpha, True, None,
-                         replace(co, U=(up, 0.0, 0.0, 0.0), a_e=0.0, b=0.0, kappa=0.0),
-                         np.array([ph]), one)
-        sol = cl._solve_sdp(pb)
-        if "failed" in sol:
-            print(f"   {label}: SDP {sol['failed']}")
+    lo, hi = sound.M_diag[j]
+    glo, ghi = sound.G_diag[j]
+    g_c = (glo + ghi) / 2
+    # the joint's whole gravity row as its own spread: |G_22 - g_c| plus sum_k |G_2k|
+    g_row = (ghi - glo) / 2 + sum(sound.G_off[j][k] for k in range(n) if k != j)
+    phi0 = rb.ID0[j] / (alpha * ki[j])
+    u_p = rb.dID_joint[j] / (alpha * ki[j])
+    print(f"4. joint {j + 1} alone, M_22 in [{lo:.2f}, {hi:.2f}] (sound), phi(0) = {phi0:.4f} rad, "
+          f"U_p = {u_p:.4f} rad/s (sound, sliced); gravity row G_22 = {g_c:.1f} +- r; best of "
+          "4 decay rates; a priori bounds (eps~, e, edot):")
+    for label, up, ph, r in (("phi(0) = 0, U_p = 0.02, no gravity", 0.02, 0.0, None),
+                             ("phi(0), U_p = 0.02, no gravity", 0.02, phi0, None),
+                             ("phi(0), U_p, no gravity", u_p, phi0, None),
+                             ("phi(0), U_p, gravity r = 0", u_p, phi0, 0.0),
+                             (f"phi(0), U_p, gravity r = row sum {g_row:.1f}", u_p, phi0, g_row),
+                             (f"phi(0), U_p, gravity r = 3 x {g_row:.1f}", u_p, phi0, 3 * g_row)):
+        g_int = (0.0, 0.0) if r is None else (g_c - r, g_c + r)
+        one = replace(sound, M_diag=((lo, hi),), M_off=((0.0,),), M_floor=(lo,),
+                      G_diag=(g_int,), G_off=((0.0,),), g_joint=(sound.g_joint[j],))
+        best = None
+        for lam in (0.01, 0.03, 0.05, 0.08):
+            pb = cl._Problem(kp[j:j + 1], ki[j:j + 1], alpha, True, None,
+                             replace(co, lam=lam, U=(up, 0.0, 0.0, 0.0), a_e=0.0, b=0.0,
+                                     kappa=0.0), np.array([ph]), one)
+            sol = cl._solve_sdp(pb)
+            if "failed" not in sol and (best is None or sol["t"] < best[1]["t"]):
+                best = (pb, sol)
+        if best is None:
+            print(f"   {label}: infeasible at every rate")
             continue
-        _, comps = cl._region_float(pb, sol)
-        print(f"   {label}: {np.round(comps[:, 0], 4).tolist()}")
+        _, comps = cl._region_float(*best)
+        print(f"   {label} (rate {best[0].co.lam:g}): {np.round(comps[:, 0], 4).tolist()}")
     # 5. the inverse dynamics along the reference, sampled
     ID, dID = sampled_inverse_dynamics(model, sc.reference, sc.horizon)
     print("5. inverse dynamics along the reference (sampled every 2 ms; not a bound):")
@@ -207,6 +246,63 @@ def main(argv: list[str]) -> None:
     interval_inertia(model, np.array(rb.box))
     if scan:
         gain_scan(gains, model, kw)
+
+
+def term_sweep(gains, model, lm, rb, sc) -> None:
+    """The certificate's first solve (region 0: E_v = E_e = H = 0, sound constants over the
+    reference's box, continuous law) with groups of terms removed; best of six decay rates."""
+    n = model.n
+    kp, ki, alpha = np.asarray(gains.kp, float), np.asarray(gains.ki, float), float(gains.alpha)
+    lc = lm.constants(np.array(rb.box, float))
+    m_lo, m_hi, _ = lm.inertia(None)
+    kw = dict(lam=1.0, lc=lc, rb=rb, reg=cl._Region(0, 0, 0), kp=kp, ki=ki, alpha=alpha, D=0.0,
+              dt=sc.dt, noise=cl.NoiseBound(), m_lo=m_lo, m_hi=m_hi, k_vertex=False, n=n,
+              krasovskii=False)
+    scalar = cl._coeffs(float, **kw)[0].a_e
+    co, _ = cl._coeffs(float, **kw, a_e_cap=lm.d1_gain(rb.slices, 0.0))  # as the certificate
+    phi0 = np.array(rb.ID0) / (alpha * ki)
+    zeros = tuple(tuple(0.0 for _ in range(n)) for _ in range(n))
+    no_g = replace(lc, G_diag=tuple((0.0, 0.0) for _ in range(n)), G_off=zeros)
+    centre = tuple(((a + b) / 2, (a + b) / 2) for a, b in lc.M_diag)
+    no_s = dict(a_e=0.0, b=0.0, kappa=0.0)
+    # D1 = [M(q) - M(q_d)] qdd_d + [C(q, qd_d) - C(q_d, qd_d)] qd_d, |D1| <= a_e |e|: the
+    # largest ||dD1/dq||_2 sampled near the reference (t, q = q_d(t) + U(-0.05, 0.05)^n)
+    nm = model.numeric()
+    q, v, a = ca.SX.sym("q", n), ca.SX.sym("v", n), ca.SX.sym("a", n)
+    jac = ca.Function("J", [q, v, a], [ca.jacobian(nm.fn.M(q) @ a + nm.fn.C(q, v) @ v, q)])
+    rng = np.random.default_rng(0)
+    ts = rng.uniform(0.0, sc.horizon, 2000)
+    Q, QD, QDD = (np.asarray(x, float).reshape(len(ts), -1) for x in sc.reference.evaluate(ts))
+    a_s = max(np.linalg.norm(np.array(jac(Q[i] + rng.uniform(-0.05, 0.05, n), QD[i], QDD[i])), 2)
+              for i in range(len(ts)))
+    print(f"   region 0 with terms removed (sectors a_e {co.a_e:.3g} over the reference's "
+          f"slices -- {scalar:.3g} by L_M Q2 + L_C Q1^2, sampled near the reference, not a "
+          f"bound: {a_s:.3g} --, b {co.b:.3g}, kappa {co.kappa:.3g}; unsound but for the first "
+          "row):")
+    for label, co2, lc2 in (
+            ("as the certificate", co, lc),
+            ("a_e = 0 (D1)", replace(co, a_e=0.0), lc),
+            ("b = 0 (Kc, C(edot) edot)", replace(co, b=0.0), lc),
+            ("kappa = 0 (Mdot)", replace(co, kappa=0.0), lc),
+            ("no gravity", co, no_g),
+            ("no M spread (M = its diagonal centres)", co, replace(lc, M_diag=centre,
+                                                                   M_off=zeros)),
+            ("no sectors", replace(co, **no_s), lc),
+            ("no sectors, gravity, M spread: 7 independent linear joints",
+             replace(co, **no_s), replace(no_g, M_diag=centre, M_off=zeros))):
+        best = None
+        for lam in (0.01, 0.03, 0.05, 0.08, 0.1, 0.15):
+            pb = cl._Problem(kp, ki, alpha, True, None, replace(co2, lam=lam), phi0,
+                             lc2 if cl._per_joint_tighter(lc2, co2) else None)
+            sol = cl._solve_sdp(pb)
+            if "failed" not in sol and (best is None or sol["t"] < best[1]["t"]):
+                best = (pb, sol)
+        if best is None:
+            print(f"     {label}: infeasible at every rate")
+            continue
+        _, comps = cl._region_float(*best)
+        print(f"     {label} (rate {best[0].co.lam:g}): e <= {np.round(comps[1], 3).tolist()}, "
+              f"edot <= {np.round(comps[2], 2).tolist()}")
 
 
 def gain_scan(gains, model, kw: dict) -> None:

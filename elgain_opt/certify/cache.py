@@ -261,13 +261,17 @@ def result_from_dict(d: dict[str, Any], timings: dict[str, float] | None = None
 
 def bounds_from_dict(d: dict[str, Any]) -> ReferenceBounds:
     """The :class:`ReferenceBounds` whose :meth:`~ReferenceBounds.to_dict` is ``d``."""
-    from .reference import ReferenceBounds
+    from .reference import ReferenceBounds, ReferenceSlice
 
+    slices = None if d["slices"] is None else tuple(
+        ReferenceSlice(float(s["t0"]), float(s["t1"]),
+                       tuple((float(lo), float(hi)) for lo, hi in s["box"]),
+                       _tuple(s["qd_joint"]), _tuple(s["qdd_joint"])) for s in d["slices"])
     return ReferenceBounds(
         tuple((float(lo), float(hi)) for lo, hi in d["box"]), _tuple(d["qd_joint"]),
         float(d["Q1"]), float(d["Q2"]), float(d["Q3"]), _tuple(d["ID_joint"]), float(d["dID"]),
         _tuple(d["ID0"]), float(d["horizon"]), d["method"],
-        None if d["dID_joint"] is None else _tuple(d["dID_joint"]))
+        None if d["dID_joint"] is None else _tuple(d["dID_joint"]), slices)
 
 
 def _round_trips(value: dict[str, Any], rebuild: Callable[[dict], Any]) -> dict | None:

@@ -17,7 +17,9 @@ and shift the integrator by phi = (alpha K_I)^{-1} ID(t): eps~ = eps - phi. Then
     Drho = [M(q) - M(q_d)] qdd_d + C(q, qd) qd - C(q_d, qd_d) qd_d + g(q) - g(q_d)
          = D1 - Gbar e - Kc(q, qd_d) edot + C(q, edot) edot,
 
-with |D1| <= (L_M |qdd_d| + L_C |qd_d|^2) |e|, Gbar the mean of G = dg/dq on the segment
+with |D1| <= (L_M |qdd_d| + L_C |qd_d|^2) |e| (for a chain also, and used where smaller, an
+entrywise bound over each slice of the reference's time: :meth:`.loop_model._LoopModel.
+d1_gain`), Gbar the mean of G = dg/dq on the segment
 [q_d, q], Kc(q, v) the Jacobian of C(q, v) v in v (|Kc| <= 2 c^* |qd_d|) and
 |C(q, edot) edot| <= c^* |edot|^2. The big exogenous term (gravity) has left the loop: what
 remains exogenous is p, d and nu; eps = eps~ + phi, and |phi_i| <= sup|ID_i| / (alpha K_I,i).
@@ -226,6 +228,11 @@ _KRASOVSKII = True
 
 
 # ---- the certificate ----------------------------------------------------------------------------
+
+#: The chain's D1 sector is bounded slice by slice when its scalar gain L_M Q2 + L_C Q1^2 is
+#: above this share of the gravity sector L_g (see the fixed point's loop).
+_D1_SHARE = 0.25
+
 
 def _loop_model(model: EulerLagrangeModel) -> _LoopModel:
     from ..numeric.cache import memoized
@@ -437,6 +444,12 @@ def closed_loop_certificate(gains: Any, model: EulerLagrangeModel, *, reference:
                       k_vertex=bool(verts is not None and (verts.K is not None
                                                             or verts.CK is not None)), n=n,
                       krasovskii=bool(_KRASOVSKII and verts is not None and dt is not None))
+        # a chain's D1 sector slice by slice (about 0.1 s of constants a slice and region):
+        # only where the scalar bound is a sizeable share of the sectors on e (on the proved
+        # 7-joint chain of bench_certify it is 2e-3 of L_g, and the slices changed its bound
+        # in the fifth digit for 0.55 s); both bounds are sound, the smaller is used
+        if not regulation and lc.L_M * rb_it.Q2 + lc.L_C * rb_it.Q1 ** 2 > _D1_SHARE * lc.L_g:
+            inputs["a_e_cap"] = lm.d1_gain(rb_it.slices, region.Ee)
         co, room = _coeffs(float, **inputs)
         if room <= 0:
             return _not_proved("sampling: alpha dt < m_* fails", -room, method, reg,
@@ -527,6 +540,8 @@ def _proved(g: PIDGains, pb: _Problem, ex: dict, rb: ReferenceBounds, region: _R
                "constants": lc.to_dict(),
                "inputs": {"p": float(co.U[0]), "d": float(co.U[1]), "nu": float(co.U[2]),
                           "delta": float(co.U[3])},
+               "sectors": {"a_e": float(co.a_e), "b": float(co.b), "kappa": float(co.kappa),
+                           "L_g": float(co.L_g)},
                "sampling": ("Krasovskii term (input delay < dt); nu bounds the noise's part"
                             if co.dt_lk else "nu bounds the hold's error and the noise"
                             if assumptions.get("dt") else "continuous law")}

@@ -185,6 +185,47 @@ class _LoopModel:
             return self._global
         return self._lc(box)
 
+    def d1_gain(self, slices: Sequence[Any] | None, Ee: float) -> float | None:
+        """A chain's bound a with |D1| <= a |e|_2 over the reference's slices (the module
+        docstring of :mod:`.closed_loop`: D1 = [M(q) - M(q_d)] qdd_d + [C(q, qd_d) -
+        C(q_d, qd_d)] qd_d), or None where the chain's entrywise bounds are not available.
+
+        At a time t of a slice, q_d(t) lies in the slice's box and q = q_d - e within Ee of it
+        per joint, so the segment [q_d, q] does too; by the mean value theorem entry by entry,
+        |D1_k| <= sum_l A_kl |e_l| with A_kl = sum_j sup|dM_kj/dq_l| |qdd_d,j| + sum_ij
+        sup|dGamma_ikj/dq_l| |qd_d,i| |qd_d,j| ((C(q, v) v)_k = sum_ij Gamma_ikj v_i v_j),
+        the sups over that box (:meth:`constants`: a box containing it) and the speeds over the
+        slice. Then |D1|_2 <= ||A||_F |e|_2; the largest over the slices holds at every t.
+        Against the scalar L_M Q2 + L_C Q1^2 it keeps which joints move and how fast (on
+        examples/arm7_real.toml's reference 70.6 against 2.6 at E_e = 0; sampled 0.35).
+
+        Parameters
+        ----------
+        slices : sequence of ReferenceSlice or None
+            The reference's slices (:attr:`.reference.ReferenceBounds.slices`).
+        Ee : float
+            The region's bound on each |e_j|.
+
+        Returns
+        -------
+        float or None
+            The bound, rounded up: A sums at most n + n^2 non-negative products and the
+            Frobenius norm n^2 squares, so the float result is within a relative 1e-12 of the
+            exact one and a factor 1 + 1e-9 covers it.
+        """
+        if not slices or getattr(self.model, "chain", None) is None:
+            return None
+        worst = 0.0
+        for s in slices:
+            lc = self.constants(np.array(s.box, dtype=float) + np.array([-1.0, 1.0]) * Ee)
+            if lc.entry_bounds is None or lc.entry_bounds[0] is None:
+                return None
+            dM, _, dGam = lc.entry_bounds
+            qd, qdd = np.asarray(s.qd_joint, float), np.asarray(s.qdd_joint, float)
+            A = np.einsum("lkj,j->kl", dM, qdd) + np.einsum("likj,i,j->kl", dGam, qd, qd)
+            worst = max(worst, math.sqrt(float(np.sum(A * A))))
+        return worst * (1 + 1e-9)
+
     def vertices(self, box: np.ndarray, qd_joint: Sequence[float],
                  tube: _Tube | None = None, Ee: float = 0.0) -> _Vertices | None:
         if not self.symbolic:

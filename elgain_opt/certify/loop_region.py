@@ -38,14 +38,17 @@ class _Region:
 
 def _coeffs(num: Callable[[Any], Any], lam, lc: LoopConstants, rb: ReferenceBounds,
             reg: _Region, kp, ki, alpha, D, dt, noise: NoiseBound, m_lo, m_hi,
-            k_vertex: bool, n: int, krasovskii: bool = False) -> tuple[_Coeffs, Any]:
+            k_vertex: bool, n: int, krasovskii: bool = False, a_e_cap: float | None = None
+            ) -> tuple[_Coeffs, Any]:
     """The LMI's scalars and (1 - alpha dt / m_*), in the number type ``num`` (float or exact).
 
     Every input is an upper bound (or a gain); the formulas only add, multiply and divide by
     positive numbers, so evaluated exactly they give upper bounds. ``krasovskii`` (vertex
     form, dt > 0): the hold's error is a term of the LMI, so nu's bound is the noise's part
     alone and alpha dt < m_* is not needed (the second value is then 1); delta keeps its
-    bound (it also enters the Krasovskii term, :func:`.loop_lmi._lk_level`).
+    bound (it also enters the Krasovskii term, :func:`.loop_lmi._lk_level`). ``a_e_cap``: a
+    second bound of the D1 sector's gain (a chain's, slice by slice:
+    :meth:`.loop_model._LoopModel.d1_gain`); the smaller of the two is used.
     """
     f = num
     sq_n = f(sqrt_up(Fraction(n)))
@@ -58,6 +61,8 @@ def _coeffs(num: Callable[[Any], Any], lam, lc: LoopConstants, rb: ReferenceBoun
     mlo, mhi, Df, dtf = f(m_lo), f(m_hi), f(D), f(dt)
     kappa = L_M * (Q1 + Ev) / 2
     a_e = L_M * Q2 + L_C * Q1 * Q1
+    if a_e_cap is not None:
+        a_e = min(a_e, f(a_e_cap))
     b = cst * Ev + (0 if k_vertex else 2 * cst * Q1)
     U_p = f(rb.dID) / (a * kimin)
     U_pj = None

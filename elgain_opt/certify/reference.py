@@ -80,6 +80,31 @@ class SympyReference(Protocol):
 
 
 @dataclass(frozen=True)
+class ReferenceSlice:
+    """Sound bounds of the reference over one slice [t0, t1] of its time (a chain's).
+
+    Attributes
+    ----------
+    t0, t1 : float
+        The slice.
+    box : tuple of (lo, hi)
+        Per joint, an interval containing q_d(t) for t in the slice.
+    qd_joint, qdd_joint : tuple of float
+        sup |qd_d,i| and sup |qdd_d,i| over the slice.
+    """
+
+    t0: float
+    t1: float
+    box: tuple[tuple[float, float], ...]
+    qd_joint: tuple[float, ...]
+    qdd_joint: tuple[float, ...]
+
+    def to_dict(self) -> dict[str, Any]:
+        return {"t0": self.t0, "t1": self.t1, "box": [list(b) for b in self.box],
+                "qd_joint": list(self.qd_joint), "qdd_joint": list(self.qdd_joint)}
+
+
+@dataclass(frozen=True)
 class ReferenceBounds:
     """Sound bounds of a reference class used by the certificate.
 
@@ -99,6 +124,10 @@ class ReferenceBounds:
         |ID_i(0)| (bounded; exact zero when the reference starts at rest where g = 0).
     dID_joint : tuple of float or None
         sup |d/dt ID_i(t)| per joint (None: only the 2-norm bound ``dID`` is known).
+    slices : tuple of ReferenceSlice or None
+        A chain's reference slice by slice (its whole time as one slice when it gets no
+        more): the closed-loop certificate bounds the D1 sector on each slice's box
+        (:meth:`elgain_opt.certify.loop_model._LoopModel.d1_gain`); None for other models.
     horizon : float
         The bounds hold on [0, horizon] (inf: for all t).
     method : str
@@ -116,13 +145,15 @@ class ReferenceBounds:
     horizon: float
     method: str
     dID_joint: tuple[float, ...] | None = None
+    slices: tuple[ReferenceSlice, ...] | None = None
 
     def to_dict(self) -> dict[str, Any]:
         return {"box": [list(b) for b in self.box], "qd_joint": list(self.qd_joint),
                 "dID_joint": None if self.dID_joint is None else list(self.dID_joint),
                 "Q1": self.Q1, "Q2": self.Q2, "Q3": self.Q3, "ID_joint": list(self.ID_joint),
                 "dID": self.dID, "ID0": list(self.ID0), "horizon": self.horizon,
-                "method": self.method}
+                "method": self.method,
+                "slices": None if self.slices is None else [s.to_dict() for s in self.slices]}
 
 
 def _up(x: float) -> float:
@@ -242,8 +273,10 @@ def _slices(ex: list[sp.Expr], t: sp.Symbol, t0: float, t1: float) -> int:
 
 def _sliced_inverse_dynamics(model: EulerLagrangeModel, t: sp.Symbol, pieces: list,
                              start: list[list[float]] | None
-                             ) -> tuple[np.ndarray | None, np.ndarray | None, list[float] | None]:
-    """Per-joint sup|ID_k|, sup|ID_k'| and |ID_k(0)| of a chain, slice by slice.
+                             ) -> tuple[np.ndarray | None, np.ndarray | None, list[float] | None,
+                                        list[ReferenceSlice]]:
+    """Per-joint sup|ID_k|, sup|ID_k'| and |ID_k(0)| of a chain, slice by slice, and the
+    slices' bounds (:class:`ReferenceSlice`; empty when there is one slice).
 
     Each piece is cut into slices (:func:`_slices`, one at least); on each, the reference's box
     (interval arithmetic on its pieces), its per-joint speeds and the 2-norms of its
@@ -259,6 +292,7 @@ def _sliced_inverse_dynamics(model: EulerLagrangeModel, t: sp.Symbol, pieces: li
     counts = [_slices(ex, t, t0, t1) for t0, t1, ex in pieces]
     IDj, dIDj = (None, None) if counts == [1] else (np.zeros(n), np.zeros(n))
     ID0 = None
+    slices: list[ReferenceSlice] = []
     for (t0, t1, ex), k in zip(pieces, counts, strict=True):
         d1 = [sp.diff(e, t) for e in ex]
         d2 = [sp.diff(e, t) for e in d1]
@@ -266,16 +300,25 @@ def _sliced_inverse_dynamics(model: EulerLagrangeModel, t: sp.Symbol, pieces: li
         for u, w in itertools.pairwise(np.linspace(t0, t1, k + 1) if IDj is not None else []):
             box = np.array([_range(e, t, u, w, pieces=4) for e in ex])
             qdj = np.array([_piece_sup([e], t, u, w, _lmax) for e in d1])
+            qddj = np.array([_piece_sup([e], t, u, w, _lmax) for e in d2])
             Q = np.array([_piece_sup(dd, t, u, w, _l2) for dd in (d1, d2, d3)])
             slice_id, slice_did, _ = _entrywise_inverse_dynamics(
                 loop_constants(model, box), qdj, Q, [0.0] * n, [0.0] * n)
             IDj, dIDj = np.maximum(IDj, slice_id), np.maximum(dIDj, slice_did)
+            slices.append(_slice(u, w, box, qdj, qddj))
         if t0 == 0 and start is not None:
             point = np.array([_range(e, t, 0.0, 0.0, pieces=1) for e in ex])
             lc0 = loop_constants(model, point)
             if lc0.entry_bounds is not None and lc0.per_joint:
                 ID0 = _entrywise_inverse_dynamics(lc0, np.zeros(n), np.zeros(3), *start)[2]
-    return IDj, dIDj, ID0
+    return IDj, dIDj, ID0, slices
+
+
+def _slice(t0: float, t1: float, box: np.ndarray, qdj: Any, qddj: Any) -> ReferenceSlice:
+    """A :class:`ReferenceSlice` of interval-arithmetic results (each rounded outward)."""
+    return ReferenceSlice(float(t0), float(t1),
+                          tuple((float(lo), float(hi)) for lo, hi in np.asarray(box, float)),
+                          tuple(_up(v) for v in qdj), tuple(_up(v) for v in qddj))
 
 
 def reference_bounds(model: EulerLagrangeModel, reference: Any = None, *,
@@ -310,6 +353,7 @@ def reference_bounds(model: EulerLagrangeModel, reference: Any = None, *,
     lo = np.full(n, np.inf)
     hi = np.full(n, -np.inf)
     qdj = np.zeros(n)
+    qddj = np.zeros(n)
     Q = np.zeros(3)
     IDj = np.zeros(n)
     dID = 0.0
@@ -317,6 +361,7 @@ def reference_bounds(model: EulerLagrangeModel, reference: Any = None, *,
     ID0 = None
     start = None
     sliced = ""  # what the chain's slices added to the method, if anything
+    slices = None
     if symbolic:
         q, qd = list(model.q), list(model.qd)
         Mx, Cx, gx = sp.Matrix(model.M), sp.Matrix(model.C), sp.Matrix(model.g)
@@ -328,6 +373,8 @@ def reference_bounds(model: EulerLagrangeModel, reference: Any = None, *,
             a, b = _range(ex[i], t, t0, t1)
             lo[i], hi[i] = min(lo[i], a), max(hi[i], b)
             qdj[i] = max(qdj[i], _piece_sup([d1[i]], t, t0, t1, _lmax))
+            if not symbolic:  # a chain's D1 sector is bounded per slice (ReferenceSlice)
+                qddj[i] = max(qddj[i], _piece_sup([d2[i]], t, t0, t1, _lmax))
         for k, dd in enumerate((d1, d2, d3)):
             Q[k] = max(Q[k], _piece_sup(dd, t, t0, t1, _l2))
         if symbolic:
@@ -353,7 +400,10 @@ def reference_bounds(model: EulerLagrangeModel, reference: Any = None, *,
             IDj_e, dIDj, ID0 = _entrywise_inverse_dynamics(lc, qdj, Q, *start)
             IDj = np.minimum(IDj, IDj_e)
             if getattr(model, "chain", None) is not None:
-                IDj_s, dIDj_s, ID0_s = _sliced_inverse_dynamics(model, t, pieces, start)
+                IDj_s, dIDj_s, ID0_s, cut = _sliced_inverse_dynamics(model, t, pieces, start)
+                whole = [_slice(min(pc[0] for pc in pieces), max(pc[1] for pc in pieces),
+                                np.column_stack([lo, hi]), qdj, qddj)]
+                slices = tuple(cut or whole)
                 if IDj_s is not None:
                     IDj, dIDj = np.minimum(IDj, IDj_s), np.minimum(dIDj, dIDj_s)
                 if ID0_s is not None:
@@ -375,4 +425,5 @@ def reference_bounds(model: EulerLagrangeModel, reference: Any = None, *,
                            tuple(_up(v) for v in IDj), _up(dID),
                            tuple(_up(v) if v > 0 else 0.0 for v in ID0),
                            math.inf if periodic else max(p[1] for p in pieces), how,
-                           tuple(_up(v) for v in dIDj) if symbolic or per_entry else None)
+                           tuple(_up(v) for v in dIDj) if symbolic or per_entry else None,
+                           slices)

@@ -254,3 +254,39 @@ def test_a_chain_box_contains_the_request_and_does_not_depend_on_history(planar2
     held = np.array(fresh.box)
     assert np.all(held[:, 0] <= box[:, 0]) and np.all(box[:, 1] <= held[:, 1])
     assert again.box == fresh.box and again.to_dict() == fresh.to_dict()
+
+
+def test_the_sliced_d1_sector_holds_at_sampled_states_and_is_tighter(arm7):
+    """|D1| <= a |e|_2 with a = d1_gain over the reference's slices (D1 = [M(q) - M(q_d)]
+    qdd_d + [C(q, qd_d) - C(q_d, qd_d)] qd_d, q = q_d - e, |e_j| <= E_e): sampled D1 and its
+    Jacobian stay inside, and a is far below the scalar L_M Q2 + L_C Q1^2 it caps; the
+    slices and the bounds survive the disk cache's JSON round trip."""
+    import elgain_opt.certify.closed_loop as cl
+    from elgain_opt.certify.cache import bounds_from_dict
+
+    exprs = ["0.4*sin(0.5*t)", "0.6 + 0.3*sin(0.4*t)", "0.3*sin(0.5*t)", "-1.0 + 0.3*sin(0.6*t)",
+             "0.3*sin(0.7*t)", "0.5 + 0.2*sin(0.8*t)", "0.5*sin(t)"]
+    ref = ExpressionReference(exprs)
+    lm = cl._loop_model(arm7)
+    rb = cl._ref_bounds(arm7, ref, lm, 8.0)
+    assert rb.slices is not None and len(rb.slices) == 8
+    assert bounds_from_dict(rb.to_dict()) == rb
+    Ee = 0.1
+    a = lm.d1_gain(rb.slices, Ee)
+    lc = lm.constants(np.array(rb.box) + np.array([-Ee, Ee]))
+    assert a is not None and a < 0.2 * (lc.L_M * rb.Q2 + lc.L_C * rb.Q1 ** 2)
+    n = arm7.n
+    nm = arm7.numeric()
+    q, v, w = ca.SX.sym("q", n), ca.SX.sym("v", n), ca.SX.sym("w", n)
+    f = nm.fn.M(q) @ w + nm.fn.C(q, v) @ v
+    F = ca.Function("F", [q, v, w], [f, ca.jacobian(f, q)])
+    rng = np.random.default_rng(3)
+    ts = rng.uniform(0.0, 8.0, 400)
+    Q, QD, QDD = (np.asarray(x, float).reshape(len(ts), -1) for x in ref.evaluate(ts))
+    worst = 0.0
+    for i in range(len(ts)):
+        e = rng.uniform(-Ee, Ee, n) * (rng.uniform() < 0.5 or rng.uniform(0, 1, n))
+        D1 = np.array(F(Q[i] - e, QD[i], QDD[i])[0]) - np.array(F(Q[i], QD[i], QDD[i])[0])
+        assert np.linalg.norm(D1) <= a * np.linalg.norm(e) + 1e-12
+        worst = max(worst, np.linalg.norm(np.array(F(Q[i] - e, QD[i], QDD[i])[1]), 2))
+    assert worst <= a and worst > 0.01 * a   # inside, and not vacuous by orders of magnitude
