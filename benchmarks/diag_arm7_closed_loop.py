@@ -183,19 +183,14 @@ def main(argv: list[str]) -> None:
         g_int = (0.0, 0.0) if r is None else (g_c - r, g_c + r)
         one = replace(sound, M_diag=((lo, hi),), M_off=((0.0,),), M_floor=(lo,),
                       G_diag=(g_int,), G_off=((0.0,),), g_joint=(sound.g_joint[j],))
-        best = None
-        for lam in (0.01, 0.03, 0.05, 0.08):
-            pb = cl._Problem(kp[j:j + 1], ki[j:j + 1], alpha, True, None,
-                             replace(co, lam=lam, U=(up, 0.0, 0.0, 0.0), a_e=0.0, b=0.0,
-                                     kappa=0.0), np.array([ph]), one)
-            sol = cl._solve_sdp(pb)
-            if "failed" not in sol and (best is None or sol["t"] < best[1]["t"]):
-                best = (pb, sol)
+        best = best_rate(kp[j:j + 1], ki[j:j + 1], alpha,
+                         replace(co, U=(up, 0.0, 0.0, 0.0), a_e=0.0, b=0.0, kappa=0.0),
+                         np.array([ph]), one, (0.01, 0.03, 0.05, 0.08))
         if best is None:
             print(f"   {label}: infeasible at every rate")
             continue
-        _, comps = cl._region_float(*best)
-        print(f"   {label} (rate {best[0].co.lam:g}): {np.round(comps[:, 0], 4).tolist()}")
+        lam, comps = best
+        print(f"   {label} (rate {lam:g}): {np.round(comps[:, 0], 4).tolist()}")
     # 5. the inverse dynamics along the reference, sampled
     ID, dID = sampled_inverse_dynamics(model, sc.reference, sc.horizon)
     print("5. inverse dynamics along the reference (sampled every 2 ms; not a bound):")
@@ -290,19 +285,30 @@ def term_sweep(gains, model, lm, rb, sc) -> None:
             ("no sectors", replace(co, **no_s), lc),
             ("no sectors, gravity, M spread: 7 independent linear joints",
              replace(co, **no_s), replace(no_g, M_diag=centre, M_off=zeros))):
-        best = None
-        for lam in (0.01, 0.03, 0.05, 0.08, 0.1, 0.15):
-            pb = cl._Problem(kp, ki, alpha, True, None, replace(co2, lam=lam), phi0,
-                             lc2 if cl._per_joint_tighter(lc2, co2) else None)
-            sol = cl._solve_sdp(pb)
-            if "failed" not in sol and (best is None or sol["t"] < best[1]["t"]):
-                best = (pb, sol)
+        best = best_rate(kp, ki, alpha, co2, phi0,
+                         lc2 if cl._per_joint_tighter(lc2, co2) else None,
+                         (0.01, 0.03, 0.05, 0.08, 0.1, 0.15))
         if best is None:
             print(f"     {label}: infeasible at every rate")
             continue
-        _, comps = cl._region_float(*best)
-        print(f"     {label} (rate {best[0].co.lam:g}): e <= {np.round(comps[1], 3).tolist()}, "
+        lam, comps = best
+        print(f"     {label} (rate {lam:g}): e <= {np.round(comps[1], 3).tolist()}, "
               f"edot <= {np.round(comps[2], 2).tolist()}")
+
+
+def best_rate(kp, ki, alpha, co, phi0, joint, rates):
+    """(rate, component bounds (3, n)) of the decoupled SDP (coefficients ``co``, per-joint
+    terms ``joint`` or None) with the smallest t over the decay ``rates``, or None when every
+    rate is infeasible."""
+    best = None
+    for lam in rates:
+        pb = cl._Problem(kp, ki, alpha, True, None, replace(co, lam=lam), phi0, joint)
+        sol = cl._solve_sdp(pb)
+        if "failed" not in sol and (best is None or sol["t"] < best[1]["t"]):
+            best = (pb, sol)
+    if best is None:
+        return None
+    return best[0].co.lam, cl._region_float(*best)[1]
 
 
 def gain_scan(gains, model, kw: dict) -> None:
