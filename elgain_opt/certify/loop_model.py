@@ -197,7 +197,7 @@ class _LoopModel:
         the sups over that box (:meth:`constants`: a box containing it) and the speeds over the
         slice. Then |D1|_2 <= ||A||_F |e|_2; the largest over the slices holds at every t.
         Against the scalar L_M Q2 + L_C Q1^2 it keeps which joints move and how fast (on
-        examples/arm7_real.toml's reference 70.6 against 2.6 at E_e = 0; sampled 0.35).
+        examples/arm7_real.toml's reference 70.6 against 2.85 at E_e = 0; sampled 0.35).
 
         Parameters
         ----------

@@ -11,7 +11,7 @@ import casadi as ca
 import numpy as np
 import pytest
 import sympy as sp
-from hypothesis import given, settings
+from hypothesis import example, given, settings
 from hypothesis import strategies as st
 
 import elgain_opt as eo
@@ -290,3 +290,42 @@ def test_the_sliced_d1_sector_holds_at_sampled_states_and_is_tighter(arm7):
         assert np.linalg.norm(D1) <= a * np.linalg.norm(e) + 1e-12
         worst = max(worst, np.linalg.norm(np.array(F(Q[i] - e, QD[i], QDD[i])[1]), 2))
     assert worst <= a and worst > 0.01 * a   # inside, and not vacuous by orders of magnitude
+
+
+@given(amp=st.lists(st.floats(0.0, 0.8), min_size=2, max_size=2),
+       freq=st.lists(st.floats(0.1, 3.0), min_size=2, max_size=2),
+       offset=st.lists(st.floats(-1.0, 1.0), min_size=2, max_size=2),
+       Ee=st.floats(0.0, 0.3), seed=st.integers(0, 1000), ramp=st.booleans())
+@example(amp=[0.05, 0.05], freq=[3.0, 3.0], offset=[0.0, 0.5], Ee=0.05, seed=0, ramp=False)
+@example(amp=[0.8, 0.8], freq=[1.0, 1.0], offset=[0.0, 0.5], Ee=0.05, seed=0, ramp=True)
+@settings(max_examples=15, deadline=None)
+def test_the_sliced_d1_sector_holds_for_any_reference(planar2, amp, freq, offset, Ee, seed,
+                                                      ramp):
+    """For sinusoids of any amplitude, frequency and offset (one to eight slices), or ramps
+    over the same amplitude in the 4 s (qdd_d = 0: D1 is all Christoffel), and any E_e:
+    |D1(t, e)| <= d1_gain |e|_2 at sampled t and |e_j| <= E_e. The examples: a fast small
+    sinusoid, where the inertia term dominates,
+    and a ramp, where only the Christoffel term is left (each fails when its part of
+    d1_gain is dropped)."""
+    import elgain_opt.certify.closed_loop as cl
+    from elgain_opt.certify.loop_model import _LoopModel
+
+    # within the elbow's range +-2.6 (outside it the chain's box bounds, and d1_gain, are not
+    # available: the certificate keeps the scalar bound)
+    form = "{o:.4f} + {a:.4f}*t/4" if ramp else "{o:.4f} + {a:.4f}*sin({w:.4f}*t)"
+    exprs = [form.format(o=o, a=a, w=w) for a, w, o in zip(amp, freq, offset, strict=True)]
+    ref = ExpressionReference(exprs)
+    lm = _LoopModel(planar2)
+    rb = cl._ref_bounds(planar2, ref, lm, 4.0)
+    a = lm.d1_gain(rb.slices, Ee)
+    assert a is not None
+    nm = planar2.numeric()
+    q, v, w = ca.SX.sym("q", 2), ca.SX.sym("v", 2), ca.SX.sym("w", 2)
+    F = ca.Function("F", [q, v, w], [nm.fn.M(q) @ w + nm.fn.C(q, v) @ v])
+    rng = np.random.default_rng(seed)
+    ts = rng.uniform(0.0, 4.0, 200)
+    Q, QD, QDD = (np.asarray(x, float).reshape(len(ts), -1) for x in ref.evaluate(ts))
+    for i in range(len(ts)):
+        e = rng.uniform(-Ee, Ee, 2)
+        D1 = np.array(F(Q[i] - e, QD[i], QDD[i])) - np.array(F(Q[i], QD[i], QDD[i]))
+        assert np.linalg.norm(D1) <= a * np.linalg.norm(e) + 1e-12
