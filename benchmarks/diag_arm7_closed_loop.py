@@ -184,7 +184,8 @@ def main(argv: list[str]) -> None:
         one = replace(sound, M_diag=((lo, hi),), M_off=((0.0,),), M_floor=(lo,),
                       G_diag=(g_int,), G_off=((0.0,),), g_joint=(sound.g_joint[j],))
         best = best_rate(kp[j:j + 1], ki[j:j + 1], alpha,
-                         replace(co, U=(up, 0.0, 0.0, 0.0), a_e=0.0, b=0.0, kappa=0.0),
+                         replace(co, U=(up, 0.0, 0.0, 0.0), U_pj=(up,), a_e=0.0, b=0.0,
+                                 kappa=0.0),
                          np.array([ph]), one, (0.01, 0.03, 0.05, 0.08))
         if best is None:
             print(f"   {label}: infeasible at every rate")

@@ -264,7 +264,11 @@ def _block(kp, ki, alpha, Mv, Gv, Kv, co: _Coeffs, decoupled: bool, exact: bool,
 
 
 def _per_joint_p(co: _Coeffs, decoupled: bool) -> bool:
-    return not decoupled and co.U_pj is not None
+    """Whether p also has one multiplier per joint (|p_i| <= U_p,i) besides its ball: in both
+    forms when the per-joint bounds are known. In the decoupled form that is what lets a joint
+    whose drift is small (arm7_real: U_p,7 = 5e-4 against |p|_2 <= 0.07) pay only for its own
+    drift; with the ball alone every joint's block is charged the whole ball's level."""
+    return co.U_pj is not None
 
 
 def _lk_young(zero: Any) -> Any:
@@ -285,12 +289,14 @@ def _lk_level(co: _Coeffs, ki: Sequence[Any], zero: Any) -> list:
 def _input_bounds(co: _Coeffs, decoupled: bool) -> list:
     """The bounds U_k of the multipliers' inputs, in the order of ``groups["sig"]``.
 
+    Decoupled form: p, d, nu, delta, then p_i per joint (each joint's block has its own p_i's
+    slot, the others empty: :func:`_blocks_of`).
     Vertex form: the inputs are p - delta (|.| <= U_p + U_delta, per joint U_p,i + U_delta)
     and d + nu (|.| <= D + U_nu); the slots of nu and delta are empty (bound 0). With
     sampling as a Krasovskii term (``co.dt_lk``) U_nu is the noise's part of nu only.
     """
     if decoupled:
-        return list(co.U)
+        return list(co.U) + (list(co.U_pj) if _per_joint_p(co, decoupled) else [])
     U_p, D, U_nu, U_de = co.U
     out = [U_p + U_de, D + U_nu, 0 * U_nu, 0 * U_de]
     return out + ([u + U_de for u in co.U_pj] if _per_joint_p(co, decoupled) else [])
@@ -406,6 +412,10 @@ def _blocks_of(pb: _Problem, exact: bool):
             jt = None if jts is None else jts[j]
             g, N = _block([kp[j]], [ki[j]], alpha, [[mc if jt is None else jt["m_c"]]], None,
                           None, pb.co, True, exact, jt)
+            if _per_joint_p(pb.co, True):  # the block's own p_j in slot j of the n per joint
+                sig = g["sig"]
+                empty = [[sig[0][0][0] * 0] * N for _ in range(N)]
+                g = {**g, "sig": sig[:4] + [empty] * j + sig[4:] + [empty] * (n - 1 - j)}
             yield j, g, N
         return
     conv = fraction if exact else float

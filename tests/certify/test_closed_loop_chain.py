@@ -329,3 +329,29 @@ def test_the_sliced_d1_sector_holds_for_any_reference(planar2, amp, freq, offset
         e = rng.uniform(-Ee, Ee, 2)
         D1 = np.array(F(Q[i] - e, QD[i], QDD[i])) - np.array(F(Q[i], QD[i], QDD[i]))
         assert np.linalg.norm(D1) <= a * np.linalg.norm(e) + 1e-12
+
+
+def test_each_joint_block_has_its_own_drift_multiplier(heavy7):
+    """Decoupled form: the inputs are p, d, nu, delta and then p_j per joint; joint j's block
+    has a term only in its own p_j slot (so a joint with a small drift pays only for it),
+    the bounds of those slots are the per-joint U_p,j, and their sum of squares is the
+    ball's square, which stays an input too."""
+    import elgain_opt.certify.closed_loop as cl
+    from elgain_opt.certify.loop_lmi import _input_bounds
+    from elgain_opt.certify.reference import NoiseBound
+
+    lm = cl._loop_model(heavy7)
+    rb = cl._ref_bounds(heavy7, ExpressionReference(REFERENCE), lm, 8.0)
+    g = eo.PIDGains([20] * 7, [20] * 7, 1, 60)
+    kp, ki, alpha = np.array(g.kp, float), np.array(g.ki, float), float(g.alpha)
+    lc = lm.constants(np.array(rb.box))
+    co, _ = cl._coeffs(float, lam=0.3, lc=lc, rb=rb, reg=cl._Region(0.0, 0.0, 0.0), kp=kp,
+                       ki=ki, alpha=alpha, D=0.5, dt=1e-3, noise=NoiseBound(), m_lo=1.0,
+                       m_hi=10.0, k_vertex=False, n=7)
+    U = _input_bounds(co, True)
+    assert len(U) == 4 + 7 and tuple(U[4:]) == co.U_pj
+    assert U[0] <= np.linalg.norm(U[4:]) * (1 + 1e-12)
+    pb = cl._Problem(kp, ki, alpha, True, None, co, np.zeros(7), None)
+    for j, groups, _ in cl._blocks_of(pb, exact=False):
+        slots = [np.abs(np.array(Q, float)).max() > 0 for Q in groups["sig"][4:]]
+        assert slots == [k == j for k in range(7)]
