@@ -11,7 +11,9 @@
    iterations achieved: the decay rate and the per-joint e and edot bounds of the solve; then
    its first solve (region 0, sound constants) with one group of terms at a time removed --
    the sectors a_e, b, kappa, gravity, M's spread -- down to seven independent linear joints
-   (unsound: where the bound goes, to compare with section 4's joint alone);
+   (unsound: where the bound goes, to compare with section 4's joint alone); and the
+   certificate of the same arm without gravity, with the controller's hold (a bounded input
+   nu, |nu| <= alpha dt sup|hdot|, sup|eddot| <= |R| / m_*) and with the continuous law;
 3. the certificate with the *sampled* constants substituted (unsound; if even this fails, the
    decoupled form itself -- not the constants -- is what blocks the proof);
 4. one joint's LMI (joint 2 alone, its sound inertia interval, no sectors) with and without
@@ -149,6 +151,7 @@ def main(argv: list[str]) -> None:
         print(f"   iteration {k + 1} (rate {lam:.3g}): e {np.round(comps[1], 3).tolist()}, "
               f"edot {np.round(comps[2], 2).tolist()}")
     term_sweep(gains, model, lm, rb, sc)
+    without_gravity(gains, model, kw)
     # 3. the sampled constants substituted (unsound: a diagnosis only)
     lm.constants = lambda _box: sampled
     rb_s = reference_bounds(model, sc.reference, horizon=sc.horizon, constants=sampled,
@@ -295,6 +298,49 @@ def term_sweep(gains, model, lm, rb, sc) -> None:
         lam, comps = best
         print(f"     {label} (rate {lam:g}): e <= {np.round(comps[1], 3).tolist()}, "
               f"edot <= {np.round(comps[2], 2).tolist()}")
+
+
+def without_gravity(gains, model, kw: dict) -> None:
+    """The certificate of the arm without gravity (a model of its own: sound, but not the
+    robot), with the sampled law and with the continuous one, and what the first sets' hold
+    input is bounded by: what blocks once gravity's sector is gone."""
+    import sympy as sp
+
+    from elgain_opt.model.chain import chain_model
+
+    free = chain_model(replace(model.chain, gravity=sp.Integer(0)), lazy=True)
+    trace = []
+    region_float = cl._region_float
+
+    def traced(pb, sol):
+        achieved, comps = region_float(pb, sol)
+        trace.append((achieved, pb.co.U[2]))
+        return achieved, comps
+
+    cl._region_float = traced
+    try:
+        for label, dt in (("the hold at dt", kw["dt"]), ("the continuous law", None)):
+            trace.clear()
+            c = cl.closed_loop_certificate(gains, free, **{**kw, "dt": dt})
+            print(f"   without gravity, {label}: {c.summary()}")
+            for k, (r, u_nu) in enumerate(trace):
+                print(f"     iteration {k + 1}: achieved E_v {r.Ev:.3g}, E_e {r.Ee:.3g}, H "
+                      f"{r.H:.3g} (|nu| <= {u_nu:.3g} N m assumed)")
+            if dt is not None and trace:  # the hold's input at the next region (grown 10 %)
+                lm = cl._loop_model(free)
+                rb = cl._ref_bounds(free, kw["reference"], lm, kw["horizon"])
+                reg = cl._Region(0.0, 0.0, 0.0).grown(trace[0][0], 0.1)
+                m_lo, m_hi, _ = lm.inertia(None)
+                qbox = np.array(rb.box) + np.array([-1.0, 1.0]) * reg.Ee
+                co, _ = cl._coeffs(float, lam=1.0, lc=lm.constants(qbox), rb=rb, reg=reg,
+                                   kp=gains.kp, ki=gains.ki, alpha=gains.alpha, D=kw[
+                                       "disturbance_bound"], dt=dt, noise=cl.NoiseBound(),
+                                   m_lo=m_lo, m_hi=m_hi, k_vertex=False, n=free.n)
+                print(f"     at the next region the hold's input is bounded by |nu| <= "
+                      f"{co.U[2]:.3g} N m (alpha dt / m_* = {gains.alpha * dt / m_lo:.2f}: "
+                      f"sup|eddot| <= |R| / m_*)")
+    finally:
+        cl._region_float = region_float
 
 
 def best_rate(kp, ki, alpha, co, phi0, joint, rates):
