@@ -188,7 +188,7 @@ from .exact import fraction
 from .loop_exact import _exact_proof, _prove_inertia
 from .loop_lmi import _per_joint_tighter, _Problem
 from .loop_model import _LoopModel, _Tube
-from .loop_region import _coeffs, _Region, _region_float
+from .loop_region import _coeffs, _forms_positive, _Region, _region_float
 from .loop_result import ClosedLoopBounds, ClosedLoopResult, Status
 from .loop_sdp import _MARGIN, _solve_sdp
 from .reference import NoiseBound, ReferenceBounds, gaussian_noise_bound, reference_bounds
@@ -285,13 +285,21 @@ def _attempt(template: _Problem, lams: Sequence[float], best: Any) -> Any:
     """Solve the SDP at each decay rate; keep the smallest bound (problem, solution, lambda)."""
     for lam in lams:
         cand = replace(template, co=replace(template.co, lam=lam))
-        found = _solve_sdp(cand)
+        found = _checked(cand)
         if "failed" in found and template.decoupled:  # a nearby rate once (as before)
             cand = replace(template, co=replace(template.co, lam=lam * 0.93))
-            found = _solve_sdp(cand)
+            found = _checked(cand)
         if "failed" not in found and (best is None or found["t"] < best[1]["t"]):
             best = (cand, found, lam)
     return best
+
+
+def _checked(pb: _Problem) -> dict[str, Any]:
+    """The SDP's solution, or a failure when its lower forms are not positive definite."""
+    found = _solve_sdp(pb)
+    if "failed" not in found and not _forms_positive(pb, found):
+        return {"failed": "the solution's lower forms of V are not positive definite"}
+    return found
 
 
 def _lambda_grid(lam_max: float) -> list[float]:

@@ -83,6 +83,27 @@ def _coeffs(num: Callable[[Any], Any], lam, lc: LoopConstants, rb: ReferenceBoun
     return _Coeffs(f(lam), kappa, a_e, b, L_g, mlo, mhi, (U_p, Df, U_nu, U_de), U_pj), room
 
 
+def _forms_positive(pb: _Problem, sol: dict[str, Any]) -> bool:
+    """Whether the forms that bound V from below are numerically positive definite (smallest
+    eigenvalue above 1e-9 of the largest): P_lo of every joint (decoupled), P(M_v) at every
+    inertia vertex (vertex form). A solution whose forms are not gives no bound at all
+    (:func:`_region_float` would read its inverse's negative diagonal as 0), so the fixed point
+    treats it as a failed solve; the exact re-proof checks the chosen one in rationals."""
+    if pb.decoupled:
+        forms = [_p_lo(pb, sol["Pi"], sol["S"], j) for j in range(len(pb.kp))]
+    else:
+        n = len(pb.kp)
+        Sx = np.zeros((3 * n, 3 * n))
+        S0 = np.asarray(sol["S"][0], float)
+        Sx[:len(S0), :len(S0)] = S0
+        forms = [Sx + np.kron(sol["Pi"], Mv) for Mv in _forms(pb)]
+    for P in forms:
+        w = np.linalg.eigvalsh((np.asarray(P, float) + np.asarray(P, float).T) / 2)
+        if not w[0] > 1e-9 * max(abs(w[-1]), 1e-300):
+            return False
+    return True
+
+
 def _region_float(pb: _Problem, sol: dict[str, Any]) -> tuple[_Region, np.ndarray]:
     """sup |edot|_2, |e|_2, |h~|_2 over {x^T P_lo x <= 2} and the component bounds (3, n)."""
     n = len(pb.kp)

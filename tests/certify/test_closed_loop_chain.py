@@ -355,3 +355,27 @@ def test_each_joint_block_has_its_own_drift_multiplier(heavy7):
     for j, groups, _ in cl._blocks_of(pb, exact=False):
         slots = [np.abs(np.array(Q, float)).max() > 0 for Q in groups["sig"][4:]]
         assert slots == [k == j for k in range(7)]
+
+
+def test_a_solution_whose_lower_forms_are_not_positive_is_a_failed_solve(heavy7):
+    """The fixed point reads bounds from the inverse of V's lower forms; a solution whose
+    forms are not positive definite bounds nothing, and is a failure, not a region."""
+    import elgain_opt.certify.closed_loop as cl
+    from elgain_opt.certify.loop_region import _forms_positive
+    from elgain_opt.certify.reference import NoiseBound
+
+    lm = cl._loop_model(heavy7)
+    rb = cl._ref_bounds(heavy7, ExpressionReference(REFERENCE), lm, 8.0)
+    g = eo.PIDGains([20] * 7, [20] * 7, 1, 60)
+    kp, ki, alpha = np.array(g.kp, float), np.array(g.ki, float), float(g.alpha)
+    lc = lm.constants(np.array(rb.box))
+    m_lo, m_hi, _ = lm.inertia(None)
+    co, _ = cl._coeffs(float, lam=0.3, lc=lc, rb=rb, reg=cl._Region(0.0, 0.0, 0.0), kp=kp,
+                       ki=ki, alpha=alpha, D=0.5, dt=1e-3, noise=NoiseBound(), m_lo=m_lo,
+                       m_hi=m_hi, k_vertex=False, n=7)
+    pb = cl._Problem(kp, ki, alpha, True, None, co, np.array(rb.ID0) / (alpha * ki),
+                     lc if cl._per_joint_tighter(lc, co) else None)
+    sol = cl._solve_sdp(pb)
+    assert "failed" not in sol and _forms_positive(pb, sol)
+    bad = dict(sol, S=[np.array(S) - np.eye(2) * 10 * np.abs(S).max() for S in sol["S"]])
+    assert not _forms_positive(pb, bad)
