@@ -257,8 +257,9 @@ def term_sweep(gains, model, lm, rb, sc) -> None:
     kw = dict(lam=1.0, lc=lc, rb=rb, reg=cl._Region(0, 0, 0), kp=kp, ki=ki, alpha=alpha, D=0.0,
               dt=sc.dt, noise=cl.NoiseBound(), m_lo=m_lo, m_hi=m_hi, k_vertex=False, n=n,
               krasovskii=False)
-    scalar = cl._coeffs(float, **kw)[0].a_e
-    co, _ = cl._coeffs(float, **kw, a_e_cap=lm.d1_gain(rb.slices, 0.0))  # as the certificate
+    scalar = cl._coeffs(float, **kw)[0]
+    co, _ = cl._coeffs(float, **kw, a_e_cap=lm.d1_gain(rb.slices, 0.0),  # as the certificate
+                       kc_cap=lm.kc_gain(rb.slices, 0.0))
     phi0 = np.array(rb.ID0) / (alpha * ki)
     zeros = tuple(tuple(0.0 for _ in range(n)) for _ in range(n))
     no_g = replace(lc, G_diag=tuple((0.0, 0.0) for _ in range(n)), G_off=zeros)
@@ -275,9 +276,9 @@ def term_sweep(gains, model, lm, rb, sc) -> None:
     a_s = max(np.linalg.norm(np.array(jac(Q[i] + rng.uniform(-0.05, 0.05, n), QD[i], QDD[i])), 2)
               for i in range(len(ts)))
     print(f"   region 0 with terms removed (sectors a_e {co.a_e:.3g} over the reference's "
-          f"slices -- {scalar:.3g} by L_M Q2 + L_C Q1^2, sampled near the reference, not a "
-          f"bound: {a_s:.3g} --, b {co.b:.3g}, kappa {co.kappa:.3g}; unsound but for the first "
-          "row):")
+          f"slices -- {scalar.a_e:.3g} by L_M Q2 + L_C Q1^2, sampled near the reference, not a "
+          f"bound: {a_s:.3g} --, b {co.b:.3g} -- {scalar.b:.3g} by 2 c^* Q1 --, kappa "
+          f"{co.kappa:.3g}; unsound but for the first row):")
     for label, co2, lc2 in (
             ("as the certificate", co, lc),
             ("a_e = 0 (D1)", replace(co, a_e=0.0), lc),

@@ -19,7 +19,8 @@ and shift the integrator by phi = (alpha K_I)^{-1} ID(t): eps~ = eps - phi. Then
 
 with |D1| <= (L_M |qdd_d| + L_C |qd_d|^2) |e| (for a chain also, and used where smaller, an
 entrywise bound over each slice of the reference's time: :meth:`.loop_model._LoopModel.
-d1_gain`), Gbar the mean of G = dg/dq on the segment
+d1_gain`; likewise |Kc| by :meth:`.loop_model._LoopModel.kc_gain`), Gbar the mean of G =
+dg/dq on the segment
 [q_d, q], Kc(q, v) the Jacobian of C(q, v) v in v (|Kc| <= 2 c^* |qd_d|) and
 |C(q, edot) edot| <= c^* |edot|^2. The big exogenous term (gravity) has left the loop: what
 remains exogenous is p, d and nu; eps = eps~ + phi, and |phi_i| <= sup|ID_i| / (alpha K_I,i).
@@ -229,8 +230,8 @@ _KRASOVSKII = True
 
 # ---- the certificate ----------------------------------------------------------------------------
 
-#: The chain's D1 sector is bounded slice by slice when its scalar gain L_M Q2 + L_C Q1^2 is
-#: above this share of the gravity sector L_g (see the fixed point's loop).
+#: The chain's D1 and Kc sectors are bounded slice by slice when either scalar gain (L_M Q2 +
+#: L_C Q1^2, 2 c^* Q1) is above this share of the gravity sector L_g (the fixed point's loop).
 _D1_SHARE = 0.25
 
 
@@ -452,12 +453,14 @@ def closed_loop_certificate(gains: Any, model: EulerLagrangeModel, *, reference:
                       k_vertex=bool(verts is not None and (verts.K is not None
                                                             or verts.CK is not None)), n=n,
                       krasovskii=bool(_KRASOVSKII and verts is not None and dt is not None))
-        # a chain's D1 sector slice by slice (about 0.1 s of constants a slice and region):
-        # only where the scalar bound is a sizeable share of the sectors on e (on the proved
-        # 7-joint chain of bench_certify it is 2e-3 of L_g, and the slices changed its bound
-        # in the fifth digit for 0.55 s); both bounds are sound, the smaller is used
-        if not regulation and lc.L_M * rb_it.Q2 + lc.L_C * rb_it.Q1 ** 2 > _D1_SHARE * lc.L_g:
+        # a chain's D1 and Kc sectors slice by slice (about 0.1 s of constants a slice and
+        # region): only where a scalar bound is a sizeable share of gravity's (on the proved
+        # 7-joint chain of bench_certify they are 2e-3 and 3e-3 of L_g, and the slices changed
+        # its bound in the fifth digit for 0.55 s); both bounds are sound, the smaller is used
+        if not regulation and max(lc.L_M * rb_it.Q2 + lc.L_C * rb_it.Q1 ** 2,
+                                  2 * lc.c_star * rb_it.Q1) > _D1_SHARE * lc.L_g:
             inputs["a_e_cap"] = lm.d1_gain(rb_it.slices, region.Ee)
+            inputs["kc_cap"] = lm.kc_gain(rb_it.slices, region.Ee)
         co, room = _coeffs(float, **inputs)
         if room <= 0:
             return _not_proved("sampling: alpha dt < m_* fails", -room, method, reg,

@@ -213,18 +213,52 @@ class _LoopModel:
             Frobenius norm n^2 squares, so the float result is within a relative 1e-12 of the
             exact one and a factor 1 + 1e-9 covers it.
         """
-        if not slices or getattr(self.model, "chain", None) is None:
+        pairs = self._slice_entry_bounds(slices, Ee)
+        if pairs is None:
             return None
         worst = 0.0
-        for s in slices:
-            lc = self.constants(np.array(s.box, dtype=float) + np.array([-1.0, 1.0]) * Ee)
-            if lc.entry_bounds is None or lc.entry_bounds[0] is None:
-                return None
-            dM, _, dGam = lc.entry_bounds
+        for s, (dM, _, dGam) in pairs:
             qd, qdd = np.asarray(s.qd_joint, float), np.asarray(s.qdd_joint, float)
             A = np.einsum("lkj,j->kl", dM, qdd) + np.einsum("likj,i,j->kl", dGam, qd, qd)
             worst = max(worst, math.sqrt(float(np.sum(A * A))))
         return worst * (1 + 1e-9)
+
+    def kc_gain(self, slices: Sequence[Any] | None, Ee: float) -> float | None:
+        """A chain's bound k with |Kc(q, qd_d) w| <= k |w|_2 over the reference's slices
+        (Kc(q, v) w = C(q, v) w + C(q, w) v, the Jacobian of C(q, v) v in v: the module
+        docstring of :mod:`.closed_loop`), or None as for :meth:`d1_gain`.
+
+        (Kc(q, v))_kl = sum_i Gamma_ikl v_i + sum_i Gamma_lki v_i, so |Kc_kl| <= sum_i
+        (sup|Gamma_ikl| + sup|Gamma_lki|) |qd_d,i| over the slice's box widened by Ee and its
+        speeds, and |Kc w|_2 <= ||.||_F |w|_2; the largest over the slices. It replaces 2 c^*
+        Q1 where smaller: on examples/arm7_real.toml the joints move at 0.12 to 0.5 rad/s and
+        the Christoffel symbols that multiply the fast wrist are small.
+
+        Parameters and rounding as for :meth:`d1_gain` (at most 2 n non-negative products a
+        sum).
+        """
+        pairs = self._slice_entry_bounds(slices, Ee)
+        if pairs is None:
+            return None
+        worst = 0.0
+        for s, (_, Gam, _) in pairs:
+            v = np.asarray(s.qd_joint, float)
+            A = np.einsum("ikl,i->kl", Gam, v) + np.einsum("lki,i->kl", Gam, v)
+            worst = max(worst, math.sqrt(float(np.sum(A * A))))
+        return worst * (1 + 1e-9)
+
+    def _slice_entry_bounds(self, slices: Sequence[Any] | None, Ee: float) -> list | None:
+        """(slice, (dM_abs, Gamma_abs, dGamma_abs)) of each slice's box widened by Ee, or None
+        when the model is no chain or a slice's entrywise bounds are not available."""
+        if not slices or getattr(self.model, "chain", None) is None:
+            return None
+        out = []
+        for s in slices:
+            lc = self.constants(np.array(s.box, dtype=float) + np.array([-1.0, 1.0]) * Ee)
+            if lc.entry_bounds is None or any(b is None for b in lc.entry_bounds):
+                return None
+            out.append((s, lc.entry_bounds))
+        return out
 
     def vertices(self, box: np.ndarray, qd_joint: Sequence[float],
                  tube: _Tube | None = None, Ee: float = 0.0) -> _Vertices | None:

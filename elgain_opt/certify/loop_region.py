@@ -38,8 +38,8 @@ class _Region:
 
 def _coeffs(num: Callable[[Any], Any], lam, lc: LoopConstants, rb: ReferenceBounds,
             reg: _Region, kp, ki, alpha, D, dt, noise: NoiseBound, m_lo, m_hi,
-            k_vertex: bool, n: int, krasovskii: bool = False, a_e_cap: float | None = None
-            ) -> tuple[_Coeffs, Any]:
+            k_vertex: bool, n: int, krasovskii: bool = False, a_e_cap: float | None = None,
+            kc_cap: float | None = None) -> tuple[_Coeffs, Any]:
     """The LMI's scalars and (1 - alpha dt / m_*), in the number type ``num`` (float or exact).
 
     Every input is an upper bound (or a gain); the formulas only add, multiply and divide by
@@ -48,7 +48,8 @@ def _coeffs(num: Callable[[Any], Any], lam, lc: LoopConstants, rb: ReferenceBoun
     alone and alpha dt < m_* is not needed (the second value is then 1); delta keeps its
     bound (it also enters the Krasovskii term, :func:`.loop_lmi._lk_level`). ``a_e_cap``: a
     second bound of the D1 sector's gain (a chain's, slice by slice:
-    :meth:`.loop_model._LoopModel.d1_gain`); the smaller of the two is used.
+    :meth:`.loop_model._LoopModel.d1_gain`), ``kc_cap`` of |Kc(q, qd_d)| in place of 2 c^* Q1
+    (:meth:`.loop_model._LoopModel.kc_gain`); the smaller of each two is used.
     """
     f = num
     sq_n = f(sqrt_up(Fraction(n)))
@@ -63,7 +64,10 @@ def _coeffs(num: Callable[[Any], Any], lam, lc: LoopConstants, rb: ReferenceBoun
     a_e = L_M * Q2 + L_C * Q1 * Q1
     if a_e_cap is not None:
         a_e = min(a_e, f(a_e_cap))
-    b = cst * Ev + (0 if k_vertex else 2 * cst * Q1)
+    kc = 2 * cst * Q1  # |Kc(q, qd_d)|
+    if kc_cap is not None:
+        kc = min(kc, f(kc_cap))
+    b = cst * Ev + (0 if k_vertex else kc)
     U_p = f(rb.dID) / (a * kimin)
     U_pj = None
     if rb.dID_joint is not None:  # also |p|_2^2 <= sum_i (sup|ID_i'| / (alpha K_I,i))^2
@@ -72,7 +76,7 @@ def _coeffs(num: Callable[[Any], Any], lam, lc: LoopConstants, rb: ReferenceBoun
                                   for d, k in zip(rb.dID_joint, ki, strict=True))))
         U_p = min(U_p, per_joint)
     U_de = dtf * Ev + sq_n * Nq
-    A_D = (a_e + L_g) * Ee + (cst * Ev + 2 * cst * Q1) * Ev
+    A_D = (a_e + L_g) * Ee + (cst * Ev + kc) * Ev
     room = 1 - a * dtf / mlo
     base = a * dtf * (kim * (Ee + sq_n * Nq) + kpm * Ev + (a * H + A_D + Df) / mlo) \
         + a * sq_n * (kpm * Nq + Nv)

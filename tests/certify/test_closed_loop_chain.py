@@ -259,8 +259,9 @@ def test_a_chain_box_contains_the_request_and_does_not_depend_on_history(planar2
 def test_the_sliced_d1_sector_holds_at_sampled_states_and_is_tighter(arm7):
     """|D1| <= a |e|_2 with a = d1_gain over the reference's slices (D1 = [M(q) - M(q_d)]
     qdd_d + [C(q, qd_d) - C(q_d, qd_d)] qd_d, q = q_d - e, |e_j| <= E_e): sampled D1 and its
-    Jacobian stay inside, and a is far below the scalar L_M Q2 + L_C Q1^2 it caps; the
-    slices and the bounds survive the disk cache's JSON round trip."""
+    Jacobian stay inside, and a is far below the scalar L_M Q2 + L_C Q1^2 it caps; kc_gain
+    is below half of 2 c^* Q1 (its containment: the test after this one); the slices and the
+    bounds survive the disk cache's JSON round trip."""
     import elgain_opt.certify.closed_loop as cl
     from elgain_opt.certify.cache import bounds_from_dict
 
@@ -273,8 +274,10 @@ def test_the_sliced_d1_sector_holds_at_sampled_states_and_is_tighter(arm7):
     assert bounds_from_dict(rb.to_dict()) == rb
     Ee = 0.1
     a = lm.d1_gain(rb.slices, Ee)
+    k = lm.kc_gain(rb.slices, Ee)
     lc = lm.constants(np.array(rb.box) + np.array([-Ee, Ee]))
     assert a is not None and a < 0.2 * (lc.L_M * rb.Q2 + lc.L_C * rb.Q1 ** 2)
+    assert k is not None and k < 0.5 * 2 * lc.c_star * rb.Q1
     n = arm7.n
     nm = arm7.numeric()
     q, v, w = ca.SX.sym("q", n), ca.SX.sym("v", n), ca.SX.sym("w", n)
@@ -303,7 +306,8 @@ def test_the_sliced_d1_sector_holds_for_any_reference(planar2, amp, freq, offset
                                                       ramp):
     """For sinusoids of any amplitude, frequency and offset (one to eight slices), or ramps
     over the same amplitude in the 4 s (qdd_d = 0: D1 is all Christoffel), and any E_e:
-    |D1(t, e)| <= d1_gain |e|_2 at sampled t and |e_j| <= E_e. The examples: a fast small
+    |D1(t, e)| <= d1_gain |e|_2 and |Kc(q, qd_d) u| <= kc_gain |u|_2 at sampled t, |e_j| <=
+    E_e, q = q_d - e and any u. The examples: a fast small
     sinusoid, where the inertia term dominates,
     and a ramp, where only the Christoffel term is left (each fails when its part of
     d1_gain is dropped)."""
@@ -318,10 +322,12 @@ def test_the_sliced_d1_sector_holds_for_any_reference(planar2, amp, freq, offset
     lm = _LoopModel(planar2)
     rb = cl._ref_bounds(planar2, ref, lm, 4.0)
     a = lm.d1_gain(rb.slices, Ee)
-    assert a is not None
+    k = lm.kc_gain(rb.slices, Ee)
+    assert a is not None and k is not None
     nm = planar2.numeric()
     q, v, w = ca.SX.sym("q", 2), ca.SX.sym("v", 2), ca.SX.sym("w", 2)
     F = ca.Function("F", [q, v, w], [nm.fn.M(q) @ w + nm.fn.C(q, v) @ v])
+    Kc = ca.Function("Kc", [q, v, w], [nm.fn.C(q, v) @ w + nm.fn.C(q, w) @ v])
     rng = np.random.default_rng(seed)
     ts = rng.uniform(0.0, 4.0, 200)
     Q, QD, QDD = (np.asarray(x, float).reshape(len(ts), -1) for x in ref.evaluate(ts))
@@ -329,6 +335,8 @@ def test_the_sliced_d1_sector_holds_for_any_reference(planar2, amp, freq, offset
         e = rng.uniform(-Ee, Ee, 2)
         D1 = np.array(F(Q[i] - e, QD[i], QDD[i])) - np.array(F(Q[i], QD[i], QDD[i]))
         assert np.linalg.norm(D1) <= a * np.linalg.norm(e) + 1e-12
+        u = rng.normal(size=2)
+        assert np.linalg.norm(np.array(Kc(Q[i] - e, QD[i], u))) <= k * np.linalg.norm(u) + 1e-12
 
 
 def test_each_joint_block_has_its_own_drift_multiplier(heavy7):
