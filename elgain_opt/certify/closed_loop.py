@@ -230,8 +230,9 @@ _KRASOVSKII = True
 
 # ---- the certificate ----------------------------------------------------------------------------
 
-#: The chain's D1 and Kc sectors are bounded slice by slice when either scalar gain (L_M Q2 +
-#: L_C Q1^2, 2 c^* Q1) is above this share of the gravity sector L_g (the fixed point's loop).
+#: A chain's constants and its D1 and Kc sectors are bounded slice by slice when either scalar
+#: gain (L_M Q2 + L_C Q1^2, 2 c^* Q1) is above this share of the gravity sector L_g (the fixed
+#: point's loop).
 _D1_SHARE = 0.25
 
 
@@ -436,6 +437,15 @@ def closed_loop_certificate(gains: Any, model: EulerLagrangeModel, *, reference:
                                "must stay where the model bounds are certified)", -slack,
                                method, reg, assumptions, timings)
         lc = lm.constants(qbox)
+        # a chain's constants and its D1 and Kc sectors slice by slice of the reference (about
+        # 0.1 s of constants a slice and region): only where the sectors the reference's motion
+        # drives are a sizeable share of gravity's (on the proved 7-joint chain of
+        # bench_certify they are 2e-3 and 3e-3 of L_g, and the slices left its bound as it was
+        # for 0.55 s); every bound is sound, the tighter is used
+        sliced = not regulation and max(lc.L_M * rb_it.Q2 + lc.L_C * rb_it.Q1 ** 2,
+                                        2 * lc.c_star * rb_it.Q1) > _D1_SHARE * lc.L_g
+        if sliced:
+            lc = lm.along_slices(lc, rb_it.slices, region.Ee)
         verts = None if decoupled else lm.vertices(qbox, rb_it.qd_joint, tube, region.Ee)
         dec = verts is None
         method = "decoupled" if dec else "vertex"
@@ -453,12 +463,7 @@ def closed_loop_certificate(gains: Any, model: EulerLagrangeModel, *, reference:
                       k_vertex=bool(verts is not None and (verts.K is not None
                                                             or verts.CK is not None)), n=n,
                       krasovskii=bool(_KRASOVSKII and verts is not None and dt is not None))
-        # a chain's D1 and Kc sectors slice by slice (about 0.1 s of constants a slice and
-        # region): only where a scalar bound is a sizeable share of gravity's (on the proved
-        # 7-joint chain of bench_certify they are 2e-3 and 3e-3 of L_g, and the slices changed
-        # its bound in the fifth digit for 0.55 s); both bounds are sound, the smaller is used
-        if not regulation and max(lc.L_M * rb_it.Q2 + lc.L_C * rb_it.Q1 ** 2,
-                                  2 * lc.c_star * rb_it.Q1) > _D1_SHARE * lc.L_g:
+        if sliced:
             inputs["a_e_cap"] = lm.d1_gain(rb_it.slices, region.Ee)
             inputs["kc_cap"] = lm.kc_gain(rb_it.slices, region.Ee)
         co, room = _coeffs(float, **inputs)

@@ -247,6 +247,52 @@ class _LoopModel:
             worst = max(worst, math.sqrt(float(np.sum(A * A))))
         return worst * (1 + 1e-9)
 
+    def along_slices(self, lc: LoopConstants, slices: Sequence[Any] | None,
+                     Ee: float) -> LoopConstants:
+        """``lc`` (a chain's constants over the region's box, q_d's box widened by Ee) made
+        tighter with those of each slice of the reference's time.
+
+        At a time t of a slice, q_d(t) lies in the slice's box and q within Ee of it per joint,
+        so the segment [q_d, q] does too: every bound over that box widened by Ee (c^*, L_M,
+        L_C, L_g, sup|g_j|, and the hulls of M's and G's entries, which also contain the mean
+        Gbar of G on the segment) holds at t. The largest over the slices (for the hulls,
+        their union) then holds at every t, and so does its minimum (intersection) with
+        ``lc``'s. On examples/arm7_real.toml's reference (8 slices, the region 0), c^* drops
+        from 14.9 to 5.7, L_C from 148 to 19, L_g from 82 to 64 and G_22's hull from -45.5 +-
+        16.9 to -45.1 +- 8.6; the same arm without gravity is then proved with the continuous
+        law (``benchmarks/diag_arm7_closed_loop.py``, section 2). Returns ``lc`` itself
+        where there is nothing to tighten (one slice, no chain, no per-joint data)."""
+        if (not slices or len(slices) < 2 or getattr(self.model, "chain", None) is None
+                or not lc.per_joint):
+            return lc
+        ss = [self.constants(np.array(s.box, dtype=float) + np.array([-1.0, 1.0]) * Ee)
+              for s in slices]
+        if not all(s.per_joint for s in ss):
+            return lc
+        n = len(lc.M_diag)
+
+        def hull(name: str) -> tuple[tuple[float, float], ...]:
+            return tuple((max(getattr(lc, name)[j][0], min(getattr(s, name)[j][0] for s in ss)),
+                          min(getattr(lc, name)[j][1], max(getattr(s, name)[j][1] for s in ss)))
+                         for j in range(n))
+
+        def mags(name: str) -> tuple[tuple[float, ...], ...]:
+            return tuple(tuple(min(getattr(lc, name)[j][k], max(getattr(s, name)[j][k]
+                                                                for s in ss))
+                               for k in range(n)) for j in range(n))
+
+        def top(name: str) -> float:
+            return min(getattr(lc, name), max(getattr(s, name) for s in ss))
+
+        return replace(lc, c_star=top("c_star"), L_M=top("L_M"), L_C=top("L_C"),
+                       L_g=top("L_g"),
+                       g_joint=tuple(min(lc.g_joint[j], max(s.g_joint[j] for s in ss))
+                                     for j in range(n)),
+                       M_diag=hull("M_diag"), M_off=mags("M_off"), G_diag=hull("G_diag"),
+                       G_off=mags("G_off"),
+                       method=f"{lc.method}; tightened over each of the reference's "
+                              f"{len(slices)} slices (the region's box per slice)")
+
     def _slice_entry_bounds(self, slices: Sequence[Any] | None, Ee: float) -> list | None:
         """(slice, (dM_abs, Gamma_abs, dGamma_abs)) of each slice's box widened by Ee, or None
         when the model is no chain or a slice's entrywise bounds are not available."""

@@ -387,3 +387,78 @@ def test_a_solution_whose_lower_forms_are_not_positive_is_a_failed_solve(heavy7)
     assert "failed" not in sol and _forms_positive(pb, sol)
     bad = dict(sol, S=[np.array(S) - np.eye(2) * 10 * np.abs(S).max() for S in sol["S"]])
     assert not _forms_positive(pb, bad)
+
+
+@pytest.fixture(scope="module")
+def real7():
+    """examples/arm7_real.toml's arm, reference and design gains (8 slices of its time)."""
+    from elgain_opt.design.problem import prepare
+    from elgain_opt.design.proof import proof_scenario
+
+    p = prepare(eo.PerformanceSpec.from_toml(eo.example_path("arm7_real.toml")))
+    return p.model, proof_scenario(p)
+
+
+def test_the_constants_along_the_slices_hold_at_sampled_states(real7):
+    """The region's constants tightened slice by slice (scalars the largest over the slices,
+    hulls their union): M(q) and G(q) at q = q_d(t) - e, |e_j| <= E_e, stay in the hulls,
+    |C(q, x)| <= c^* |x|, |M(q) - M(q_d)| <= L_M |e| and |g(q)_j| <= sup|g_j|; and c^* and
+    L_C are well below the whole box's."""
+    import elgain_opt.certify.closed_loop as cl
+
+    model, sc = real7
+    lm = cl._loop_model(model)
+    rb = cl._ref_bounds(model, sc.reference, lm, sc.horizon)
+    Ee = 0.05
+    whole = lm.constants(np.array(rb.box) + np.array([-Ee, Ee]))
+    lc = lm.along_slices(whole, rb.slices, Ee)
+    assert lc.c_star < 0.6 * whole.c_star and lc.L_C < 0.3 * whole.L_C
+    n = model.n
+    nm = model.numeric()
+    q, x = ca.SX.sym("q", n), ca.SX.sym("x", n)
+    F = ca.Function("F", [q, x], [nm.fn.M(q), ca.jacobian(nm.fn.g(q), q), nm.fn.C(q, x) @ x,
+                                  nm.fn.g(q)])
+    rng = np.random.default_rng(5)
+    ts = rng.uniform(0.0, sc.horizon, 300)
+    Q = np.asarray(sc.reference.evaluate(ts)[0], float).reshape(len(ts), -1)
+    for i in range(len(ts)):
+        e = rng.uniform(-Ee, Ee, n)
+        xv = rng.normal(size=n)
+        M, G, Cx, g = (np.array(o) for o in F(Q[i] - e, xv))
+        M0 = np.array(F(Q[i], xv)[0])
+        for j in range(n):
+            assert lc.M_diag[j][0] - 1e-12 <= M[j, j] <= lc.M_diag[j][1] + 1e-12
+            assert lc.G_diag[j][0] - 1e-12 <= G[j, j] <= lc.G_diag[j][1] + 1e-12
+            assert abs(g.ravel()[j]) <= lc.g_joint[j] + 1e-12
+            for k in range(n):
+                if k != j:
+                    assert abs(M[j, k]) <= lc.M_off[j][k] + 1e-12
+                    assert abs(G[j, k]) <= lc.G_off[j][k] + 1e-12
+        assert np.linalg.norm(Cx) <= lc.c_star * np.linalg.norm(xv) ** 2 + 1e-12
+        assert np.linalg.norm(M - M0, 2) <= lc.L_M * np.linalg.norm(e) + 1e-12
+
+
+#: The gains `elgain design examples/arm7_real.toml` returns (benchmarks/diag_arm7_closed_loop.py).
+REAL7_GAINS = eo.PIDGains(
+    [68.2017664972604, 67.7765011359625, 68.18517958636406, 67.71857502090234,
+     67.78935608013096, 58.92622748090812, 17.65027343446445],
+    [6.875104919901791, 6.868917728258151, 6.8747414320988405, 6.867977827704342,
+     6.869020705988381, 6.733592820314715, 7.311650981263536], 1.0, 33.96540647250584)
+
+
+def test_the_real_arm_without_gravity_is_proved_with_the_continuous_law(real7):
+    """With the constants and sectors slice by slice, arm7_real's arm without gravity (a model
+    of its own), with its reference and design gains and the continuous law, is proved with
+    an exact re-check; its a priori bounds hold in a simulation with a 0.1 ms controller.
+    (With gravity, or with the 1 ms hold, it is not: README, Limitations.)"""
+    model, sc = real7
+    free = chain_model(replace(model.chain, gravity=sp.Integer(0)), lazy=True)
+    c = closed_loop_certificate(REAL7_GAINS, free, reference=sc.reference,
+                                disturbance_bound=0.0, dt=None, horizon=sc.horizon)
+    assert c.status is Status.PROVED and c.method == "decoupled" and c.exact_verified
+    assert "slices" in c.region["constants"]["method"]
+    run = eo.simulate(free, REAL7_GAINS, sc.reference, duration=sc.horizon, dt=1e-4,
+                      bounds=False)
+    for key in ("e", "edot"):
+        sim = np.asarray(run.per_joint[key])
+        assert np.all(sim <= np.asarray(getattr(c.bounds, key))), (key, sim)
