@@ -252,7 +252,7 @@ def term_sweep(gains, model, lm, rb, sc) -> None:
     reference's box, continuous law) with groups of terms removed; best of six decay rates."""
     n = model.n
     kp, ki, alpha = np.asarray(gains.kp, float), np.asarray(gains.ki, float), float(gains.alpha)
-    lc = lm.constants(np.array(rb.box, float))
+    lc = lm.along_slices(lm.constants(np.array(rb.box, float)), rb.slices, 0.0)  # as it does
     m_lo, m_hi, _ = lm.inertia(None)
     kw = dict(lam=1.0, lc=lc, rb=rb, reg=cl._Region(0, 0, 0), kp=kp, ki=ki, alpha=alpha, D=0.0,
               dt=sc.dt, noise=cl.NoiseBound(), m_lo=m_lo, m_hi=m_hi, k_vertex=False, n=n,
