@@ -233,7 +233,7 @@ _KRASOVSKII = True
 #: A chain's constants and its D1 and Kc sectors are bounded slice by slice when either scalar
 #: gain (L_M Q2 + L_C Q1^2, 2 c^* Q1) is above this share of the gravity sector L_g (the fixed
 #: point's loop).
-_D1_SHARE = 0.25
+_SLICE_SHARE = 0.25
 
 
 def _loop_model(model: EulerLagrangeModel) -> _LoopModel:
@@ -443,7 +443,7 @@ def closed_loop_certificate(gains: Any, model: EulerLagrangeModel, *, reference:
         # bench_certify they are 2e-3 and 3e-3 of L_g, and the slices left its bound as it was
         # for 0.55 s); every bound is sound, the tighter is used
         sliced = not regulation and max(lc.L_M * rb_it.Q2 + lc.L_C * rb_it.Q1 ** 2,
-                                        2 * lc.c_star * rb_it.Q1) > _D1_SHARE * lc.L_g
+                                        2 * lc.c_star * rb_it.Q1) > _SLICE_SHARE * lc.L_g
         if sliced:
             lc = lm.along_slices(lc, rb_it.slices, region.Ee)
         verts = None if decoupled else lm.vertices(qbox, rb_it.qd_joint, tube, region.Ee)

@@ -191,7 +191,7 @@ def _block(kp, ki, alpha, Mv, Gv, Kv, co: _Coeffs, decoupled: bool, exact: bool,
             groups["s"].append(Q)
     for nm in ("p", "d", "nu", "de"):
         groups["sig"].append(_quad(V[nm], V[nm], N, zero, None, -1) if nm in V else new())
-    if _per_joint_p(co, decoupled):  # also |p_i| <= U_p,i: a box inside the ball, more freedom
+    if _per_joint_p(co):  # also |p_i| <= U_p,i: a box inside the ball, more freedom
         for i in range(nb):
             groups["sig"].append(_quad([V["p"][i]], [V["p"][i]], N, zero, None, -1))
     t1 = _quad(V["e"], V["e"], N, zero, None, co.a_e * co.a_e)
@@ -247,7 +247,7 @@ def _block(kp, ki, alpha, Mv, Gv, Kv, co: _Coeffs, decoupled: bool, exact: bool,
     # principal submatrix without them (the SDP is then better conditioned; same statement)
     U = dict(zip(("p", "d", "nu", "de"), _input_bounds(co, False)[:4], strict=True))
     zero_in = {(nm, i) for nm in U for i in range(nb) if not U[nm]}
-    if _per_joint_p(co, decoupled):
+    if _per_joint_p(co):
         zero_in |= {("p", i) for i in range(nb) if not co.U_pj[i]}
     keep = [k * nb + i for k, nm in enumerate(names) for i in range(nb)
             if (nm, i) not in zero_in]
@@ -263,7 +263,7 @@ def _block(kp, ki, alpha, Mv, Gv, Kv, co: _Coeffs, decoupled: bool, exact: bool,
     return groups, Nk
 
 
-def _per_joint_p(co: _Coeffs, decoupled: bool) -> bool:
+def _per_joint_p(co: _Coeffs) -> bool:
     """Whether p also has one multiplier per joint (|p_i| <= U_p,i) besides its ball: in both
     forms when the per-joint bounds are known. In the decoupled form that is what lets a joint
     whose drift is small (arm7_real: U_p,7 = 5e-4 against |p|_2 <= 0.07) pay only for its own
@@ -296,10 +296,10 @@ def _input_bounds(co: _Coeffs, decoupled: bool) -> list:
     sampling as a Krasovskii term (``co.dt_lk``) U_nu is the noise's part of nu only.
     """
     if decoupled:
-        return list(co.U) + (list(co.U_pj) if _per_joint_p(co, decoupled) else [])
+        return list(co.U) + (list(co.U_pj) if _per_joint_p(co) else [])
     U_p, D, U_nu, U_de = co.U
     out = [U_p + U_de, D + U_nu, 0 * U_nu, 0 * U_de]
-    return out + ([u + U_de for u in co.U_pj] if _per_joint_p(co, decoupled) else [])
+    return out + ([u + U_de for u in co.U_pj] if _per_joint_p(co) else [])
 
 
 @dataclass
@@ -412,7 +412,7 @@ def _blocks_of(pb: _Problem, exact: bool):
             jt = None if jts is None else jts[j]
             g, N = _block([kp[j]], [ki[j]], alpha, [[mc if jt is None else jt["m_c"]]], None,
                           None, pb.co, True, exact, jt)
-            if _per_joint_p(pb.co, True):  # the block's own p_j in slot j of the n per joint
+            if _per_joint_p(pb.co):  # the block's own p_j in slot j of the n per joint
                 sig = g["sig"]
                 empty = [[sig[0][0][0] * 0] * N for _ in range(N)]
                 g = {**g, "sig": sig[:4] + [empty] * j + sig[4:] + [empty] * (n - 1 - j)}

@@ -262,12 +262,8 @@ class _LoopModel:
         16.9 to -45.1 +- 8.6; the same arm without gravity is then proved with the continuous
         law (``benchmarks/diag_arm7_closed_loop.py``, section 2). Returns ``lc`` itself
         where there is nothing to tighten (one slice, no chain, no per-joint data)."""
-        if (not slices or len(slices) < 2 or getattr(self.model, "chain", None) is None
-                or not lc.per_joint):
-            return lc
-        ss = [self.constants(np.array(s.box, dtype=float) + np.array([-1.0, 1.0]) * Ee)
-              for s in slices]
-        if not all(s.per_joint for s in ss):
+        ss = self._slice_constants(slices, Ee) if slices and len(slices) > 1 else None
+        if ss is None or not lc.per_joint or not all(s.per_joint for s in ss):
             return lc
         n = len(lc.M_diag)
 
@@ -293,18 +289,24 @@ class _LoopModel:
                        method=f"{lc.method}; tightened over each of the reference's "
                               f"{len(slices)} slices (the region's box per slice)")
 
+    def _slice_constants(self, slices: Sequence[Any] | None, Ee: float
+                         ) -> list[LoopConstants] | None:
+        """The constants over each slice's box widened by Ee (:meth:`constants`, so a box
+        asked for again in the same region is read back), or None for no slices or no
+        chain."""
+        if not slices or getattr(self.model, "chain", None) is None:
+            return None
+        return [self.constants(np.array(s.box, dtype=float) + np.array([-1.0, 1.0]) * Ee)
+                for s in slices]
+
     def _slice_entry_bounds(self, slices: Sequence[Any] | None, Ee: float) -> list | None:
         """(slice, (dM_abs, Gamma_abs, dGamma_abs)) of each slice's box widened by Ee, or None
         when the model is no chain or a slice's entrywise bounds are not available."""
-        if not slices or getattr(self.model, "chain", None) is None:
+        ss = self._slice_constants(slices, Ee)
+        if ss is None or any(lc.entry_bounds is None or any(b is None for b in lc.entry_bounds)
+                             for lc in ss):
             return None
-        out = []
-        for s in slices:
-            lc = self.constants(np.array(s.box, dtype=float) + np.array([-1.0, 1.0]) * Ee)
-            if lc.entry_bounds is None or any(b is None for b in lc.entry_bounds):
-                return None
-            out.append((s, lc.entry_bounds))
-        return out
+        return [(s, lc.entry_bounds) for s, lc in zip(slices, ss, strict=True)]
 
     def vertices(self, box: np.ndarray, qd_joint: Sequence[float],
                  tube: _Tube | None = None, Ee: float = 0.0) -> _Vertices | None:

@@ -93,19 +93,24 @@ def _forms_positive(pb: _Problem, sol: dict[str, Any]) -> bool:
     inertia vertex (vertex form). A solution whose forms are not gives no bound at all
     (:func:`_region_float` would read its inverse's negative diagonal as 0), so the fixed point
     treats it as a failed solve; the exact re-proof checks the chosen one in rationals."""
-    if pb.decoupled:
-        forms = [_p_lo(pb, sol["Pi"], sol["S"], j) for j in range(len(pb.kp))]
-    else:
-        n = len(pb.kp)
-        Sx = np.zeros((3 * n, 3 * n))
-        S0 = np.asarray(sol["S"][0], float)
-        Sx[:len(S0), :len(S0)] = S0
-        forms = [Sx + np.kron(sol["Pi"], Mv) for Mv in _forms(pb)]
-    for P in forms:
-        w = np.linalg.eigvalsh((np.asarray(P, float) + np.asarray(P, float).T) / 2)
+    for P in _lower_forms(pb, sol):
+        w = np.linalg.eigvalsh((P + P.T) / 2)
         if not w[0] > 1e-9 * max(abs(w[-1]), 1e-300):
             return False
     return True
+
+
+def _lower_forms(pb: _Problem, sol: dict[str, Any]) -> list[np.ndarray]:
+    """The float forms bounding V from below: P_lo per joint (decoupled, in joint order) or
+    P(M_v) = S (+) 0 + V0 + Pi (x) M_v per inertia vertex (vertex form, see _forms)."""
+    if pb.decoupled:
+        return [np.asarray(_p_lo(pb, sol["Pi"], sol["S"], j), float)
+                for j in range(len(pb.kp))]
+    n = len(pb.kp)
+    Sx = np.zeros((3 * n, 3 * n))
+    S0 = np.asarray(sol["S"][0], float)
+    Sx[:len(S0), :len(S0)] = S0
+    return [Sx + np.kron(sol["Pi"], Mv) for Mv in _forms(pb)]
 
 
 def _region_float(pb: _Problem, sol: dict[str, Any]) -> tuple[_Region, np.ndarray]:
@@ -114,8 +119,8 @@ def _region_float(pb: _Problem, sol: dict[str, Any]) -> tuple[_Region, np.ndarra
     comps = np.zeros((3, n))
     if pb.decoupled:
         ev = ee = hh = 0.0
-        for j in range(n):
-            Pinv = np.linalg.inv(_p_lo(pb, sol["Pi"], sol["S"], j))
+        for j, P in enumerate(_lower_forms(pb, sol)):
+            Pinv = np.linalg.inv(P)
             for k in range(3):
                 comps[k, j] = math.sqrt(max(2 * Pinv[k, k], 0.0))
             a_h = np.array([pb.ki[j], pb.kp[j], 1.0])
@@ -123,10 +128,7 @@ def _region_float(pb: _Problem, sol: dict[str, Any]) -> tuple[_Region, np.ndarra
             hh = max(hh, math.sqrt(max(2 * a_h @ Pinv @ a_h, 0.0)))
         return _Region(ev, ee, hh), comps
     # vertex form: the largest over the inertia vertices of the form P(M_v) (see _forms)
-    Sx = np.zeros((3 * n, 3 * n))
-    S0 = np.asarray(sol["S"][0], float)
-    Sx[:len(S0), :len(S0)] = S0
-    Pinvs = [np.linalg.inv(Sx + np.kron(sol["Pi"], Mv)) for Mv in _forms(pb)]
+    Pinvs = [np.linalg.inv(P) for P in _lower_forms(pb, sol)]
     comps = np.sqrt(np.maximum(2 * np.max([np.diag(Pi_) for Pi_ in Pinvs], axis=0),
                                0.0)).reshape(3, n)
     eye, Z = np.eye(n), np.zeros((n, n))

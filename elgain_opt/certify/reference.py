@@ -401,9 +401,9 @@ def reference_bounds(model: EulerLagrangeModel, reference: Any = None, *,
             IDj = np.minimum(IDj, IDj_e)
             if getattr(model, "chain", None) is not None:
                 IDj_s, dIDj_s, ID0_s, cut = _sliced_inverse_dynamics(model, t, pieces, start)
-                whole = [_slice(min(pc[0] for pc in pieces), max(pc[1] for pc in pieces),
-                                np.column_stack([lo, hi]), qdj, qddj)]
-                slices = tuple(cut or whole)
+                slices = tuple(cut) if cut else (
+                    _slice(min(pc[0] for pc in pieces), max(pc[1] for pc in pieces),
+                           np.column_stack([lo, hi]), qdj, qddj),)
                 if IDj_s is not None:
                     IDj, dIDj = np.minimum(IDj, IDj_s), np.minimum(dIDj, dIDj_s)
                 if ID0_s is not None:
